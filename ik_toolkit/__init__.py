@@ -1,0 +1,20 @@
+"""ik_toolkit: task-space control of robots on Pinocchio.
+
+Quick start::
+
+    import ik_toolkit as ikt
+    robot = ikt.load_robot("panda")
+    task = ikt.FrameTask("panda_hand_tcp", target=T)
+    ik = ikt.DifferentialIK(robot, [task, ikt.PostureTask(robot.home, weight=1e-3)],
+                            constraints=[ikt.JointLimits(), ikt.VelocityLimits()])
+    step = ik.step(q, dt=0.01)
+"""
+
+from .errors import DimensionError, IKToolkitError, InvalidSettingError, NonFiniteError, UnknownNameError
+from .robot import Robot, load_robot
+from .tasks import *  # noqa: F401,F403
+from .tasks import __all__ as _task_names
+
+__version__ = "0.1.0"
+__all__ = ["Robot", "load_robot", "IKToolkitError", "UnknownNameError", "DimensionError", "NonFiniteError",
+           "InvalidSettingError", *_task_names]

@@ -1,0 +1,85 @@
+"""Exceptions and input validation shared by the whole toolkit.
+
+Every public entry point validates its input with these helpers *before* touching any
+state, so a refused call leaves robots, tasks and solvers exactly as they were.
+"""
+
+from __future__ import annotations
+
+import difflib
+from typing import Iterable
+
+import numpy as np
+
+
+class IKToolkitError(ValueError):
+    """Base class of the errors raised for bad input."""
+
+
+class UnknownNameError(IKToolkitError, KeyError):
+    """A frame, joint, robot or obstacle name that does not exist."""
+
+    def __str__(self) -> str:  # KeyError would otherwise quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class DimensionError(IKToolkitError):
+    """An array of the wrong shape."""
+
+
+class NonFiniteError(IKToolkitError):
+    """NaN or inf where a finite number is required."""
+
+
+class InvalidSettingError(IKToolkitError):
+    """A setting outside its admissible range (negative weight, dt <= 0, ...)."""
+
+
+def unknown_name(kind: str, name: str, candidates: Iterable[str]) -> UnknownNameError:
+    """Build an error naming `name` and suggesting the closest of `candidates`."""
+    candidates = list(candidates)
+    close = difflib.get_close_matches(name, candidates, n=5, cutoff=0.4)
+    if not close:  # substring matches help for long URDF names ("gripper" -> "gripper_right_base_link")
+        close = [c for c in candidates if name.lower() in c.lower()][:5]
+    hint = f"; closest: {', '.join(close)}" if close else f"; known: {', '.join(candidates[:20])}"
+    return UnknownNameError(f"unknown {kind} '{name}'{hint}")
+
+
+def as_vector(value, size: int | None, what: str) -> np.ndarray:
+    """Return `value` as a finite float vector of length `size` (any length if None)."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise DimensionError(f"{what} must be a numeric vector, got {type(value).__name__}") from exc
+    if arr.ndim == 0 and size == 1:
+        arr = arr.reshape(1)
+    if arr.ndim != 1 or (size is not None and arr.shape[0] != size):
+        expected = f"({size},)" if size is not None else "a 1-D vector"
+        raise DimensionError(f"{what} has shape {arr.shape}, expected {expected}")
+    if not np.all(np.isfinite(arr)):
+        raise NonFiniteError(f"{what} contains NaN or inf: {arr}")
+    return arr
+
+
+def check_positive(value: float, what: str, allow_zero: bool = False) -> float:
+    """Return `value` as float after checking it is finite and > 0 (>= 0 with allow_zero)."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InvalidSettingError(f"{what} must be a number, got {value!r}") from exc
+    if not np.isfinite(x) or x < 0 or (x == 0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise InvalidSettingError(f"{what} must be finite and {bound}, got {value!r}")
+    return x
+
+
+def check_weight(value, size: int, what: str) -> np.ndarray:
+    """A scalar or per-row weight, broadcast to `size` rows, finite and >= 0."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(size, float(arr))
+    if arr.shape != (size,):
+        raise DimensionError(f"{what} has shape {arr.shape}, expected a scalar or ({size},)")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise InvalidSettingError(f"{what} must be finite and >= 0, got {arr}")
+    return arr

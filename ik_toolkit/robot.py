@@ -1,0 +1,412 @@
+"""Robot: a Pinocchio model with its data, geometry, named frames and postures.
+
+``Robot.update(q)`` runs the one Pinocchio pass that a control step needs (forward
+kinematics, joint Jacobians, frame placements); tasks and constraints then read frame
+placements and Jacobians from it. Nothing is stored on the Pinocchio objects themselves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from . import catalog
+from .errors import DimensionError, NonFiniteError, as_vector, unknown_name
+
+_INFINITE = 1e300  # Pinocchio marks "no limit" with +-DBL_MAX
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """Position limits of the bounded coordinates.
+
+    ``q_index[k]`` and ``v_index[k]`` locate coordinate k in q and in v; only joints whose
+    configuration is a vector space (revolute with limits, prismatic) have bounds.
+    Continuous joints and free flyers are unbounded. Units: rad or m.
+    """
+
+    q_index: np.ndarray
+    v_index: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+
+class Robot:
+    """A kinematic model and the state of its last `update`.
+
+    Args:
+        model: the Pinocchio model (not modified).
+        name: a display name.
+        geometry: callable returning ``(collision_model, visual_model)``, called on first
+            use so that IK without collision or display never parses meshes.
+        srdf: path of an SRDF file with reference postures and disabled collision pairs.
+        postures: name -> configuration, added to those of the SRDF.
+        end_effectors: role -> frame name.
+        home: name of the default posture.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        *,
+        name: str = "robot",
+        geometry: Callable[[], tuple[pin.GeometryModel, pin.GeometryModel]] | None = None,
+        srdf: str | Path | None = None,
+        postures: dict[str, Sequence[float]] | None = None,
+        end_effectors: dict[str, str] | None = None,
+        home: str | None = None,
+    ) -> None:
+        self.model = model
+        self.data = model.createData()
+        self.name = name
+        self.srdf = str(srdf) if srdf else None
+        self._geometry_loader = geometry
+        self._geometry: tuple[pin.GeometryModel, pin.GeometryModel] | None = None
+        self._frame_names = [f.name for f in model.frames]
+        self._frame_ids = {}
+        for i, n in enumerate(self._frame_names):  # first occurrence wins, as in Pinocchio
+            self._frame_ids.setdefault(n, i)
+        self.postures: dict[str, np.ndarray] = {}
+        if self.srdf:
+            self.postures.update(_srdf_postures(model, self.srdf))
+        for key, value in (postures or {}).items():
+            self.postures[key] = self.check_q(value, f"posture '{key}'")
+        self.end_effectors = dict(end_effectors or {})
+        for frame in self.end_effectors.values():
+            self.frame_id(frame)
+        if home is None:
+            home = "home" if "home" in self.postures else None
+        self._home_name = home
+        self.limits = _joint_limits(model)
+        self.velocity_limit = np.where(np.abs(model.velocityLimit) < _INFINITE, model.velocityLimit, np.inf)
+        self.floating_base_joints = [
+            j for j in range(1, model.njoints)
+            if model.joints[j].shortname() == "JointModelFreeFlyer" and model.parents[j] == 0
+        ]
+        self._q: np.ndarray | None = None
+        self._com_valid = False
+        self._com_jacobian: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_urdf(
+        cls,
+        urdf: str | Path,
+        srdf: str | Path | None = None,
+        floating_base: bool = False,
+        package_dirs: Sequence[str] | None = None,
+        name: str | None = None,
+        **kwargs,
+    ) -> "Robot":
+        """Load any URDF (continuous joints give nq != nv).
+
+        Args:
+            urdf: path to the URDF file.
+            srdf: optional SRDF (reference postures, disabled collision pairs).
+            floating_base: add a free-flyer root joint (quaternion x y z w in q).
+            package_dirs: folders resolving ``package://`` mesh URIs; defaults to the
+                URDF's grandparent folders and example-robot-data.
+        """
+        urdf = Path(urdf)
+        if not urdf.is_file():
+            raise FileNotFoundError(f"URDF not found: {urdf}")
+        if srdf is not None and not Path(srdf).is_file():
+            raise FileNotFoundError(f"SRDF not found: {srdf}")
+        if floating_base:
+            model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+        else:
+            model = pin.buildModelFromUrdf(str(urdf))
+        dirs = list(package_dirs or [])
+        if package_dirs is None:
+            dirs = [str(p) for p in urdf.resolve().parents[:4]]
+            try:
+                dirs += catalog.package_dirs()
+            except FileNotFoundError:
+                pass
+
+        def geometry() -> tuple[pin.GeometryModel, pin.GeometryModel]:
+            collision = pin.buildGeomFromUrdf(model, str(urdf), pin.GeometryType.COLLISION, package_dirs=dirs)
+            visual = pin.buildGeomFromUrdf(model, str(urdf), pin.GeometryType.VISUAL, package_dirs=dirs)
+            collision.addAllCollisionPairs()
+            if srdf is not None:
+                pin.removeCollisionPairs(model, collision, str(srdf))
+            return collision, visual
+
+        return cls(model, name=name or urdf.stem, geometry=geometry, srdf=srdf, **kwargs)
+
+    @classmethod
+    def from_dh(cls, rows, **kwargs) -> "Robot":
+        """Serial arm from Denavit-Hartenberg rows; see :func:`ik_toolkit.dh.build_dh_model`."""
+        from .dh import build_dh_model
+
+        model, geometry = build_dh_model(rows, **{k: kwargs.pop(k) for k in ("lower", "upper", "velocity", "link_radius") if k in kwargs})
+        kwargs.setdefault("end_effectors", {"tool": "ee"})
+        kwargs.setdefault("name", "dh_arm")
+        return cls(model, geometry=geometry, **kwargs)
+
+    # ------------------------------------------------------------------ naming
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    @property
+    def nv(self) -> int:
+        return self.model.nv
+
+    @property
+    def frame_names(self) -> list[str]:
+        return list(self._frame_names)
+
+    def frame_id(self, name: str | int) -> int:
+        """Index of frame `name`; unknown names raise UnknownNameError with suggestions."""
+        if isinstance(name, (int, np.integer)):
+            if not 0 <= name < len(self._frame_names):
+                raise unknown_name("frame index", str(name), [str(i) for i in range(len(self._frame_names))])
+            return int(name)
+        try:
+            return self._frame_ids[name]
+        except (KeyError, TypeError):
+            raise unknown_name(f"frame of robot '{self.name}'", str(name), self._frame_names) from None
+
+    def joint_id(self, name: str) -> int:
+        """Index of joint `name` (UnknownNameError with suggestions otherwise)."""
+        names = list(self.model.names)
+        if name not in names[1:]:
+            raise unknown_name(f"joint of robot '{self.name}'", name, names[1:])
+        return names.index(name)
+
+    @property
+    def home(self) -> np.ndarray:
+        """The default posture: the catalog's home, else the neutral configuration."""
+        if self._home_name is not None:
+            return self.postures[self._home_name].copy()
+        return pin.neutral(self.model)
+
+    @property
+    def has_floating_base(self) -> bool:
+        return bool(self.floating_base_joints)
+
+    @property
+    def floating_base_v_index(self) -> np.ndarray:
+        """Velocity indices that belong to free-flyer root joints (found by joint type)."""
+        idx = [np.arange(self.model.idx_vs[j], self.model.idx_vs[j] + 6) for j in self.floating_base_joints]
+        return np.concatenate(idx) if idx else np.zeros(0, dtype=int)
+
+    # ------------------------------------------------------------------ geometry
+    def _load_geometry(self) -> tuple[pin.GeometryModel, pin.GeometryModel]:
+        if self._geometry is None:
+            if self._geometry_loader is None:
+                self._geometry = (pin.GeometryModel(), pin.GeometryModel())
+            else:
+                self._geometry = self._geometry_loader()
+        return self._geometry
+
+    @property
+    def collision_model(self) -> pin.GeometryModel:
+        """Collision geometry as in the URDF, with the SRDF-disabled pairs removed."""
+        return self._load_geometry()[0]
+
+    @property
+    def visual_model(self) -> pin.GeometryModel:
+        return self._load_geometry()[1]
+
+    # ------------------------------------------------------------------ configurations
+    def check_q(self, q, what: str = "q") -> np.ndarray:
+        """Validated float copy of `q` (size nq, finite, unit quaternions for free flyers)."""
+        arr = np.asarray(q, dtype=float)
+        if arr.shape != (self.nq,):
+            raise DimensionError(f"{what} has shape {arr.shape}, expected ({self.nq},) = nq of robot '{self.name}'")
+        if not np.all(np.isfinite(arr)):
+            raise NonFiniteError(f"{what} contains NaN or inf")
+        arr = arr.copy()
+        for j in range(1, self.model.njoints):
+            block = _unit_norm_block(self.model.joints[j])
+            if block is None:
+                continue
+            norm = np.linalg.norm(arr[block])
+            if abs(norm - 1.0) > 1e-3:
+                raise NonFiniteError(
+                    f"{what}: joint '{self.model.names[j]}' needs a unit quaternion / (cos, sin) pair, norm is {norm:.6g}"
+                )
+            arr[block] /= norm
+        return arr
+
+    def check_v(self, v, what: str = "v") -> np.ndarray:
+        """Validated float copy of a tangent vector (size nv, finite)."""
+        return as_vector(v, self.nv, what).copy()
+
+    def neutral(self) -> np.ndarray:
+        return pin.neutral(self.model)
+
+    def random_configuration(self, rng: np.random.Generator | None = None, margin: float = 0.0, clip: float = np.pi) -> np.ndarray:
+        """Uniform configuration within the limits.
+
+        Bounded coordinates are drawn in [lower, upper] clipped to +-`clip` and shrunk by
+        the fraction `margin` of their range; unbounded revolute/continuous joints in
+        [-clip, clip]; free-flyer positions in [-1, 1] m with a uniform rotation.
+        """
+        rng = rng or np.random.default_rng()
+        q = pin.neutral(self.model)
+        for j in range(1, self.model.njoints):
+            jm = self.model.joints[j]
+            iq, nq = jm.idx_q, jm.nq
+            if jm.shortname() == "JointModelFreeFlyer":
+                q[iq:iq + 3] = rng.uniform(-1, 1, 3)
+                quat = rng.normal(size=4)
+                q[iq + 3:iq + 7] = quat / np.linalg.norm(quat)
+            elif nq == 2 and jm.nv == 1:  # continuous
+                a = rng.uniform(-clip, clip)
+                q[iq:iq + 2] = np.cos(a), np.sin(a)
+            elif nq == jm.nv:
+                lo = np.maximum(self.model.lowerPositionLimit[iq:iq + nq], -clip)
+                hi = np.minimum(self.model.upperPositionLimit[iq:iq + nq], clip)
+                span = hi - lo
+                q[iq:iq + nq] = rng.uniform(lo + margin * span, hi - margin * span)
+        return q
+
+    def clip_to_limits(self, q: np.ndarray) -> np.ndarray:
+        """Project the bounded coordinates of `q` onto their limits (in place, returned)."""
+        lim = self.limits
+        q[lim.q_index] = np.clip(q[lim.q_index], lim.lower, lim.upper)
+        return q
+
+    def within_limits(self, q: np.ndarray, tol: float = 0.0) -> bool:
+        lim = self.limits
+        x = q[lim.q_index]
+        return bool(np.all(x >= lim.lower - tol) and np.all(x <= lim.upper + tol))
+
+    def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """q ⊕ dq on the configuration manifold (dq in the tangent space, rad or m)."""
+        return pin.integrate(self.model, q, dq)
+
+    def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+        """q1 ⊖ q0: the tangent vector taking q0 to q1."""
+        return pin.difference(self.model, q0, q1)
+
+    # ------------------------------------------------------------------ kinematics
+    def update(self, q: np.ndarray) -> "Robot":
+        """Forward kinematics, joint Jacobians and frame placements at `q` (cached).
+
+        The centre of mass and its Jacobian are computed on first request after an update.
+        `q` is assumed valid here (hot path); public entry points validate with check_q.
+        """
+        if self._q is not None and np.array_equal(q, self._q):
+            return self
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        self._q = np.array(q, dtype=float)
+        self._com_valid = False
+        return self
+
+    @property
+    def q(self) -> np.ndarray:
+        """Configuration of the last update."""
+        if self._q is None:
+            raise RuntimeError("Robot.update(q) has not been called yet")
+        return self._q
+
+    def frame_placement(self, frame: int | str) -> pin.SE3:
+        """oMf: pose of the frame in the world at the last update (live reference)."""
+        fid = frame if isinstance(frame, (int, np.integer)) else self.frame_id(frame)
+        return self.data.oMf[fid]
+
+    def frame_jacobian(self, frame: int | str, reference: pin.ReferenceFrame = LWA) -> np.ndarray:
+        """6 x nv frame Jacobian [linear; angular] at the last update.
+
+        ``LOCAL_WORLD_ALIGNED`` (default): velocity of the frame origin and angular velocity,
+        both in world axes. ``LOCAL``: both in the frame's own axes.
+        """
+        fid = frame if isinstance(frame, (int, np.integer)) else self.frame_id(frame)
+        return pin.getFrameJacobian(self.model, self.data, fid, reference)
+
+    def _update_com(self) -> None:
+        if not self._com_valid:
+            self._com_jacobian = pin.jacobianCenterOfMass(self.model, self.data, self.q, False)
+            self._com_valid = True
+
+    def com(self) -> np.ndarray:
+        """Centre of mass in the world (m) at the last update."""
+        self._update_com()
+        return self.data.com[0]
+
+    def com_jacobian(self) -> np.ndarray:
+        """3 x nv Jacobian of the centre of mass (world axes)."""
+        self._update_com()
+        return self._com_jacobian
+
+    def frame_pose(self, q, frame: str | int) -> pin.SE3:
+        """World pose of `frame` at configuration `q` (a copy)."""
+        q = self.check_q(q)
+        fid = self.frame_id(frame)
+        self.update(q)
+        return pin.SE3(self.data.oMf[fid])
+
+    def copy(self) -> "Robot":
+        """An independent Robot over the same (immutable) model, with its own data."""
+        other = Robot.__new__(Robot)
+        other.__dict__.update(self.__dict__)
+        other.data = self.model.createData()
+        other._q = None
+        other._com_valid = False
+        return other
+
+    def __repr__(self) -> str:
+        return f"Robot('{self.name}', nq={self.nq}, nv={self.nv}, floating_base={self.has_floating_base})"
+
+
+def load_robot(name: str) -> Robot:
+    """Load a catalog robot by name: ``"ur5"``, ``"panda"``, ``"talos"``."""
+    spec = catalog.get_spec(name)
+    root = catalog.example_robot_data_dir()
+    srdf = root / spec.srdf if spec.srdf else None
+    return Robot.from_urdf(
+        root / spec.urdf,
+        srdf=srdf,
+        floating_base=spec.floating_base,
+        package_dirs=catalog.package_dirs(),
+        name=spec.name,
+        postures=spec.postures,
+        end_effectors=spec.end_effectors,
+        home=spec.home,
+    )
+
+
+def _unit_norm_block(jm) -> slice | None:
+    """The coordinates of a joint that must have unit norm (quaternion or cos/sin pair)."""
+    if jm.nq == jm.nv:
+        return None
+    size = 4 if jm.shortname() in ("JointModelFreeFlyer", "JointModelSpherical") else 2
+    return slice(jm.idx_q + jm.nq - size, jm.idx_q + jm.nq)
+
+
+def _joint_limits(model: pin.Model) -> JointLimits:
+    q_idx, v_idx, lo, hi = [], [], [], []
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.nq != jm.nv:
+            continue  # continuous joints, free flyers, spherical: no position bounds
+        for k in range(jm.nq):
+            iq, iv = jm.idx_q + k, jm.idx_v + k
+            low, up = model.lowerPositionLimit[iq], model.upperPositionLimit[iq]
+            if abs(low) < _INFINITE and abs(up) < _INFINITE and low < up:
+                q_idx.append(iq)
+                v_idx.append(iv)
+                lo.append(low)
+                hi.append(up)
+    return JointLimits(np.array(q_idx, dtype=int), np.array(v_idx, dtype=int), np.array(lo), np.array(hi))
+
+
+def _srdf_postures(model: pin.Model, srdf: str) -> dict[str, np.ndarray]:
+    # loadReferenceConfigurations writes into model.referenceConfigurations: use a copy so
+    # the caller's model is left untouched.
+    scratch = pin.Model(model)
+    try:
+        pin.loadReferenceConfigurations(scratch, srdf, False)
+    except Exception:  # an SRDF without group_state entries is fine
+        return {}
+    return {str(e.key()): np.array(e.data(), dtype=float) for e in scratch.referenceConfigurations}

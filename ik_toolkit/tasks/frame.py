@@ -1,0 +1,185 @@
+"""Frame tasks: pose, position and orientation of a frame, absolute or relative.
+
+All residuals and Jacobians are in the axes of the reference: the world (Pinocchio's
+LOCAL_WORLD_ALIGNED: linear rows are the velocity of the point, angular rows the angular
+velocity, both in world axes) or, for the relative variants, the reference frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import as_vector
+from ._geometry import (
+    as_rotation,
+    as_se3,
+    check_orientation_error,
+    orientation_error,
+    point_jacobian,
+    relative_kinematics,
+)
+from .base import Task, TaskValue
+
+
+class _FrameBased(Task):
+    """Resolves `frame` (and an optional `reference` frame) and evaluates their kinematics."""
+
+    def __init__(self, frame: str, reference: str | None = None, **kwargs):
+        self.frame = frame
+        self.reference = reference
+        self._fid = -1
+        self._rid = -1
+        super().__init__(**kwargs)
+
+    def _default_name(self) -> str:
+        rel = f"|{self.reference}" if self.reference else ""
+        return f"{type(self).__name__}({self.frame}{rel})"
+
+    def _bind(self, robot) -> None:
+        self._fid = robot.frame_id(self.frame)
+        self._rid = robot.frame_id(self.reference) if self.reference is not None else -1
+
+    def _kinematics(self, robot) -> tuple[pin.SE3, np.ndarray]:
+        """(pose of the frame in the reference, 6 x nv Jacobian in reference axes)."""
+        if self._rid < 0:
+            return robot.frame_placement(self._fid), robot.frame_jacobian(self._fid)
+        return relative_kinematics(robot, self._fid, self._rid)
+
+    def _require_target(self):
+        if self.target is None:
+            raise ValueError(f"{self.name} has no target: call set_target(...) first")
+
+
+class FrameTask(_FrameBased):
+    """Full pose of a frame: 6 rows ``[p − p_t (m); e_R (rad)]`` in reference axes.
+
+    Args:
+        frame: frame name.
+        target: pinocchio.SE3, pose of the frame in the world (or in `reference`).
+        position_weight: weight of the 3 position rows, 1/m² · s².
+        orientation_weight: weight of the 3 orientation rows, 1/rad² · s².
+        orientation_error: ``log`` (default), ``quaternion``, ``angle_axis`` or ``euler``.
+        reference: optional reference frame (then this is a relative pose task).
+    """
+
+    dim = 6
+
+    def __init__(self, frame: str, target: pin.SE3 | None = None, position_weight=1.0, orientation_weight=1.0,
+                 orientation_error: str = "log", reference: str | None = None, **kwargs):
+        self.orientation_error_kind = check_orientation_error(orientation_error)
+        self.target: pin.SE3 | None = None
+        pw = np.broadcast_to(np.asarray(position_weight, float), (3,))
+        ow = np.broadcast_to(np.asarray(orientation_weight, float), (3,))
+        kwargs.setdefault("weight", np.concatenate((pw, ow)))
+        super().__init__(frame, reference, **kwargs)
+        if target is not None:
+            self.set_target(target)
+
+    def set_target(self, target: pin.SE3) -> None:
+        """Target pose (world, or `reference`, ← frame)."""
+        self.target = as_se3(target, f"{self.name} target")
+
+    def set_target_from_configuration(self, robot, q) -> None:
+        """Target = the frame's current pose at `q`."""
+        robot.update(robot.check_q(q))
+        self.bind(robot)
+        self.set_target(self._kinematics(robot)[0])
+
+    def _compute(self, robot) -> TaskValue:
+        self._require_target()
+        pose, J6 = self._kinematics(robot)
+        e_o, E = orientation_error(pose.rotation, self.target.rotation, self.orientation_error_kind)
+        r = np.concatenate((pose.translation - self.target.translation, e_o))
+        return TaskValue(r, np.vstack((J6[:3], E @ J6[3:])))
+
+    def errors(self, robot, value: TaskValue) -> dict[str, float]:
+        """Position error (m) and rotation angle to the target (rad)."""
+        return {"position": float(np.linalg.norm(value.residual[:3])),
+                "orientation": _rotation_angle(self, robot, value.residual[3:], self.target.rotation)}
+
+
+def _rotation_angle(task: _FrameBased, robot, e_o: np.ndarray, R_target: np.ndarray) -> float:
+    """Angle (rad) of R R_t^T, read off the residual where the error kind allows it."""
+    if task.orientation_error_kind == "log":
+        return float(np.linalg.norm(e_o))
+    if task.orientation_error_kind == "quaternion":
+        return float(2.0 * np.arcsin(min(np.linalg.norm(e_o) / 2.0, 1.0)))
+    R = task._kinematics(robot)[0].rotation
+    return float(np.linalg.norm(pin.log3(R @ R_target.T)))
+
+
+class RelativeFrameTask(FrameTask):
+    """Pose of `frame` in `reference` (both moving): ``refMf → target``."""
+
+    def __init__(self, frame: str, reference: str, target: pin.SE3 | None = None, **kwargs):
+        super().__init__(frame, target, reference=reference, **kwargs)
+
+
+class PositionTask(_FrameBased):
+    """Position of a point attached to a frame: 3 rows ``p − p_t`` (m).
+
+    Args:
+        frame: frame name.
+        target: (3,) position in the world (or `reference`) in m.
+        offset: (3,) point in the frame's own axes (m); default the frame origin.
+        reference: optional reference frame; the position is then ``R_ref^T (p − p_ref)``.
+        weight: 1/m² · s², scalar or per axis.
+    """
+
+    dim = 3
+
+    def __init__(self, frame: str, target=None, offset=(0.0, 0.0, 0.0), reference: str | None = None, **kwargs):
+        self.offset = as_vector(offset, 3, "PositionTask offset")
+        self.target: np.ndarray | None = None
+        super().__init__(frame, reference, **kwargs)
+        if target is not None:
+            self.set_target(target)
+
+    def set_target(self, target) -> None:
+        self.target = as_vector(target.translation if isinstance(target, pin.SE3) else target, 3, f"{self.name} target")
+
+    def _compute(self, robot) -> TaskValue:
+        self._require_target()
+        pose, J6 = self._kinematics(robot)
+        arm = pose.rotation @ self.offset
+        return TaskValue(pose.translation + arm - self.target, point_jacobian(J6, arm))
+
+
+class RelativePositionTask(PositionTask):
+    """Position of a point of `frame` in `reference` axes: ``R_ref^T (p − p_ref)`` (seed 000)."""
+
+    def __init__(self, frame: str, reference: str, target=None, offset=(0.0, 0.0, 0.0), **kwargs):
+        super().__init__(frame, target, offset=offset, reference=reference, **kwargs)
+
+
+class OrientationTask(_FrameBased):
+    """Orientation of a frame: 3 rows, error chosen among log / quaternion / angle_axis / euler.
+
+    Args:
+        frame: frame name.
+        target: rotation (3x3, SE3 or Quaternion) in the world (or `reference`).
+        orientation_error: see :func:`ik_toolkit.tasks._geometry.orientation_error`.
+        weight: 1/rad² · s².
+    """
+
+    dim = 3
+
+    def __init__(self, frame: str, target=None, orientation_error: str = "log", reference: str | None = None, **kwargs):
+        self.orientation_error_kind = check_orientation_error(orientation_error)
+        self.target: np.ndarray | None = None
+        super().__init__(frame, reference, **kwargs)
+        if target is not None:
+            self.set_target(target)
+
+    def set_target(self, target) -> None:
+        self.target = as_rotation(target, f"{self.name} target")
+
+    def _compute(self, robot) -> TaskValue:
+        self._require_target()
+        pose, J6 = self._kinematics(robot)
+        e, E = orientation_error(pose.rotation, self.target, self.orientation_error_kind)
+        return TaskValue(e, E @ J6[3:])
+
+    def errors(self, robot, value: TaskValue) -> dict[str, float]:
+        return {"orientation": _rotation_angle(self, robot, value.residual, self.target)}

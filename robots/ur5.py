@@ -1,0 +1,14 @@
+"""Universal Robots UR5 (6 revolute joints), from example-robot-data."""
+
+from ik_toolkit.catalog import RobotSpec
+
+SPEC = RobotSpec(
+    name="ur5",
+    urdf="ur_description/urdf/ur5_robot.urdf",
+    srdf="ur_description/srdf/ur5.srdf",
+    floating_base=False,
+    end_effectors={"tool": "tool0"},
+    # Bent elbow and wrist: away from the shoulder, elbow and wrist singularities.
+    postures={"home": [0.0, -1.57, 1.57, -1.57, -1.57, 0.0]},
+    description="UR5 6-dof arm; end effector tool0",
+)
