@@ -12,9 +12,13 @@ Quick start::
 
 from .errors import DimensionError, IKToolkitError, InvalidSettingError, NonFiniteError, UnknownNameError
 from .robot import Robot, load_robot
+from .constraints import *  # noqa: F401,F403
+from .constraints import __all__ as _constraint_names
+from .solvers import *  # noqa: F401,F403
+from .solvers import __all__ as _solver_names
 from .tasks import *  # noqa: F401,F403
 from .tasks import __all__ as _task_names
 
 __version__ = "0.1.0"
 __all__ = ["Robot", "load_robot", "IKToolkitError", "UnknownNameError", "DimensionError", "NonFiniteError",
-           "InvalidSettingError", *_task_names]
+           "InvalidSettingError", *_task_names, *_constraint_names, *_solver_names]

@@ -71,6 +71,7 @@ class Robot:
         self._frame_ids = {}
         for i, n in enumerate(self._frame_names):  # first occurrence wins, as in Pinocchio
             self._frame_ids.setdefault(n, i)
+        self._unit_blocks = [(j, b) for j in range(1, model.njoints) if (b := _unit_norm_block(model.joints[j])) is not None]
         self.postures: dict[str, np.ndarray] = {}
         if self.srdf:
             self.postures.update(_srdf_postures(model, self.srdf))
@@ -221,14 +222,11 @@ class Robot:
         arr = np.asarray(q, dtype=float)
         if arr.shape != (self.nq,):
             raise DimensionError(f"{what} has shape {arr.shape}, expected ({self.nq},) = nq of robot '{self.name}'")
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             raise NonFiniteError(f"{what} contains NaN or inf")
         arr = arr.copy()
-        for j in range(1, self.model.njoints):
-            block = _unit_norm_block(self.model.joints[j])
-            if block is None:
-                continue
-            norm = np.linalg.norm(arr[block])
+        for j, block in self._unit_blocks:
+            norm = np.sqrt(arr[block] @ arr[block])
             if abs(norm - 1.0) > 1e-3:
                 raise NonFiniteError(
                     f"{what}: joint '{self.model.names[j]}' needs a unit quaternion / (cos, sin) pair, norm is {norm:.6g}"

@@ -95,14 +95,14 @@ class FrameTask(_FrameBased):
 
     def errors(self, robot, value: TaskValue) -> dict[str, float]:
         """Position error (m) and rotation angle to the target (rad)."""
-        return {"position": float(np.linalg.norm(value.residual[:3])),
-                "orientation": _rotation_angle(self, robot, value.residual[3:], self.target.rotation)}
+        r = value.residual
+        return {"position": float(np.sqrt(r[:3] @ r[:3])), "orientation": _rotation_angle(self, robot, r[3:], self.target.rotation)}
 
 
 def _rotation_angle(task: _FrameBased, robot, e_o: np.ndarray, R_target: np.ndarray) -> float:
     """Angle (rad) of R R_t^T, read off the residual where the error kind allows it."""
     if task.orientation_error_kind == "log":
-        return float(np.linalg.norm(e_o))
+        return float(np.sqrt(e_o @ e_o))
     if task.orientation_error_kind == "quaternion":
         return float(2.0 * np.arcsin(min(np.linalg.norm(e_o) / 2.0, 1.0)))
     R = task._kinematics(robot)[0].rotation

@@ -1,0 +1,218 @@
+"""Differential IK: one QP per control step (weighted task stack under hard constraints).
+
+At configuration q, each task gives (r, J, W); with ẋ* = ẋ_d − K r the step solves
+
+    minimise  Σ_tasks ‖J v − ẋ*‖²_W + λ ‖v‖²   subject to the constraints,
+
+i.e. H = Jᵀ W J + λ I and c = −Jᵀ W ẋ* with the Jacobians of all tasks stacked first so
+that one product builds H. Then q_next = q ⊕ v·dt on the configuration manifold.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from ..constraints.base import Bounds, Constraint, Equality, Inequality
+from ..errors import InvalidSettingError, check_positive
+from ..tasks.base import Task, TaskValue
+from .qp import Backend, QProblem, make_backend
+
+
+class StepStatus(str, Enum):
+    """Outcome of a step.
+
+    - ``ok``: the QP was solved.
+    - ``relaxed``: conflicting bounds (e.g. acceleration vs position limits) were resolved
+      by dropping the less important one on some coordinates; then solved.
+    - ``infeasible``: the hard constraints admit no v; the returned step is the bounded
+      best effort (closest to feasible the backend returned, else v = 0), inside the limits.
+    - ``solver_failed``: the backend returned no solution; v = 0 (always within the bounds).
+    """
+
+    OK = "ok"
+    RELAXED = "relaxed"
+    INFEASIBLE = "infeasible"
+    SOLVER_FAILED = "solver_failed"
+
+
+@dataclass
+class StepResult:
+    """What one differential-IK step returns.
+
+    Attributes:
+        q: next configuration q ⊕ v·dt (size nq), always within the joint limits.
+        v: joint velocity (size nv, rad/s or m/s).
+        status: a StepStatus.
+        errors: task name -> error summary at the *input* configuration (m, rad).
+        values: task name -> TaskValue (residual, Jacobian) at the input configuration.
+        qp: the QProblem that was solved, for inspection.
+        backend_status: the backend's own status text.
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    status: StepStatus
+    errors: dict[str, dict[str, float]]
+    values: dict[str, TaskValue] = field(repr=False)
+    qp: QProblem | None = field(default=None, repr=False)
+    backend_status: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.status in (StepStatus.OK, StepStatus.RELAXED)
+
+
+class DifferentialIK:
+    """Velocity-level IK over a task stack.
+
+    Args:
+        robot: the Robot.
+        tasks: list of Task.
+        constraints: list of Constraint (JointLimits, VelocityLimits, ...).
+        backend: ``"daqp"`` (default: fastest on these small dense QPs, see benchmarks/),
+            ``"proxsuite"``, ``"osqp"``, ``"qpsolvers:<name>"`` or a Backend instance.
+        damping: λ ≥ 0 on ‖v‖² (s²/rad²), keeps H positive definite at singularities.
+        hierarchy: ``"weighted"`` (one QP; task priorities ignored).
+    """
+
+    def __init__(self, robot, tasks: list[Task], constraints: list[Constraint] | None = None,
+                 backend: str | Backend = "daqp", damping: float = 1e-6, hierarchy: str = "weighted",
+                 tolerance: float = 1e-9):
+        if hierarchy not in ("weighted",):
+            raise InvalidSettingError(f"unknown hierarchy '{hierarchy}'; choose 'weighted'")
+        tasks = list(tasks)
+        constraints = list(constraints or [])
+        for t in tasks:
+            if not isinstance(t, Task):
+                raise InvalidSettingError(f"tasks must be Task objects, got {type(t).__name__}")
+            t.bind(robot)
+        for c in constraints:
+            if not isinstance(c, Constraint):
+                raise InvalidSettingError(f"constraints must be Constraint objects, got {type(c).__name__}")
+            c.bind(robot)
+        names = [t.name for t in tasks]
+        if len(set(names)) != len(names):
+            raise InvalidSettingError(f"task names must be unique (pass name=...), got {names}")
+        self.robot = robot
+        self.tasks = tasks
+        self.constraints = sorted(constraints, key=lambda c: c.rank)
+        self.damping = check_positive(damping, "damping", allow_zero=True)
+        self.hierarchy = hierarchy
+        self.backend = make_backend(backend, tolerance)
+        self.v_prev = np.zeros(robot.nv)
+        self._warm: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ building
+    def _evaluate_tasks(self, dt: float):
+        values, rows_J, rows_e, rows_w = {}, [], [], []
+        for task in self.tasks:
+            value = task.compute(self.robot)
+            values[task.name] = value
+            rows_J.append(value.jacobian)
+            rows_e.append(task.desired_rate(value.residual, dt))
+            rows_w.append(task.weights)
+        return values, rows_J, rows_e, rows_w
+
+    def _evaluate_constraints(self, q: np.ndarray, dt: float):
+        """Intersect all bounds (by rank) and stack inequalities / equalities."""
+        nv = self.robot.nv
+        lower, upper = np.full(nv, -np.inf), np.full(nv, np.inf)
+        relaxed = False
+        G, h, A, b = [], [], [], []
+        for c in self.constraints:
+            res = c.compute(self.robot, q, dt, self.v_prev)
+            if res is None:
+                continue
+            if isinstance(res, Bounds):
+                new_lo, new_up = np.maximum(lower, res.lower), np.minimum(upper, res.upper)
+                conflict = new_lo > new_up
+                if conflict.any():  # keep the more important (earlier) bound on those coordinates
+                    relaxed = True
+                    new_lo[conflict], new_up[conflict] = lower[conflict], upper[conflict]
+                    # the earlier interval may not contain the new one at all: clip into it
+                    new_lo[conflict] = np.clip(np.maximum(res.lower[conflict], lower[conflict]), lower[conflict], upper[conflict])
+                    new_up[conflict] = np.clip(np.minimum(res.upper[conflict], upper[conflict]), new_lo[conflict], upper[conflict])
+                    new_lo[conflict] = np.minimum(new_lo[conflict], new_up[conflict])
+                lower, upper = new_lo, new_up
+            elif isinstance(res, Inequality):
+                G.append(res.G)
+                h.append(res.h)
+            elif isinstance(res, Equality):
+                A.append(res.A)
+                b.append(res.b)
+        stack = lambda blocks: np.vstack(blocks) if blocks else None
+        cat = lambda blocks: np.concatenate(blocks) if blocks else None
+        return lower, upper, stack(G), cat(h), stack(A), cat(b), relaxed
+
+    def build_qp(self, q, dt: float) -> tuple[QProblem, dict[str, TaskValue], bool]:
+        """The QP of one step at q (validated), for inspection: (qp, task values, relaxed)."""
+        q = self.robot.check_q(q)
+        dt = check_positive(dt, "dt (s)")
+        self._check_targets()
+        return self._build(q, dt)
+
+    def _build(self, q: np.ndarray, dt: float):
+        self.robot.update(q)
+        values, rows_J, rows_e, rows_w = self._evaluate_tasks(dt)
+        J = np.vstack(rows_J)
+        e = np.concatenate(rows_e)
+        w = np.concatenate(rows_w)
+        WJ = J * w[:, None]
+        H = J.T @ WJ
+        H.flat[:: H.shape[0] + 1] += self.damping
+        c = -(WJ.T @ e)
+        lower, upper, G, h, A, b, relaxed = self._evaluate_constraints(q, dt)
+        return QProblem(H, c, lower, upper, G, h, A, b), values, relaxed
+
+    def _check_targets(self) -> None:
+        for t in self.tasks:
+            if getattr(t, "target", 0) is None:
+                raise InvalidSettingError(f"{t.name} has no target: call set_target(...) before stepping")
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, q, dt: float, v_prev=None) -> StepResult:
+        """One control step from q over dt seconds; returns the next configuration and more.
+
+        Inputs are validated before any state changes. ``v_prev`` overrides the previous
+        velocity used by acceleration limits (default: this object's last step).
+        """
+        q = self.robot.check_q(q)
+        dt = check_positive(dt, "dt (s)")
+        if v_prev is not None:
+            v_prev = self.robot.check_v(v_prev, "v_prev")
+        self._check_targets()
+        if v_prev is not None:
+            self.v_prev = v_prev
+        qp, values, relaxed = self._build(q, dt)
+        sol = self.backend.solve(qp, self._warm)
+        status = StepStatus.RELAXED if relaxed else StepStatus.OK
+        if sol.x is None:
+            v = np.zeros(self.robot.nv)
+            status = StepStatus.SOLVER_FAILED
+        else:
+            v = sol.x
+            if not sol.success or qp.violation(v, bounds=False) > 1e-6:
+                status = StepStatus.INFEASIBLE
+        # Project onto the bounds: exact for boxes, removes the backend's tolerance-level overshoot.
+        v = np.minimum(np.maximum(v, qp.lower), qp.upper)
+        q_next = self._integrate(q, v, dt)
+        self.v_prev = v
+        self._warm = v
+        errors = {t.name: t.errors(self.robot, values[t.name]) for t in self.tasks}
+        return StepResult(q_next, v, status, errors, values, qp, sol.status)
+
+    def _integrate(self, q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
+        """q ⊕ v·dt, with bounded coordinates kept inside [min(q_low, q), max(q_high, q)]."""
+        q_next = self.robot.integrate(q, v * dt)
+        lim = self.robot.limits
+        x = q[lim.q_index]
+        q_next[lim.q_index] = np.minimum(np.maximum(q_next[lim.q_index], np.minimum(lim.lower, x)), np.maximum(lim.upper, x))
+        return q_next
+
+    def reset(self) -> None:
+        """Forget the previous velocity and the warm start."""
+        self.v_prev = np.zeros(self.robot.nv)
+        self._warm = None

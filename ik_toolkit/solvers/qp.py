@@ -1,0 +1,298 @@
+"""Quadratic programs and the backends that solve them.
+
+The problem, in velocity units (v in rad/s or m/s, size n = nv):
+
+    minimise   ½ vᵀ H v + cᵀ v
+    subject to lower ≤ v ≤ upper,   G v ≤ h,   A v = b
+
+Backends see only these matrices. ``proxsuite`` (dense ProxQP, warm-started, native box
+constraints), ``osqp`` (native API, problem object reused while the sparsity is the same)
+and ``daqp`` (dual active set, simple bounds) are called natively; any other qpsolvers
+solver is reachable as ``"qpsolvers:<name>"``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InvalidSettingError
+
+_BIG = 1e20  # what "no bound" becomes for solvers that dislike inf
+
+
+@dataclass
+class QProblem:
+    """An inspectable QP (see module docstring). Absent parts are None."""
+
+    H: np.ndarray
+    c: np.ndarray
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    G: np.ndarray | None = None
+    h: np.ndarray | None = None
+    A: np.ndarray | None = None
+    b: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        return self.c.shape[0]
+
+    def objective(self, v: np.ndarray) -> float:
+        return float(0.5 * v @ self.H @ v + self.c @ v)
+
+    def violation(self, v: np.ndarray, bounds: bool = True) -> float:
+        """Largest constraint violation of v (0 when feasible); `bounds=False` skips the box."""
+        worst = 0.0
+        if bounds and self.lower is not None:
+            worst = max(worst, float(np.max(self.lower - v, initial=0.0)), float(np.max(v - self.upper, initial=0.0)))
+        if self.G is not None and self.G.shape[0]:
+            worst = max(worst, float(np.max(self.G @ v - self.h, initial=0.0)))
+        if self.A is not None and self.A.shape[0]:
+            worst = max(worst, float(np.max(np.abs(self.A @ v - self.b), initial=0.0)))
+        return worst
+
+
+@dataclass
+class QPSolution:
+    """Backend answer: x (None when the backend found none), success flag and its own status text."""
+
+    x: np.ndarray | None
+    success: bool
+    status: str
+    iterations: int = 0
+
+
+class Backend:
+    """Base class; `solve` never raises: a backend failure becomes an unsuccessful QPSolution."""
+
+    def __init__(self, name: str, tolerance: float = 1e-9):
+        self.name = name
+        self.tolerance = tolerance
+        self._cache: dict = {}
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(tolerance={self.tolerance})"
+
+    def solve(self, qp: QProblem, warm_start: np.ndarray | None = None) -> QPSolution:
+        try:
+            return self._solve(qp, warm_start)
+        except Exception as exc:  # a backend error is a status, never a crash of the step
+            return QPSolution(None, False, f"{self.name} raised {type(exc).__name__}: {exc}")
+
+    def _solve(self, qp: QProblem, warm_start) -> QPSolution:
+        raise NotImplementedError
+
+
+def _finite_bounds(qp: QProblem) -> tuple[np.ndarray, np.ndarray]:
+    n = qp.n
+    if qp.lower is None:
+        return np.full(n, -_BIG), np.full(n, _BIG)
+    return np.maximum(qp.lower, -_BIG), np.minimum(qp.upper, _BIG)
+
+
+class ProxsuiteBackend(Backend):
+    """Dense ProxQP with native box constraints, re-used and warm-started across steps.
+
+    The problem object is kept per shape (n, n_eq, n_in) and updated in place; the
+    previous solution seeds the next one. Infeasibility detection uses a loose
+    ``eps_primal_inf`` so that tiny bound crossings (1e-6 rad, as in Pink's use) are not
+    declared infeasible; our joint-limit bounds always contain v = 0 anyway.
+    """
+
+    def __init__(self, tolerance: float = 1e-9):
+        super().__init__(name="proxsuite", tolerance=tolerance)
+        import proxsuite
+
+        self._proxsuite = proxsuite
+
+    def _solve(self, qp, warm_start):
+        proxqp = self._proxsuite.proxqp
+        n = qp.n
+        n_eq = 0 if qp.A is None else qp.A.shape[0]
+        n_in = 0 if qp.G is None else qp.G.shape[0]
+        key = (n, n_eq, n_in)
+        solver = self._cache.get(key)
+        lb, ub = _finite_bounds(qp)
+        A = qp.A if n_eq else None
+        b = qp.b if n_eq else None
+        C = qp.G if n_in else None
+        u = qp.h if n_in else None
+        l = np.full(n_in, -_BIG) if n_in else None
+        if solver is None:
+            solver = proxqp.dense.QP(n, n_eq, n_in, True)
+            s = solver.settings
+            s.eps_abs = self.tolerance
+            s.eps_rel = 0.0
+            s.eps_primal_inf = 1e-5
+            s.eps_dual_inf = 1e-5
+            s.max_iter = 1000
+            s.verbose = False
+            s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            solver.init(qp.H, qp.c, A, b, C, l, u, lb, ub)
+            self._cache[key] = solver
+        else:
+            solver.update(qp.H, qp.c, A, b, C, l, u, lb, ub, update_preconditioner=False)
+        if warm_start is not None:
+            solver.solve(warm_start, None, None)
+        else:
+            solver.solve()
+        info = solver.results.info
+        ok = info.status in (proxqp.QPSolverOutput.PROXQP_SOLVED, proxqp.QPSolverOutput.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE)
+        x = solver.results.x.copy()
+        return QPSolution(x if np.all(np.isfinite(x)) else None, ok and np.all(np.isfinite(x)), str(info.status), int(info.iter))
+
+
+class OsqpBackend(Backend):
+    """OSQP (ADMM) through its native API; bounds become identity rows of its constraint matrix.
+
+    The OSQP object is kept while the problem's shape is unchanged and updated in place
+    (P and A values, q, l, u); its previous solution warm-starts the next solve.
+    """
+
+    def __init__(self, tolerance: float = 1e-9):
+        super().__init__(name="osqp", tolerance=tolerance)
+        import osqp
+        import scipy.sparse as sp
+
+        self._osqp, self._sp = osqp, sp
+
+    def _solve(self, qp, warm_start):
+        sp = self._sp
+        n = qp.n
+        lb, ub = _finite_bounds(qp)
+        rows = [np.eye(n)]
+        lo, up = [lb], [ub]
+        if qp.G is not None and qp.G.shape[0]:
+            rows.append(qp.G)
+            lo.append(np.full(qp.G.shape[0], -_BIG))
+            up.append(qp.h)
+        if qp.A is not None and qp.A.shape[0]:
+            rows.append(qp.A)
+            lo.append(qp.b)
+            up.append(qp.b)
+        M = np.vstack(rows)
+        l, u = np.concatenate(lo), np.concatenate(up)
+        P = np.triu(qp.H)
+        key = (n, M.shape[0])
+        entry = self._cache.get(key)
+        # Dense sparsity patterns keep the structure fixed, so update() stays valid.
+        P_csc = sp.csc_matrix((P.ravel(order="F")[np.triu(np.ones((n, n), bool)).ravel(order="F")],
+                               *_triu_pattern(n)), shape=(n, n))
+        A_csc = sp.csc_matrix((M.ravel(order="F"), *_dense_pattern(*M.shape)), shape=M.shape)
+        if entry is None:
+            solver = self._osqp.OSQP()
+            solver.setup(P_csc, qp.c, A_csc, l, u, verbose=False, eps_abs=self.tolerance, eps_rel=self.tolerance,
+                         polishing=False, max_iter=20000, warm_starting=True)
+            self._cache[key] = solver
+        else:
+            solver = entry
+            solver.update(q=qp.c, l=l, u=u, Px=P_csc.data, Ax=A_csc.data)
+        if warm_start is not None:
+            solver.warm_start(x=warm_start)
+        res = solver.solve()
+        ok = res.info.status_val in (1, 2)  # solved, solved inaccurate
+        x = None if res.x is None or not np.all(np.isfinite(res.x)) else np.array(res.x)
+        return QPSolution(x, ok and x is not None, str(res.info.status), int(res.info.iter))
+
+
+_PATTERNS: dict = {}
+
+
+def _dense_pattern(m: int, n: int):
+    key = ("dense", m, n)
+    if key not in _PATTERNS:
+        _PATTERNS[key] = (np.tile(np.arange(m), n), np.arange(0, m * n + 1, m))
+    return _PATTERNS[key]
+
+
+def _triu_pattern(n: int):
+    key = ("triu", n)
+    if key not in _PATTERNS:
+        indices = np.concatenate([np.arange(j + 1) for j in range(n)])
+        indptr = np.concatenate(([0], np.cumsum(np.arange(1, n + 1))))
+        _PATTERNS[key] = (indices, indptr)
+    return _PATTERNS[key]
+
+
+class DaqpBackend(Backend):
+    """DAQP dual active-set solver; v's bounds are passed as its simple bounds."""
+
+    def __init__(self, tolerance: float = 1e-9):
+        super().__init__(name="daqp", tolerance=tolerance)
+        import daqp
+
+        self._daqp = daqp
+
+    def _solve(self, qp, warm_start):
+        n = qp.n
+        lb, ub = _finite_bounds(qp)
+        if (qp.G is None or not qp.G.shape[0]) and (qp.A is None or not qp.A.shape[0]):  # bounds only: the hot path
+            sense = self._cache.get(n)
+            if sense is None:
+                sense = self._cache[n] = (np.zeros(n, dtype=np.int32), np.zeros((0, n)))
+            x, _, exitflag, info = self._daqp.solve(qp.H, qp.c, sense[1], ub, lb, sense[0], primal_tol=self.tolerance)
+            x = np.asarray(x)
+            ok = exitflag >= 1 and bool(np.isfinite(x).all())
+            return QPSolution(x if ok or np.isfinite(x).all() else None, ok, f"exitflag {exitflag}")
+        rows, lo, up, sense = [], [lb], [ub], [np.zeros(n, dtype=np.int32)]
+        if qp.G is not None and qp.G.shape[0]:
+            rows.append(qp.G)
+            lo.append(np.full(qp.G.shape[0], -_BIG))
+            up.append(qp.h)
+            sense.append(np.zeros(qp.G.shape[0], dtype=np.int32))
+        if qp.A is not None and qp.A.shape[0]:
+            rows.append(qp.A)
+            lo.append(qp.b)
+            up.append(qp.b)
+            sense.append(np.full(qp.A.shape[0], 5, dtype=np.int32))  # 1 active + 4 immutable: equality
+        A = np.vstack(rows) if rows else np.zeros((0, n))
+        x, _, exitflag, info = self._daqp.solve(qp.H, qp.c, A, np.concatenate(up), np.concatenate(lo),
+                                                np.concatenate(sense), primal_tol=self.tolerance)
+        ok = exitflag >= 1
+        x = np.asarray(x)
+        return QPSolution(x if np.all(np.isfinite(x)) else None, ok and bool(np.all(np.isfinite(x))), f"exitflag {exitflag}",
+                          int(info.get("iterations", 0)) if isinstance(info, dict) else 0)
+
+
+class QpsolversBackend(Backend):
+    """Any solver that qpsolvers knows, by name (``"qpsolvers:quadprog"``, ``"qpsolvers:clarabel"`` ...)."""
+
+    def __init__(self, solver: str, tolerance: float = 1e-9):
+        super().__init__(name=f"qpsolvers:{solver}", tolerance=tolerance)
+        import qpsolvers
+
+        if solver not in qpsolvers.available_solvers:
+            raise InvalidSettingError(
+                f"qpsolvers solver '{solver}' is not installed; available: {', '.join(sorted(qpsolvers.available_solvers))}"
+            )
+        self._qpsolvers, self.solver = qpsolvers, solver
+
+    def _solve(self, qp, warm_start):
+        G = qp.G if qp.G is not None and qp.G.shape[0] else None
+        A = qp.A if qp.A is not None and qp.A.shape[0] else None
+        lb, ub = (None, None) if qp.lower is None else _finite_bounds(qp)
+        x = self._qpsolvers.solve_qp(qp.H, qp.c, G, None if G is None else qp.h, A, None if A is None else qp.b,
+                                     lb, ub, solver=self.solver, initvals=warm_start)
+        if x is None or not np.all(np.isfinite(x)):
+            return QPSolution(None, False, "no solution found")
+        return QPSolution(np.asarray(x), True, "solved")
+
+
+BACKENDS = ("daqp", "proxsuite", "osqp")
+
+
+def make_backend(name: str | Backend, tolerance: float = 1e-9) -> Backend:
+    """A backend from its name: ``daqp``, ``proxsuite``, ``osqp`` or ``qpsolvers:<solver>``."""
+    if isinstance(name, Backend):
+        return name
+    if name == "proxsuite":
+        return ProxsuiteBackend(tolerance)
+    if name == "osqp":
+        return OsqpBackend(tolerance)
+    if name == "daqp":
+        return DaqpBackend(tolerance)
+    if isinstance(name, str) and name.startswith("qpsolvers:"):
+        return QpsolversBackend(name.split(":", 1)[1], tolerance)
+    raise InvalidSettingError(f"unknown QP backend '{name}'; choose one of {', '.join(BACKENDS)} or 'qpsolvers:<name>'")
