@@ -90,6 +90,7 @@ class Robot:
             if model.joints[j].shortname() == "JointModelFreeFlyer" and model.parents[j] == 0
         ]
         self._q: np.ndarray | None = None
+        self._q_key: bytes | None = None
         self._com_valid = False
         self._com_jacobian: np.ndarray | None = None
 
@@ -293,11 +294,13 @@ class Robot:
         The centre of mass and its Jacobian are computed on first request after an update.
         `q` is assumed valid here (hot path); public entry points validate with check_q.
         """
-        if self._q is not None and np.array_equal(q, self._q):
+        key = q.tobytes()
+        if key == self._q_key:
             return self
         pin.computeJointJacobians(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
         self._q = np.array(q, dtype=float)
+        self._q_key = key
         self._com_valid = False
         return self
 
@@ -350,6 +353,7 @@ class Robot:
         other.__dict__.update(self.__dict__)
         other.data = self.model.createData()
         other._q = None
+        other._q_key = None
         other._com_valid = False
         return other
 

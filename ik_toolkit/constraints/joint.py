@@ -24,13 +24,23 @@ class JointLimits(Constraint):
         if self.gain > 1:
             raise InvalidSettingError(f"JointLimits gain must lie in (0, 1], got {gain}")
 
+    def bind(self, robot):
+        lim = robot.limits
+        # Every coordinate bounded, in order (fixed-base arms): no scatter needed.
+        self._dense = lim.q_index.size == robot.nv and np.array_equal(lim.q_index, lim.v_index) \
+            and np.array_equal(lim.v_index, np.arange(robot.nv))
+        return self
+
     def compute(self, robot, q, dt, v_prev):
         lim = robot.limits
+        scale = self.gain / dt
+        if self._dense:
+            return Bounds(np.minimum((lim.lower - q) * scale, 0.0), np.maximum((lim.upper - q) * scale, 0.0))
         x = q[lim.q_index]
         lower = np.full(robot.nv, -np.inf)
         upper = np.full(robot.nv, np.inf)
-        lower[lim.v_index] = np.minimum((lim.lower - x) * (self.gain / dt), 0.0)
-        upper[lim.v_index] = np.maximum((lim.upper - x) * (self.gain / dt), 0.0)
+        lower[lim.v_index] = np.minimum((lim.lower - x) * scale, 0.0)
+        upper[lim.v_index] = np.maximum((lim.upper - x) * scale, 0.0)
         return Bounds(lower, upper)
 
 

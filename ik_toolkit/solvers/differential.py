@@ -104,22 +104,26 @@ class DifferentialIK:
         self.backend = make_backend(backend, tolerance)
         self.v_prev = np.zeros(robot.nv)
         self._warm: np.ndarray | None = None
+        self._no_lower, self._no_upper = np.full(robot.nv, -np.inf), np.full(robot.nv, np.inf)
 
     # ------------------------------------------------------------------ building
-    def _evaluate_tasks(self, dt: float):
-        values, rows_J, rows_e, rows_w = {}, [], [], []
+    def _stack_tasks(self, dt: float) -> tuple[dict[str, TaskValue], np.ndarray, np.ndarray, np.ndarray]:
+        """Evaluate every task; stack J (M x nv), ẋ* (M,) and W (M,) over all of them."""
+        values = {}
+        blocks_J, blocks_e, blocks_w = [], [], []
         for task in self.tasks:
             value = task.compute(self.robot)
             values[task.name] = value
-            rows_J.append(value.jacobian)
-            rows_e.append(task.desired_rate(value.residual, dt))
-            rows_w.append(task.weights)
-        return values, rows_J, rows_e, rows_w
+            blocks_J.append(value.jacobian)
+            blocks_e.append(task.desired_rate(value.residual, dt))
+            blocks_w.append(task.weights)
+        if len(blocks_J) == 1:
+            return values, blocks_J[0], blocks_e[0], blocks_w[0]
+        return values, np.concatenate(blocks_J), np.concatenate(blocks_e), np.concatenate(blocks_w)
 
     def _evaluate_constraints(self, q: np.ndarray, dt: float):
-        """Intersect all bounds (by rank) and stack inequalities / equalities."""
-        nv = self.robot.nv
-        lower, upper = np.full(nv, -np.inf), np.full(nv, np.inf)
+        """Intersect all bounds (in rank order) and stack inequalities / equalities."""
+        lower = upper = None
         relaxed = False
         G, h, A, b = [], [], [], []
         for c in self.constraints:
@@ -127,15 +131,18 @@ class DifferentialIK:
             if res is None:
                 continue
             if isinstance(res, Bounds):
+                if lower is None:
+                    lower, upper = res.lower, res.upper
+                    continue
                 new_lo, new_up = np.maximum(lower, res.lower), np.minimum(upper, res.upper)
                 conflict = new_lo > new_up
-                if conflict.any():  # keep the more important (earlier) bound on those coordinates
+                if conflict.any():
+                    # Keep the more important (earlier) interval on those coordinates, as close
+                    # to the new one as it allows.
                     relaxed = True
-                    new_lo[conflict], new_up[conflict] = lower[conflict], upper[conflict]
-                    # the earlier interval may not contain the new one at all: clip into it
-                    new_lo[conflict] = np.clip(np.maximum(res.lower[conflict], lower[conflict]), lower[conflict], upper[conflict])
-                    new_up[conflict] = np.clip(np.minimum(res.upper[conflict], upper[conflict]), new_lo[conflict], upper[conflict])
-                    new_lo[conflict] = np.minimum(new_lo[conflict], new_up[conflict])
+                    lo, up = lower[conflict], upper[conflict]
+                    new_lo[conflict] = np.minimum(np.maximum(res.lower[conflict], lo), up)
+                    new_up[conflict] = np.maximum(np.minimum(res.upper[conflict], up), new_lo[conflict])
                 lower, upper = new_lo, new_up
             elif isinstance(res, Inequality):
                 G.append(res.G)
@@ -143,6 +150,8 @@ class DifferentialIK:
             elif isinstance(res, Equality):
                 A.append(res.A)
                 b.append(res.b)
+        if lower is None:
+            lower, upper = self._no_lower, self._no_upper
         stack = lambda blocks: np.vstack(blocks) if blocks else None
         cat = lambda blocks: np.concatenate(blocks) if blocks else None
         return lower, upper, stack(G), cat(h), stack(A), cat(b), relaxed
@@ -156,14 +165,11 @@ class DifferentialIK:
 
     def _build(self, q: np.ndarray, dt: float):
         self.robot.update(q)
-        values, rows_J, rows_e, rows_w = self._evaluate_tasks(dt)
-        J = np.vstack(rows_J)
-        e = np.concatenate(rows_e)
-        w = np.concatenate(rows_w)
+        values, J, e, w = self._stack_tasks(dt)
         WJ = J * w[:, None]
-        H = J.T @ WJ
+        H = J.T @ WJ  # one product over all tasks, never an nv x nv matrix per task
         H.flat[:: H.shape[0] + 1] += self.damping
-        c = -(WJ.T @ e)
+        c = -(e @ WJ)
         lower, upper, G, h, A, b, relaxed = self._evaluate_constraints(q, dt)
         return QProblem(H, c, lower, upper, G, h, A, b), values, relaxed
 

@@ -44,6 +44,8 @@ class QProblem:
 
     def violation(self, v: np.ndarray, bounds: bool = True) -> float:
         """Largest constraint violation of v (0 when feasible); `bounds=False` skips the box."""
+        if not bounds and self.G is None and self.A is None:
+            return 0.0
         worst = 0.0
         if bounds and self.lower is not None:
             worst = max(worst, float(np.max(self.lower - v, initial=0.0)), float(np.max(v - self.upper, initial=0.0)))
@@ -216,6 +218,10 @@ def _triu_pattern(n: int):
     return _PATTERNS[key]
 
 
+_DAQP_STATUS = {1: "optimal", 2: "soft optimal", -1: "infeasible", -2: "cycling", -3: "unbounded",
+                -4: "iteration limit", -5: "nonconvex", -6: "initial working set overdetermined"}
+
+
 class DaqpBackend(Backend):
     """DAQP dual active-set solver; v's bounds are passed as its simple bounds."""
 
@@ -232,10 +238,9 @@ class DaqpBackend(Backend):
             sense = self._cache.get(n)
             if sense is None:
                 sense = self._cache[n] = (np.zeros(n, dtype=np.int32), np.zeros((0, n)))
-            x, _, exitflag, info = self._daqp.solve(qp.H, qp.c, sense[1], ub, lb, sense[0], primal_tol=self.tolerance)
-            x = np.asarray(x)
-            ok = exitflag >= 1 and bool(np.isfinite(x).all())
-            return QPSolution(x if ok or np.isfinite(x).all() else None, ok, f"exitflag {exitflag}")
+            x, _, exitflag, _ = self._daqp.solve(qp.H, qp.c, sense[1], ub, lb, sense[0], primal_tol=self.tolerance)
+            finite = bool(np.isfinite(x).all())
+            return QPSolution(x if finite else None, exitflag >= 1 and finite, _DAQP_STATUS.get(exitflag, f"exitflag {exitflag}"))
         rows, lo, up, sense = [], [lb], [ub], [np.zeros(n, dtype=np.int32)]
         if qp.G is not None and qp.G.shape[0]:
             rows.append(qp.G)
@@ -250,9 +255,8 @@ class DaqpBackend(Backend):
         A = np.vstack(rows) if rows else np.zeros((0, n))
         x, _, exitflag, info = self._daqp.solve(qp.H, qp.c, A, np.concatenate(up), np.concatenate(lo),
                                                 np.concatenate(sense), primal_tol=self.tolerance)
-        ok = exitflag >= 1
-        x = np.asarray(x)
-        return QPSolution(x if np.all(np.isfinite(x)) else None, ok and bool(np.all(np.isfinite(x))), f"exitflag {exitflag}",
+        finite = bool(np.isfinite(x).all())
+        return QPSolution(x if finite else None, exitflag >= 1 and finite, _DAQP_STATUS.get(exitflag, f"exitflag {exitflag}"),
                           int(info.get("iterations", 0)) if isinstance(info, dict) else 0)
 
 

@@ -21,6 +21,8 @@ from ._geometry import (
 )
 from .base import Task, TaskValue
 
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
 
 class _FrameBased(Task):
     """Resolves `frame` (and an optional `reference` frame) and evaluates their kinematics."""
@@ -42,8 +44,8 @@ class _FrameBased(Task):
 
     def _kinematics(self, robot) -> tuple[pin.SE3, np.ndarray]:
         """(pose of the frame in the reference, 6 x nv Jacobian in reference axes)."""
-        if self._rid < 0:
-            return robot.frame_placement(self._fid), robot.frame_jacobian(self._fid)
+        if self._rid < 0:  # hot path: straight to Pinocchio
+            return robot.data.oMf[self._fid], pin.getFrameJacobian(robot.model, robot.data, self._fid, _LWA)
         return relative_kinematics(robot, self._fid, self._rid)
 
     def _require_target(self):
@@ -68,7 +70,7 @@ class FrameTask(_FrameBased):
     def __init__(self, frame: str, target: pin.SE3 | None = None, position_weight=1.0, orientation_weight=1.0,
                  orientation_error: str = "log", reference: str | None = None, **kwargs):
         self.orientation_error_kind = check_orientation_error(orientation_error)
-        self.target: pin.SE3 | None = None
+        self._target: pin.SE3 | None = None
         pw = np.broadcast_to(np.asarray(position_weight, float), (3,))
         ow = np.broadcast_to(np.asarray(orientation_weight, float), (3,))
         kwargs.setdefault("weight", np.concatenate((pw, ow)))
@@ -76,9 +78,20 @@ class FrameTask(_FrameBased):
         if target is not None:
             self.set_target(target)
 
+    @property
+    def target(self) -> pin.SE3 | None:
+        """Target pose (world, or `reference`, ← frame)."""
+        return self._target
+
+    @target.setter
+    def target(self, target: pin.SE3) -> None:
+        self.set_target(target)
+
     def set_target(self, target: pin.SE3) -> None:
         """Target pose (world, or `reference`, ← frame)."""
-        self.target = as_se3(target, f"{self.name} target")
+        self._target = as_se3(target, f"{self.name} target")
+        # numpy copies: reading SE3 attributes through the bindings costs ~1 µs each
+        self._p_target, self._R_target = self._target.translation.copy(), self._target.rotation.copy()
 
     def set_target_from_configuration(self, robot, q) -> None:
         """Target = the frame's current pose at `q`."""
@@ -89,14 +102,14 @@ class FrameTask(_FrameBased):
     def _compute(self, robot) -> TaskValue:
         self._require_target()
         pose, J6 = self._kinematics(robot)
-        e_o, E = orientation_error(pose.rotation, self.target.rotation, self.orientation_error_kind)
-        r = np.concatenate((pose.translation - self.target.translation, e_o))
-        return TaskValue(r, np.vstack((J6[:3], E @ J6[3:])))
+        e_o, E = orientation_error(pose.rotation, self._R_target, self.orientation_error_kind)
+        J6[3:] = E @ J6[3:]  # J6 is a fresh array from getFrameJacobian / relative_kinematics
+        return TaskValue(np.concatenate((pose.translation - self._p_target, e_o)), J6)
 
     def errors(self, robot, value: TaskValue) -> dict[str, float]:
         """Position error (m) and rotation angle to the target (rad)."""
         r = value.residual
-        return {"position": float(np.sqrt(r[:3] @ r[:3])), "orientation": _rotation_angle(self, robot, r[3:], self.target.rotation)}
+        return {"position": float(np.sqrt(r[:3] @ r[:3])), "orientation": _rotation_angle(self, robot, r[3:], self._R_target)}
 
 
 def _rotation_angle(task: _FrameBased, robot, e_o: np.ndarray, R_target: np.ndarray) -> float:
