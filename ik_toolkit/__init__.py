@@ -11,6 +11,7 @@ Quick start::
 """
 
 from .errors import DimensionError, IKToolkitError, InvalidSettingError, NonFiniteError, UnknownNameError
+from . import analysis
 from .robot import Robot, load_robot
 from .constraints import *  # noqa: F401,F403
 from .constraints import __all__ as _constraint_names

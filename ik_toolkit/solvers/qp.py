@@ -193,7 +193,7 @@ class OsqpBackend(Backend):
             solver.update(q=qp.c, l=l, u=u, Px=P_csc.data, Ax=A_csc.data)
         if warm_start is not None:
             solver.warm_start(x=warm_start)
-        res = solver.solve()
+        res = solver.solve(raise_error=False)
         ok = res.info.status_val in (1, 2)  # solved, solved inaccurate
         x = None if res.x is None or not np.all(np.isfinite(res.x)) else np.array(res.x)
         return QPSolution(x, ok and x is not None, str(res.info.status), int(res.info.iter))

@@ -48,7 +48,11 @@ class Task:
         self.priority = int(priority)
         self.name = name or self._default_name()
         self._bound_model = None
-        self._row_weights = check_weight(weight, self.dim, f"{self.name} weight") if self.dim else None
+        if self.dim:
+            self._row_weights = check_weight(weight, self.dim, f"{self.name} weight")
+        else:  # size known at bind time; check signs and finiteness now
+            self._row_weights = None
+            check_weight(np.ravel(weight), np.size(weight), f"{self.name} weight")
 
     # -------------------------------------------------------------- to override
     def _default_name(self) -> str:
