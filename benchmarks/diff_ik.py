@@ -36,16 +36,31 @@ def pose_errors(oMf: pin.SE3, target: pin.SE3) -> tuple[float, float]:
             float(np.linalg.norm(pin.log3(oMf.rotation @ target.rotation.T))))
 
 
-def run_ours(robot, frame, targets, backend):
-    task = ikt.FrameTask(frame, targets[0], position_weight=1.0, orientation_weight=1.0)
+class Run:
+    """Per-library accumulator: step times (s), successes, steps to success, solver failures."""
+
+    def __init__(self, label: str):
+        self.label, self.times, self.steps, self.successes, self.failures = label, [], [], 0, 0
+
+    def record(self, times: list[float], steps: int | None, failed: bool = False) -> None:
+        self.times += times
+        self.failures += failed
+        if steps is not None:
+            self.successes += 1
+            self.steps.append(steps)
+
+
+def ours(robot, frame, backend):
+    """A reach runner for ik_toolkit: target -> (step times, steps to success or None)."""
+    task = ikt.FrameTask(frame, pin.SE3.Identity(), position_weight=1.0, orientation_weight=1.0)
     ik = ikt.DifferentialIK(robot, [task, ikt.PostureTask(robot.home, weight=1e-6)],
                             [ikt.JointLimits(), ikt.VelocityLimits()], backend=backend)
     fid = robot.frame_id(frame)
-    times, steps, successes = [], [], 0
-    for target in targets:
+
+    def run(target):
         task.set_target(target)
         ik.reset()
-        q = robot.home
+        q, times = robot.home, []
         for i in range(MAX_STEPS):
             t0 = time.perf_counter()
             q = ik.step(q, DT).q
@@ -53,13 +68,14 @@ def run_ours(robot, frame, targets, backend):
             robot.update(q)
             p, r = pose_errors(robot.frame_placement(fid), target)
             if p < POS_TOL and r < ROT_TOL:
-                successes += 1
-                steps.append(i + 1)
-                break
-    return times, successes, steps
+                return times, i + 1, False
+        return times, None, False
+
+    return run
 
 
-def run_pink(robot, frame, targets, solver):
+def pink_runner(robot, frame, solver):
+    """The same reach with Pink (cost 1e-3 on the posture = our weight 1e-6)."""
     import pink
     from pink.limits import ConfigurationLimit, VelocityLimit
     from pink.tasks import FrameTask, PostureTask
@@ -71,25 +87,25 @@ def run_pink(robot, frame, targets, solver):
     posture.set_target(robot.home)
     limits = [ConfigurationLimit(model), VelocityLimit(model)]
     fid = model.getFrameId(frame)
-    times, steps, successes, failures = [], [], 0, 0
-    for target in targets:
+
+    def run(target):
         task.set_target(target)
         configuration = pink.Configuration(model, data, robot.home.copy())
+        times = []
         for i in range(MAX_STEPS):
             t0 = time.perf_counter()
             try:
                 v = pink.solve_ik(configuration, [task, posture], DT, solver=solver, limits=limits, safety_break=False)
             except Exception:  # Pink raises when its backend finds no solution
-                failures += 1
-                break
+                return times, None, True
             configuration.integrate_inplace(v, DT)
             times.append(time.perf_counter() - t0)
             p, r = pose_errors(configuration.data.oMf[fid], target)
             if p < POS_TOL and r < ROT_TOL:
-                successes += 1
-                steps.append(i + 1)
-                break
-    return times, successes, steps, failures
+                return times, i + 1, False
+        return times, None, False
+
+    return run
 
 
 def main() -> None:
@@ -112,22 +128,19 @@ def main() -> None:
     for name, frame in ROBOTS.items():
         robot = ikt.load_robot(name)
         targets = targets_for(robot, frame, args.targets, args.seed)
-        rows = []
-        for solver in pink_solvers:
-            if solver not in qpsolvers.available_solvers:
-                continue
-            times, succ, steps, failures = run_pink(robot, frame, targets, solver)
-            note = f" ({failures} solver failures)" if failures else ""
-            rows.append((f"Pink + {solver}", times, succ, steps, note))
-        for backend in ("daqp", "proxsuite", "osqp"):
-            times, succ, steps = run_ours(robot, frame, targets, backend)
-            rows.append((f"ik_toolkit + {backend}", times, succ, steps, ""))
-        ref = next((np.median(r[1]) for r in rows if r[0] == "Pink + daqp" and r[1]), None)
-        for label, times, succ, steps, note in rows:
-            med = np.median(times) * 1e6 if times else float("nan")
-            ratio = f"{np.median(times) / ref:.2f}" if ref and times else "–"
-            print(f"| {name} | {label}{note} | {med:.1f} | {ratio} | {succ}/{len(targets)} | "
-                  f"{np.median(steps) if steps else '–'} |", flush=True)
+        runners = [(Run(f"Pink + {solver}"), pink_runner(robot, frame, solver))
+                   for solver in pink_solvers if solver in qpsolvers.available_solvers]
+        runners += [(Run(f"ik_toolkit + {backend}"), ours(robot, frame, backend)) for backend in ("daqp", "proxsuite", "osqp")]
+        for target in targets:  # interleaved, so that machine noise hits every library alike
+            for acc, run in runners:
+                acc.record(*run(target))
+        ref = next((np.median(acc.times) for acc, _ in runners if acc.label == "Pink + daqp" and acc.times), None)
+        for acc, _ in runners:
+            med = np.median(acc.times) * 1e6 if acc.times else float("nan")
+            ratio = f"{np.median(acc.times) / ref:.2f}" if ref and acc.times else "–"
+            note = f" ({acc.failures} solver failures)" if acc.failures else ""
+            print(f"| {name} | {acc.label}{note} | {med:.1f} | {ratio} | {acc.successes}/{len(targets)} | "
+                  f"{np.median(acc.steps) if acc.steps else '–'} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ placements and Jacobians from it. Nothing is stored on the Pinocchio objects the
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
@@ -223,8 +224,10 @@ class Robot:
         arr = np.asarray(q, dtype=float)
         if arr.shape != (self.nq,):
             raise DimensionError(f"{what} has shape {arr.shape}, expected ({self.nq},) = nq of robot '{self.name}'")
-        if not np.isfinite(arr).all():
+        if not math.isfinite(arr @ arr):
             raise NonFiniteError(f"{what} contains NaN or inf")
+        if not self._unit_blocks:
+            return arr if arr is not q else arr.copy()
         arr = arr.copy()
         for j, block in self._unit_blocks:
             norm = np.sqrt(arr[block] @ arr[block])

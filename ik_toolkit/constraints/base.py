@@ -46,6 +46,10 @@ class Constraint:
     """
 
     rank: int = 10
+    #: True when compute() depends on nothing but the bound robot: evaluated once per solver.
+    static: bool = False
+    #: True when the Bounds it returns always admit v = 0, so that two such boxes never conflict.
+    admits_zero: bool = False
 
     def bind(self, robot) -> "Constraint":
         """Check the constraint against `robot`; raise on bad settings."""

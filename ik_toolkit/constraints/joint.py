@@ -18,6 +18,7 @@ class JointLimits(Constraint):
     """
 
     rank = 0
+    admits_zero = True
 
     def __init__(self, gain: float = 1.0):
         self.gain = check_positive(gain, "JointLimits gain")
@@ -54,6 +55,8 @@ class VelocityLimits(Constraint):
     """
 
     rank = 1
+    static = True
+    admits_zero = True
 
     def __init__(self, limits=None, scale: float = 1.0):
         self.scale = check_positive(scale, "VelocityLimits scale")

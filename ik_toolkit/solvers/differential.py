@@ -13,7 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import Enum
 
+import math
+
 import numpy as np
+import pinocchio as pin
 
 from ..constraints.base import Bounds, Constraint, Equality, Inequality
 from ..errors import InvalidSettingError, check_positive
@@ -46,19 +49,28 @@ class StepResult:
         q: next configuration q ⊕ v·dt (size nq), always within the joint limits.
         v: joint velocity (size nv, rad/s or m/s).
         status: a StepStatus.
-        errors: task name -> error summary at the *input* configuration (m, rad).
-        values: task name -> TaskValue (residual, Jacobian) at the input configuration.
+        values: task name -> TaskValue (residual, Jacobian) at the *input* configuration.
         qp: the QProblem that was solved, for inspection.
         backend_status: the backend's own status text.
+        errors: task name -> error summary at the input configuration (m, rad), computed on
+            first access from the residuals.
     """
 
     q: np.ndarray
     v: np.ndarray
     status: StepStatus
-    errors: dict[str, dict[str, float]]
     values: dict[str, TaskValue] = field(repr=False)
     qp: QProblem | None = field(default=None, repr=False)
     backend_status: str = ""
+    _tasks: tuple = field(default=(), repr=False)
+    _errors: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def errors(self) -> dict[str, dict[str, float]]:
+        if len(self._errors) < len(self._tasks):
+            done = self._errors
+            self._errors = {t.name: done[t.name] if t.name in done else t.errors(None, self.values[t.name]) for t in self._tasks}
+        return self._errors
 
     @property
     def ok(self) -> bool:
@@ -105,18 +117,25 @@ class DifferentialIK:
         self.v_prev = np.zeros(robot.nv)
         self._warm: np.ndarray | None = None
         self._no_lower, self._no_upper = np.full(robot.nv, -np.inf), np.full(robot.nv, np.inf)
+        lim = robot.limits
+        self._all_bounded = lim.q_index.size == robot.nq == robot.nv and bool(np.all(lim.q_index == np.arange(robot.nq)))
+        self._task_tuple = tuple(tasks)
+        self._robot_error_tasks = [t for t in tasks if t.errors_need_robot]
+        self._target_tasks = [t for t in tasks if hasattr(t, "target")]
+        self._static_results = [c.compute(robot, None, None, None) if c.static else None for c in self.constraints]
 
     # ------------------------------------------------------------------ building
     def _stack_tasks(self, dt: float) -> tuple[dict[str, TaskValue], np.ndarray, np.ndarray, np.ndarray]:
         """Evaluate every task; stack J (M x nv), ẋ* (M,) and W (M,) over all of them."""
         values = {}
         blocks_J, blocks_e, blocks_w = [], [], []
+        robot = self.robot
         for task in self.tasks:
-            value = task.compute(self.robot)
+            value = task.compute(robot)
             values[task.name] = value
             blocks_J.append(value.jacobian)
             blocks_e.append(task.desired_rate(value.residual, dt))
-            blocks_w.append(task.weights)
+            blocks_w.append(task._row_weights)
         if len(blocks_J) == 1:
             return values, blocks_J[0], blocks_e[0], blocks_w[0]
         return values, np.concatenate(blocks_J), np.concatenate(blocks_e), np.concatenate(blocks_w)
@@ -126,15 +145,20 @@ class DifferentialIK:
         lower = upper = None
         relaxed = False
         G, h, A, b = [], [], [], []
-        for c in self.constraints:
-            res = c.compute(self.robot, q, dt, self.v_prev)
+        for c, static in zip(self.constraints, self._static_results):
+            res = static if static is not None else c.compute(self.robot, q, dt, self.v_prev)
             if res is None:
                 continue
             if isinstance(res, Bounds):
                 if lower is None:
                     lower, upper = res.lower, res.upper
+                    admit_zero = c.admits_zero
                     continue
                 new_lo, new_up = np.maximum(lower, res.lower), np.minimum(upper, res.upper)
+                admit_zero = admit_zero and c.admits_zero
+                if admit_zero:  # both boxes contain 0: they cannot conflict
+                    lower, upper = new_lo, new_up
+                    continue
                 conflict = new_lo > new_up
                 if conflict.any():
                     # Keep the more important (earlier) interval on those coordinates, as close
@@ -174,8 +198,8 @@ class DifferentialIK:
         return QProblem(H, c, lower, upper, G, h, A, b), values, relaxed
 
     def _check_targets(self) -> None:
-        for t in self.tasks:
-            if getattr(t, "target", 0) is None:
+        for t in self._target_tasks:
+            if t.target is None:
                 raise InvalidSettingError(f"{t.name} has no target: call set_target(...) before stepping")
 
     # ------------------------------------------------------------------ stepping
@@ -186,7 +210,8 @@ class DifferentialIK:
         velocity used by acceleration limits (default: this object's last step).
         """
         q = self.robot.check_q(q)
-        dt = check_positive(dt, "dt (s)")
+        if not (isinstance(dt, (float, int)) and 0 < dt < math.inf):  # fast path of check_positive
+            dt = check_positive(dt, "dt (s)")
         if v_prev is not None:
             v_prev = self.robot.check_v(v_prev, "v_prev")
         self._check_targets()
@@ -207,13 +232,16 @@ class DifferentialIK:
         q_next = self._integrate(q, v, dt)
         self.v_prev = v
         self._warm = v
-        errors = {t.name: t.errors(self.robot, values[t.name]) for t in self.tasks}
-        return StepResult(q_next, v, status, errors, values, qp, sol.status)
+        # Errors that need the robot at the input configuration are taken now, the rest on demand.
+        eager = {t.name: t.errors(self.robot, values[t.name]) for t in self._robot_error_tasks}
+        return StepResult(q_next, v, status, values, qp, sol.status, self._task_tuple, eager)
 
     def _integrate(self, q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
         """q ⊕ v·dt, with bounded coordinates kept inside [min(q_low, q), max(q_high, q)]."""
-        q_next = self.robot.integrate(q, v * dt)
+        q_next = pin.integrate(self.robot.model, q, v * dt)
         lim = self.robot.limits
+        if self._all_bounded:  # every coordinate bounded, in order: no gather/scatter
+            return np.minimum(np.maximum(q_next, np.minimum(lim.lower, q)), np.maximum(lim.upper, q))
         x = q[lim.q_index]
         q_next[lim.q_index] = np.minimum(np.maximum(q_next[lim.q_index], np.minimum(lim.lower, x)), np.maximum(lim.upper, x))
         return q_next

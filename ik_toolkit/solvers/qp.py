@@ -13,6 +13,7 @@ solver is reachable as ``"qpsolvers:<name>"``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -222,6 +223,11 @@ _DAQP_STATUS = {1: "optimal", 2: "soft optimal", -1: "infeasible", -2: "cycling"
                 -4: "iteration limit", -5: "nonconvex", -6: "initial working set overdetermined"}
 
 
+def _daqp_status(exitflag: int) -> str:
+    status = _DAQP_STATUS.get(exitflag)
+    return status if status is not None else f"exitflag {exitflag}"
+
+
 class DaqpBackend(Backend):
     """DAQP dual active-set solver; v's bounds are passed as its simple bounds."""
 
@@ -233,14 +239,16 @@ class DaqpBackend(Backend):
 
     def _solve(self, qp, warm_start):
         n = qp.n
-        lb, ub = _finite_bounds(qp)
         if (qp.G is None or not qp.G.shape[0]) and (qp.A is None or not qp.A.shape[0]):  # bounds only: the hot path
-            sense = self._cache.get(n)
-            if sense is None:
-                sense = self._cache[n] = (np.zeros(n, dtype=np.int32), np.zeros((0, n)))
-            x, _, exitflag, _ = self._daqp.solve(qp.H, qp.c, sense[1], ub, lb, sense[0], primal_tol=self.tolerance)
-            finite = bool(np.isfinite(x).all())
-            return QPSolution(x if finite else None, exitflag >= 1 and finite, _DAQP_STATUS.get(exitflag, f"exitflag {exitflag}"))
+            empty = self._cache.get(n)
+            if empty is None:
+                empty = self._cache[n] = (np.zeros(n, dtype=np.int32), np.zeros((0, n)))
+            lb = qp.lower if qp.lower is not None else np.full(n, -np.inf)  # DAQP takes ±inf bounds
+            ub = qp.upper if qp.upper is not None else np.full(n, np.inf)
+            x, _, exitflag, _ = self._daqp.solve(qp.H, qp.c, empty[1], ub, lb, empty[0], primal_tol=self.tolerance)
+            finite = math.isfinite(x @ x)
+            return QPSolution(x if finite else None, exitflag >= 1 and finite, _daqp_status(exitflag))
+        lb, ub = _finite_bounds(qp)
         rows, lo, up, sense = [], [lb], [ub], [np.zeros(n, dtype=np.int32)]
         if qp.G is not None and qp.G.shape[0]:
             rows.append(qp.G)
@@ -256,7 +264,7 @@ class DaqpBackend(Backend):
         x, _, exitflag, info = self._daqp.solve(qp.H, qp.c, A, np.concatenate(up), np.concatenate(lo),
                                                 np.concatenate(sense), primal_tol=self.tolerance)
         finite = bool(np.isfinite(x).all())
-        return QPSolution(x if finite else None, exitflag >= 1 and finite, _DAQP_STATUS.get(exitflag, f"exitflag {exitflag}"),
+        return QPSolution(x if finite else None, exitflag >= 1 and finite, _daqp_status(exitflag),
                           int(info.get("iterations", 0)) if isinstance(info, dict) else 0)
 
 

@@ -37,6 +37,8 @@ class Task:
     """
 
     dim: int = 0
+    #: errors() reads the robot's kinematics, not only the residual (so it is taken at step time)
+    errors_need_robot: bool = False
 
     def __init__(self, *, weight=1.0, gain: float | None = None, feedforward=None, priority: int = 0, name: str | None = None):
         self._weight_arg = weight
@@ -105,15 +107,16 @@ class Task:
 
     def desired_rate(self, residual: np.ndarray, dt: float) -> np.ndarray:
         """ẋ* = ẋ_d − K r (units of r per second)."""
-        gain = 1.0 / dt if self.gain is None else self.gain
-        rate = -gain * residual
-        if self.feedforward is not None:
-            rate = rate + self.feedforward
-        return rate
+        rate = residual * (-1.0 / dt if self.gain is None else -self.gain)
+        return rate if self.feedforward is None else rate + self.feedforward
 
     def errors(self, robot, value: TaskValue) -> dict[str, float]:
-        """Scalar error summary of an evaluated task: ``{"norm": ‖r‖}`` by default."""
-        return {"norm": float(np.linalg.norm(value.residual))}
+        """Scalar error summary of an evaluated task: ``{"norm": ‖r‖}`` by default.
+
+        `robot` (at the configuration of `value`) is only used when ``errors_need_robot``.
+        """
+        r = value.residual
+        return {"norm": float(np.sqrt(r @ r))}
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, priority={self.priority})"

@@ -46,6 +46,7 @@ def dual_arm_kinematics(robot, frame1: int, frame2: int) -> DualArmKinematics:
 
 class _DualArmTask(Task):
     dim = 6
+    errors_need_robot = True
 
     def __init__(self, frame1: str, frame2: str, target: pin.SE3 | None = None, position_weight=1.0,
                  orientation_weight=1.0, orientation_error: str = "log", **kwargs):

@@ -44,9 +44,15 @@ class _FrameBased(Task):
 
     def _kinematics(self, robot) -> tuple[pin.SE3, np.ndarray]:
         """(pose of the frame in the reference, 6 x nv Jacobian in reference axes)."""
-        if self._rid < 0:  # hot path: straight to Pinocchio
-            return robot.data.oMf[self._fid], pin.getFrameJacobian(robot.model, robot.data, self._fid, _LWA)
+        if self._rid < 0:  # hot path: straight to Pinocchio (updateFramePlacement is cheaper than data.oMf[i])
+            model, data = robot.model, robot.data
+            return pin.updateFramePlacement(model, data, self._fid), pin.getFrameJacobian(model, data, self._fid, _LWA)
         return relative_kinematics(robot, self._fid, self._rid)
+
+    @property
+    def errors_need_robot(self) -> bool:
+        # log and quaternion errors give the rotation angle from the residual alone
+        return getattr(self, "orientation_error_kind", "log") not in ("log", "quaternion")
 
     def _require_target(self):
         if self.target is None:

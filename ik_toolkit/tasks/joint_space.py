@@ -42,6 +42,7 @@ class PostureTask(Task):
         # Joints whose difference is not the identity in the tangent space (free flyer, spherical)
         self._lie = any(model.nvs[j] > 1 and model.nqs[j] != model.nvs[j] for j in ids)
         self.dim = len(self._idx)
+        self._all = bool(np.array_equal(self._idx, np.arange(model.nv)))
         self._J = np.zeros((self.dim, model.nv))
         self._J[np.arange(self.dim), self._idx] = 1.0
         self.target = robot.check_q(robot.home if self._target_arg is None else self._target_arg, f"{self.name} target")
@@ -57,7 +58,7 @@ class PostureTask(Task):
             J = pin.dDifference(robot.model, self.target, robot.q, pin.ArgumentPosition.ARG1)[self._idx]
         else:
             J = self._J
-        return TaskValue(diff[self._idx], J)
+        return TaskValue(diff if self._all else diff[self._idx], J)
 
 
 class JointLimitPenetrationTask(Task):
