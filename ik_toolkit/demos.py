@@ -17,8 +17,9 @@ def reach(robot_name: str = "panda", n_targets: int = 5, dt: float = 0.01, max_s
           backend: str = "daqp", record: str | None = None, out=print) -> list[dict]:
     """A Panda (by default) reaching a sequence of poses; prints per-target error, steps and step time.
 
-    Targets are the frame poses of random configurations inside the joint limits (seeded).
-    Returns one dict per target; with `record`, writes a meshcat HTML recording there.
+    Each target is the frame pose of a configuration drawn around home (±0.6 rad per joint,
+    inside the limits, seeded), so every target is reachable; the robot goes from one to the
+    next. Returns one dict per target; with `record`, writes a meshcat HTML recording there.
     """
     robot = load_robot(robot_name)
     frame = robot.end_effectors["tool"]
@@ -30,7 +31,8 @@ def reach(robot_name: str = "panda", n_targets: int = 5, dt: float = 0.01, max_s
     out(f"{robot.name}: reaching {n_targets} poses with frame '{frame}' (dt = {dt} s, backend {backend})")
     out(f"{'target':>6} {'steps':>6} {'pos err [mm]':>13} {'rot err [mrad]':>15} {'step [us]':>10}  status")
     for k in range(n_targets):
-        target = robot.frame_pose(robot.random_configuration(rng, margin=0.05), frame)
+        q_goal = robot.clip_to_limits(robot.integrate(robot.home, rng.uniform(-0.6, 0.6, robot.nv)))
+        target = robot.frame_pose(q_goal, frame)
         task.set_target(target)
         times = []
         for i in range(max_steps):
