@@ -19,7 +19,12 @@ from .solvers import *  # noqa: F401,F403
 from .solvers import __all__ as _solver_names
 from .tasks import *  # noqa: F401,F403
 from .tasks import __all__ as _task_names
+from . import profiles
+from .interpolation import PosePath, final_configuration, interpolate_joints, interpolate_poses, pose_path
+from .trajectory import Trajectory, joint_trajectory, segment_durations, time_scale, track
 
 __version__ = "0.1.0"
 __all__ = ["Robot", "load_robot", "IKToolkitError", "UnknownNameError", "DimensionError", "NonFiniteError",
-           "InvalidSettingError", *_task_names, *_constraint_names, *_solver_names]
+           "InvalidSettingError", *_task_names, *_constraint_names, *_solver_names,
+           "profiles", "PosePath", "final_configuration", "interpolate_joints", "interpolate_poses", "pose_path",
+           "Trajectory", "joint_trajectory", "segment_durations", "time_scale", "track"]
