@@ -1,0 +1,283 @@
+"""Position-level IK: Levenberg-Marquardt descents with random restarts in a time budget.
+
+IK as optimisation (seed 000): ``q* = argmin_q ‖r(q)‖²_W`` over the joint limits, solved
+by damped Gauss-Newton steps on the stacked weighted goal residual ``e = W^½ r``::
+
+    dq = −Jᵀ (J Jᵀ + λ I)⁻¹ e        (m ≤ n; else −(JᵀJ + λ I)⁻¹ Jᵀ e)
+    λ = μ ‖e‖²                       (error-scaled damping: Gauss-Newton near the goal)
+
+A step is kept only if the error index ``G = ‖e‖²`` decreases (seed 002's rule for the
+step size h); otherwise μ grows, which shortens and turns the step towards the gradient.
+Joint limits hold at every iterate: revolute joints with a full-turn range wrap by ±2π,
+other coordinates that a step pushes past a limit are fixed at it and the step is
+re-solved for the others on the linearised residual. A descent that stalls (a local
+minimum, often against a limit) restarts from a uniform random configuration; the best
+configuration found is returned when the budget runs out.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg.lapack import dgesv
+
+from ..errors import InvalidSettingError, check_positive
+from .problem import IKProblem
+
+# Keeps J Jᵀ + λ I invertible when a row or a column of J vanishes (a finger that does
+# not move the TCP, a zero-weight row): far below any useful damping.
+MIN_DAMPING = 1e-12
+
+
+@dataclass(frozen=True)
+class LMSettings:
+    """Knobs of the descent (defaults measured in ``benchmarks/global_ik.py``).
+
+    Attributes:
+        damping: μ at the start of a descent, in λ = μ ‖e‖² (1/(m² or rad²)).
+        increase: factor on μ after a rejected step (G did not decrease).
+        decrease: factor on μ after an accepted step.
+        min_damping: floor of μ.
+        max_damping: a descent whose μ exceeds this (steps keep failing) restarts.
+        attempt_iterations: iterations per descent before a restart.
+        stall_window: a descent restarts when G has not dropped by `stall_ratio` over
+            this many iterations.
+        stall_ratio: see `stall_window`.
+        refine_iterations: iterations spent on the preferences once the goals are met.
+    """
+
+    damping: float = 1.0
+    increase: float = 10.0
+    decrease: float = 0.5
+    min_damping: float = 1e-6
+    max_damping: float = 1e6
+    attempt_iterations: int = 40
+    stall_window: int = 6
+    stall_ratio: float = 0.5
+    refine_iterations: int = 50
+
+
+@dataclass
+class IKResult:
+    """Outcome of :func:`solve_ik`.
+
+    Attributes:
+        q: the solution, or the configuration with the smallest error found (size nq),
+            always within the joint limits.
+        success: every goal row within tol and every joint within its limits.
+        errors: task name -> error summary at q (``position`` m, ``orientation`` rad,
+            ``max``: largest |r_i| over the task's rows, the quantity compared with tol).
+        iterations: residual evaluations over all descents.
+        restarts: descents started from a random configuration.
+        time: wall time of the call (s).
+    """
+
+    q: np.ndarray
+    success: bool
+    errors: dict[str, dict[str, float]]
+    iterations: int
+    restarts: int
+    time: float
+
+
+class Budget:
+    """Iterations and wall time left to a solve (either may be unlimited)."""
+
+    __slots__ = ("deadline", "max_iterations", "iterations")
+
+    def __init__(self, timeout: float | None, max_iterations: int | None, start: float | None = None):
+        start = time.perf_counter() if start is None else start
+        self.deadline = np.inf if timeout is None else start + timeout
+        self.max_iterations = max_iterations if max_iterations is not None else np.inf
+        self.iterations = 0
+
+    def spend(self) -> bool:
+        """Count one iteration; False once the budget is exhausted."""
+        self.iterations += 1
+        return self.iterations <= self.max_iterations and time.perf_counter() < self.deadline
+
+    @property
+    def exhausted(self) -> bool:
+        return self.iterations >= self.max_iterations or time.perf_counter() >= self.deadline
+
+
+def check_budget(timeout: float | None, max_iterations: int | None) -> None:
+    """timeout > 0 s or None, max_iterations ≥ 1 or None, not both None."""
+    if timeout is None and max_iterations is None:
+        raise InvalidSettingError("give a timeout (s) or max_iterations: an unreachable target would run forever")
+    if timeout is not None:
+        check_positive(timeout, "timeout (s)")
+    if max_iterations is not None and (not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1):
+        raise InvalidSettingError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
+
+
+def damped_step(J: np.ndarray, e: np.ndarray, damping: float) -> np.ndarray:
+    """dq = argmin ‖J dq + e‖² + λ‖dq‖², solved in the smaller of the two normal forms."""
+    m, n = J.shape
+    if m <= n:
+        A = J @ J.T
+        A.flat[:: m + 1] += damping
+        _, _, y, info = dgesv(A, e)
+        return -(J.T @ y) if info == 0 else -(J.T @ np.linalg.lstsq(A, e, rcond=None)[0])
+    A = J.T @ J
+    A.flat[:: n + 1] += damping
+    _, _, x, info = dgesv(A, J.T @ e)
+    return -x if info == 0 else -np.linalg.lstsq(A, J.T @ e, rcond=None)[0]
+
+
+def step_within_limits(problem: IKProblem, q: np.ndarray, J: np.ndarray, e: np.ndarray, damping: float) -> np.ndarray:
+    """q ⊕ dq for the damped step, within the limits.
+
+    Coordinates that the step pushes past a limit are fixed there and the step is
+    re-solved for the others on the linearised residual ``e + J dq_fixed``.
+    """
+    joints = problem.joints
+    dq = damped_step(J, e, damping)
+    q_new, blocked = joints.move(q, dq)
+    if blocked is None:
+        return q_new
+    fixed = np.zeros(joints.n)
+    fixed[joints.bounded] = q_new[joints.bounded_q] - q[joints.bounded_q]
+    fixed[~blocked] = 0.0
+    free = J.copy()
+    free[:, blocked] = 0.0
+    dq = damped_step(free, e + J @ fixed, damping)
+    dq[blocked] = fixed[blocked]
+    return joints.move(q, dq)[0]
+
+
+@dataclass
+class Descent:
+    """End of one descent: configuration, goal residual r, error index G, convergence."""
+
+    q: np.ndarray
+    r: np.ndarray
+    G: float
+    converged: bool
+
+
+def descend(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSettings) -> Descent:
+    """One Levenberg-Marquardt descent from q (within the limits) until convergence, stall or budget."""
+    r, e, J = problem.evaluate(q)
+    G = float(e @ e)
+    mu = settings.damping
+    G_window = G
+    for k in range(1, settings.attempt_iterations + 1):
+        if problem.converged(r, G):
+            return Descent(q, r, G, True)
+        if not budget.spend():
+            break
+        q_new = step_within_limits(problem, q, J, e, mu * G + MIN_DAMPING)
+        r_new, e_new, J_new = problem.evaluate(q_new)
+        G_new = float(e_new @ e_new)
+        if G_new < G:
+            q, r, e, J, G = q_new, r_new, e_new, J_new, G_new
+            mu = max(mu * settings.decrease, settings.min_damping)
+        else:
+            mu *= settings.increase
+            if mu > settings.max_damping:
+                break  # steps keep failing: a local minimum or a singular neighbourhood
+        if k % settings.stall_window == 0:
+            if G > settings.stall_ratio * G_window:
+                break
+            G_window = G
+    return Descent(q, r, G, problem.converged(r))
+
+
+def refine(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSettings) -> np.ndarray:
+    """Lower the preference cost while the goals stay within tol (null-space steps, halved when refused)."""
+    r, e, J = problem.evaluate(q)
+    step, cost = problem.preference_step(q, J)
+    h = 1.0
+    for _ in range(settings.refine_iterations):
+        if not budget.spend():
+            break
+        dq = damped_step(J, e, MIN_DAMPING) + h * step  # the first term holds the goals at their tol
+        q_new = problem.joints.move(q, dq)[0]
+        r_new, e_new, J_new = problem.evaluate(q_new)
+        if problem.converged(r_new):
+            step_new, cost_new = problem.preference_step(q_new, J_new)
+        else:
+            cost_new = np.inf
+        if cost_new < cost:
+            done = cost - cost_new <= 1e-10 * (1.0 + cost)
+            q, e, J, step, cost, h = q_new, e_new, J_new, step_new, cost_new, min(1.0, 2.0 * h)
+            if done:
+                break
+        else:
+            h *= 0.5
+            if h < 1e-3:
+                break
+    return q
+
+
+_scratch_robots = threading.local()
+
+
+def scratch_robot(robot):
+    """A per-thread copy of `robot` to evaluate on (creating Pinocchio data costs 20 µs - 1 ms)."""
+    cache = getattr(_scratch_robots, "cache", None)
+    if cache is None:
+        cache = _scratch_robots.cache = weakref.WeakKeyDictionary()
+    copy = cache.get(robot)
+    if copy is None or copy.model is not robot.model:
+        copy = cache[robot] = robot.copy()
+    return copy
+
+
+def as_generator(rng) -> np.random.Generator:
+    return rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+
+
+def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: float = 1e-5, *,
+             max_iterations: int | None = None, rng=0, settings: LMSettings = LMSettings()) -> IKResult:
+    """A configuration that meets `targets`, from `seed` then from random restarts.
+
+    Args:
+        robot: the Robot.
+        targets: dict frame -> pinocchio.SE3 (or 4x4) pose or (3,) position (m), or a list
+            of Task objects. Tasks at priority 0 are goals (met to `tol`); tasks at
+            priority ≥ 1 (e.g. ``PostureTask(home, priority=1)``) are preferences,
+            minimised without disturbing the goals and not part of the success test.
+        seed: first configuration (size nq); default ``robot.home``. Wrapped / clamped
+            into the joint limits.
+        timeout: wall-time budget (s), > 0, or None for `max_iterations` only.
+        tol: success tolerance on every goal row (m or rad; for a pose: each of x, y, z
+            and of the error rotation vector, see ``ik_toolkit.global_ik.problem``).
+        max_iterations: budget of residual evaluations over all descents (deterministic,
+            unlike the timeout), or None.
+        rng: seed or numpy Generator of the restarts (default 0: reproducible).
+        settings: LMSettings.
+
+    Returns:
+        IKResult. An unreachable target is not an error: success is False and q is the
+        best configuration found.
+    """
+    t0 = time.perf_counter()
+    check_budget(timeout, max_iterations)
+    problem = IKProblem(robot, targets, tol, scratch=scratch_robot(robot))
+    q0 = problem.joints.into_limits(robot.check_q(robot.home if seed is None else seed, "seed"))
+    budget = Budget(timeout, max_iterations, start=t0)
+    generator = None
+    best, restarts = None, 0
+    q = q0
+    while True:
+        result = descend(problem, q, budget, settings)
+        if best is None or result.G < best.G:
+            best = result
+        if result.converged or budget.exhausted:
+            break
+        generator = generator or as_generator(rng)
+        q = problem.joints.sample(generator, q0)
+        restarts += 1
+    q, r = best.q, best.r
+    if best.converged and problem.preferences:
+        q = refine(problem, q, budget, settings)
+        r = problem.evaluate(q)[0]
+    success, errors = problem.report(q, r)
+    return IKResult(q=q, success=success, errors=errors, iterations=budget.iterations, restarts=restarts,
+                    time=time.perf_counter() - t0)
