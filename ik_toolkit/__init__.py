@@ -28,3 +28,13 @@ __all__ = ["Robot", "load_robot", "IKToolkitError", "UnknownNameError", "Dimensi
            "InvalidSettingError", *_task_names, *_constraint_names, *_solver_names,
            "profiles", "PosePath", "final_configuration", "interpolate_joints", "interpolate_poses", "pose_path",
            "Trajectory", "joint_trajectory", "segment_durations", "time_scale", "track"]
+__all__ += ["Viewer"]
+
+
+def __getattr__(name: str):
+    # The viewer imports meshcat (zmq, IPython, PIL): loaded on first use, not with the package.
+    if name == "Viewer":
+        from .viz import Viewer
+
+        return Viewer
+    raise AttributeError(f"module 'ik_toolkit' has no attribute '{name}'")

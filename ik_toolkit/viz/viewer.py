@@ -1,0 +1,430 @@
+"""Viewer: a robot, its targets, obstacles and centre of mass in meshcat, live or recorded.
+
+The viewer keeps a description of the scene (robot, target triads, obstacles, CoM and
+support polygon, which geometry is shown) and draws it on any meshcat node:
+
+- live: ``display(q)``, ``follow(q)`` (rate-limited, call it every control step) and
+  ``play(trajectory)`` drive a meshcat server started on first use (``url()``,
+  ``open()``, ``jupyter_cell()`` to look at it);
+- recorded: ``record(trajectory, "file.html")`` draws the same scene into a
+  :class:`~ik_toolkit.viz.recording.RecordingWindow` plus a meshcat animation and writes
+  one self-contained HTML file. No server, display or browser is involved.
+
+Scene layout (meshcat paths under ``/meshcat``): ``robot/visuals/<joint>/<geometry>`` and
+``robot/collisions/<joint>/<geometry>``, where only the ``<joint>`` nodes move (rigid
+transforms, so they animate exactly); ``robot/com``, ``robot/com_ground``,
+``robot/support``; ``targets/<name>``; ``obstacles/<name>``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+
+import meshcat
+import numpy as np
+import pinocchio as pin
+from meshcat.animation import Animation, AnimationClip, AnimationTrack
+
+from ..errors import DimensionError, InvalidSettingError, NonFiniteError, check_positive
+from ..robot import Robot
+from . import shapes
+from .recording import RecordingWindow, render_html
+
+COLLISION_COLOR = (1.0, 0.55, 0.1, 0.55)
+OBSTACLE_COLOR = (0.85, 0.2, 0.2, 0.6)
+COM_COLOR = 0xF5C400
+SUPPORT_COLOR = 0x2E9E44
+DEFAULT_DT = 0.04  # s per frame when a plain array of configurations is given
+
+
+def as_frames(robot: Robot, trajectory, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Configurations (N x nq) and times (N, s) from a trajectory.
+
+    Accepts anything with ``times`` and ``q`` attributes (``ik_toolkit.Trajectory``), an
+    array or list of configurations (spaced by `dt`, default 0.04 s), or one configuration.
+    """
+    if hasattr(trajectory, "times") and hasattr(trajectory, "q"):
+        qs = np.asarray(trajectory.q, dtype=float)
+        times = np.asarray(trajectory.times, dtype=float)
+        if dt is not None:
+            raise InvalidSettingError("dt is given by the trajectory's times; do not pass dt as well")
+    else:
+        qs = np.asarray(trajectory, dtype=float)
+        if qs.ndim == 1:
+            qs = qs[None, :]
+        step = DEFAULT_DT if dt is None else check_positive(dt, "dt")
+        times = step * np.arange(len(qs))
+    if qs.ndim != 2 or qs.shape[1] != robot.nq or len(qs) == 0:
+        raise DimensionError(f"trajectory has shape {qs.shape}, expected (N, {robot.nq}) configurations of robot '{robot.name}'")
+    if times.shape != (len(qs),):
+        raise DimensionError(f"trajectory has {len(qs)} configurations but {times.size} times")
+    if not np.isfinite(times).all() or np.any(np.diff(times) <= 0):
+        raise NonFiniteError("trajectory times must be finite and strictly increasing")
+    return np.array([robot.check_q(q, f"trajectory frame {k}") for k, q in enumerate(qs)]), times - times[0]
+
+
+class Viewer:
+    """Show `robot` in meshcat.
+
+    Args:
+        robot: the Robot (its model is shared, its data is not touched).
+        visuals: draw the visual meshes.
+        collisions: draw the collision geometry (translucent orange).
+        com: draw the centre of mass (yellow sphere and its ground projection).
+        support: support polygon to draw at the ground: world points (k x 3, m) or a
+            callable ``q -> points``; their convex hull in x-y is drawn.
+        zmq_url: connect to a running ``meshcat-server`` instead of starting one.
+    """
+
+    def __init__(self, robot: Robot, *, visuals: bool = True, collisions: bool = False, com: bool = False,
+                 support: np.ndarray | Callable[[np.ndarray], np.ndarray] | None = None,
+                 zmq_url: str | None = None) -> None:
+        if not isinstance(robot, Robot):
+            raise InvalidSettingError(f"Viewer needs an ik_toolkit Robot, got {type(robot).__name__}")
+        self.robot = robot
+        self._state = robot.copy()  # own Pinocchio data: displaying never disturbs a solver
+        self._groups = {"visuals": visuals, "collisions": collisions}
+        self._com = com
+        self._support = support
+        self._targets: dict[str, tuple[pin.SE3, float]] = {}
+        self._drawn_obstacles: tuple[str, ...] | None = None
+        self._camera: tuple[np.ndarray, np.ndarray] | None = None
+        self._zmq_url = zmq_url
+        self._live: meshcat.Visualizer | None = None
+        self._q = robot.home
+        self._last_follow = -np.inf
+        self._joints: list[int] | None = None
+        self._sent: dict[str, np.ndarray] = {}  # live: node -> last transform sent
+
+    # ------------------------------------------------------------------ live viewer
+    @property
+    def live(self) -> meshcat.Visualizer:
+        """The live meshcat visualizer (a server is started, or connected to, on first use)."""
+        if self._live is None:
+            vis = meshcat.Visualizer(zmq_url=self._zmq_url)
+            vis.delete()  # a reused server may hold an older scene
+            self._sent.clear()
+            self._draw_scene(vis, self._q[None, :], live=True)
+            self._live = vis
+            self._pose(vis, self._q)
+        return self._live
+
+    def url(self) -> str:
+        """Address of the live viewer, to open in a browser."""
+        return self.live.url()
+
+    def open(self) -> "Viewer":
+        """Open the live viewer in the default browser."""
+        self.live.open()
+        return self
+
+    def jupyter_cell(self, height: int = 400):
+        """The live viewer as a Jupyter cell output (make it the cell's last expression)."""
+        return self.live.jupyter_cell(height=height)
+
+    def display(self, q) -> None:
+        """Show configuration `q` in the live viewer."""
+        self._q = self.robot.check_q(q)
+        self._pose(self.live, self._q)
+
+    def follow(self, q, fps: float = 30.0) -> bool:
+        """``display(q)`` at most `fps` times per second; call it every control step.
+
+        Returns True when the frame was drawn.
+        """
+        now = time.perf_counter()
+        if now - self._last_follow < 1.0 / fps:
+            return False
+        self._last_follow = now
+        self.display(q)
+        return True
+
+    def play(self, trajectory, dt: float | None = None, speed: float = 1.0) -> None:
+        """Play a trajectory in the live viewer in real time (scaled by `speed`)."""
+        qs, times = as_frames(self.robot, trajectory, dt)
+        check_positive(speed, "speed")
+        start = time.perf_counter()
+        for q, t in zip(qs, times):
+            wait = start + t / speed - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
+            self._q = q
+            self._pose(self.live, q)
+
+    # ------------------------------------------------------------------ scene content
+    def show_collisions(self, on: bool = True) -> None:
+        """Show or hide the collision geometry."""
+        self._set_group("collisions", on)
+
+    def show_visuals(self, on: bool = True) -> None:
+        """Show or hide the visual meshes."""
+        self._set_group("visuals", on)
+
+    def show_com(self, on: bool = True, support=None) -> None:
+        """Show or hide the centre of mass; optionally set the support polygon (see class doc)."""
+        self._com = on
+        if support is not None:
+            self._support = support
+        if self._live is not None:
+            self._draw_com(self._live, self._q)
+            self._sent.clear()
+            self._pose(self._live, self._q)
+
+    def show_target(self, name: str, pose: pin.SE3, scale: float = 0.1) -> None:
+        """Draw (or move) a target frame as a triad of axes `scale` m long."""
+        self.show_targets({name: pose}, scale)
+
+    def show_targets(self, poses: Mapping[str, pin.SE3] | Sequence[pin.SE3], scale: float = 0.1) -> None:
+        """Draw several targets; a sequence is named ``target_0``, ``target_1``, ..."""
+        targets = _named_targets(poses, scale)
+        before = dict(self._targets)
+        self._targets.update(targets)
+        if self._live is not None:
+            for name, (pose, size) in targets.items():
+                if name in before and before[name][1] == size:  # a moving target: only its pose is sent
+                    self._live[f"targets/{name}"].set_transform(pose.homogeneous)
+                else:
+                    _draw_target(self._live, name, pose, size)
+
+    def clear_targets(self) -> None:
+        self._targets.clear()
+        if self._live is not None:
+            self._live["targets"].delete()
+
+    def set_camera(self, target, position) -> None:
+        """Look at `target` from `position` (world, m); the user can still orbit around target."""
+        target, position = np.asarray(target, dtype=float), np.asarray(position, dtype=float)
+        if target.shape != (3,) or position.shape != (3,):
+            raise DimensionError("camera target and position must be 3-vectors")
+        self._camera = (target, position)
+        if self._live is not None:
+            _place_camera(self._live, target, position)
+
+    # ------------------------------------------------------------------ recording
+    def html(self, trajectory, dt: float | None = None, targets=None, title: str | None = None,
+             autoplay: bool = True, max_fps: float = 60.0) -> str:
+        """The self-contained HTML page of a recording (see :meth:`record`)."""
+        qs, times = as_frames(self.robot, trajectory, dt)
+        keep = _thin(times, 1.0 / check_positive(max_fps, "max_fps"))
+        qs, times = qs[keep], times[keep]
+        extra = _named_targets(targets, 0.1) if targets is not None else {}
+        window = RecordingWindow()
+        vis = meshcat.Visualizer(window=window)
+        look_at = self._draw_scene(vis, qs, live=False)
+        for name, (pose, size) in extra.items():
+            _draw_target(vis, name, pose, size)
+        self._pose(vis, qs[0])
+        if len(qs) > 1:
+            vis.set_animation(self._animation(vis, qs, times), play=autoplay)
+        return render_html(window, title or f"ik_toolkit: {self.robot.name}", autoplay=autoplay, look_at=look_at)
+
+    def record(self, trajectory, path: str | Path, dt: float | None = None, targets=None,
+               title: str | None = None, autoplay: bool = True, max_fps: float = 60.0) -> Path:
+        """Write a trajectory as one self-contained HTML file (play button, time slider).
+
+        Args:
+            trajectory: see :func:`as_frames` (a Trajectory, configurations, or one q).
+            path: the .html file to write.
+            dt: time between configurations when `trajectory` is an array (s).
+            targets: target poses to draw in this recording, besides those of show_target
+                (sequence or name -> SE3).
+            max_fps: frames closer together than 1/max_fps s are dropped (the last is kept).
+
+        The file holds meshcat's viewer code, every mesh and the animation: it opens offline
+        and makes no network request. Size: about 1 MB of viewer code plus the gzip-compressed
+        meshes (Panda ~4 MB, UR5 ~2 MB, Talos ~3.5 MB) plus ~60 bytes per moving joint per frame.
+        """
+        path = Path(path)
+        page = self.html(trajectory, dt=dt, targets=targets, title=title, autoplay=autoplay, max_fps=max_fps)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(page, encoding="utf-8")
+        return path
+
+    # ------------------------------------------------------------------ drawing
+    def _moving_joints(self) -> list[int]:
+        """Joints that carry geometry (their nodes are the only robot nodes that move)."""
+        if self._joints is None:
+            used = {g.parentJoint for gm in self._group_models().values() for g in gm.geometryObjects}
+            self._joints = sorted(j for j in used if j > 0)
+        return self._joints
+
+    def _group_models(self) -> dict[str, pin.GeometryModel]:
+        return {"visuals": self.robot.visual_model, "collisions": self.robot.collision_model}
+
+    def _draw_scene(self, vis: meshcat.Visualizer, frames: np.ndarray, live: bool) -> np.ndarray:
+        """Everything static, for the motion `frames` (the first one places the support polygon).
+
+        Returns the point the camera looks at.
+        """
+        vis["/Background"].set_property("top_color", [0.98, 0.98, 0.98])
+        vis["/Background"].set_property("bottom_color", [0.78, 0.80, 0.84])
+        names = self.robot.model.names
+        for group, model in self._group_models().items():
+            if not (live or self._groups[group]):
+                continue  # recordings hold only what is shown
+            color = COLLISION_COLOR if group == "collisions" else None
+            for g in model.geometryObjects:
+                node = f"robot/{group}/{names[g.parentJoint]}/{g.name}"
+                shapes.load_geometry(vis, node, g, color)
+                vis[node].set_transform(shapes.static_transform(g))
+            vis[f"robot/{group}"].set_property("visible", self._groups[group])
+        drawn = self._draw_obstacles(vis)
+        if live:
+            self._drawn_obstacles = drawn
+        for name, (pose, scale) in self._targets.items():
+            _draw_target(vis, name, pose, scale)
+        self._draw_com(vis, frames[0])
+        camera = self._camera or _auto_camera(self._state, frames)
+        _place_camera(vis, *camera)
+        return camera[0]
+
+    def _draw_obstacles(self, vis: meshcat.Visualizer) -> tuple[str, ...]:
+        """The robot's obstacles (``robot.obstacles``), red and translucent; returns their names."""
+        vis["obstacles"].delete()
+        obstacles = list(getattr(self.robot, "obstacles", None) or ())
+        for ob in obstacles:
+            node = f"obstacles/{ob.name}"
+            shapes.load_geometry(vis, node, pin.GeometryObject(ob.name, 0, pin.SE3.Identity(), ob.geometry), OBSTACLE_COLOR)
+            vis[node].set_transform(ob.placement.homogeneous)
+        return tuple(ob.name for ob in obstacles)
+
+    def _draw_com(self, vis: meshcat.Visualizer, q: np.ndarray) -> None:
+        for node in ("com", "com_ground", "support"):
+            vis[f"robot/{node}"].delete()
+        if not self._com:
+            return
+        shapes.marker(vis["robot/com"], 0.035, COM_COLOR)
+        shapes.disc(vis["robot/com_ground"], 0.03, COM_COLOR)
+        if self._support is not None:
+            shapes.support_polygon(vis["robot/support"], self._support_points(q), SUPPORT_COLOR)
+
+    def _support_points(self, q: np.ndarray) -> np.ndarray:
+        pts = self._support(q) if callable(self._support) else self._support
+        pts = np.asarray(pts, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 3:
+            raise DimensionError(f"support polygon needs k >= 3 points of shape (k, 3), got {pts.shape}")
+        return pts
+
+    def _set_group(self, group: str, on: bool) -> None:
+        self._groups[group] = bool(on)
+        if self._live is not None:
+            self._live[f"robot/{group}"].set_property("visible", bool(on))
+            self._sent.clear()
+            self._pose(self._live, self._q)
+
+    def _poses(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Node path -> 4x4 world transform of everything that moves with q."""
+        self._state.update(q)
+        names = self.robot.model.names
+        out = {}
+        for j in self._moving_joints():
+            M = self._state.data.oMi[j].homogeneous
+            for group, shown in self._groups.items():
+                if shown:
+                    out[f"robot/{group}/{names[j]}"] = M
+        if self._com:
+            com = self._state.com()
+            out["robot/com"] = _translation(com)
+            out["robot/com_ground"] = _translation([com[0], com[1], _ground(self._support_points(q)) if self._support is not None else 0.0])
+        return out
+
+    def _pose(self, vis: meshcat.Visualizer, q: np.ndarray) -> None:
+        if vis is not self._live:
+            for node, M in self._poses(q).items():
+                vis[node].set_transform(M)
+            return
+        # Live: each transform is a round trip to the server, so unchanged ones are not re-sent.
+        for node, M in self._poses(q).items():
+            if not np.array_equal(self._sent.get(node), M):
+                vis[node].set_transform(M)
+                self._sent[node] = M
+        # Live only: obstacles may have been added, removed or moved since the last frame.
+        obstacles = list(getattr(self.robot, "obstacles", None) or ())
+        if tuple(ob.name for ob in obstacles) != self._drawn_obstacles:
+            self._drawn_obstacles = self._draw_obstacles(vis)
+        for ob in obstacles:
+            vis[f"obstacles/{ob.name}"].set_transform(ob.placement.homogeneous)
+        if self._com and callable(self._support):
+            shapes.support_polygon(vis["robot/support"], self._support_points(q), SUPPORT_COLOR)
+
+    def _animation(self, vis: meshcat.Visualizer, qs: np.ndarray, times: np.ndarray) -> Animation:
+        """A meshcat animation with one key per frame on every moving node (times in s)."""
+        poses = [self._poses(q) for q in qs]
+        t = [float(x) for x in times]
+        clips = {}
+        for node in poses[0]:
+            position = [list(map(float, p[node][:3, 3])) for p in poses]
+            quaternion = [list(map(float, pin.Quaternion(p[node][:3, :3]).coeffs())) for p in poses]  # x y z w, as three.js
+            clips[vis[node].path] = AnimationClip(tracks={
+                "position": AnimationTrack("position", "vector3", list(t), position),
+                "quaternion": AnimationTrack("quaternion", "quaternion", list(t), quaternion),
+            }, fps=1)  # key times are in seconds
+        return Animation(clips=clips)
+
+
+def _named_targets(poses, scale: float) -> dict[str, tuple[pin.SE3, float]]:
+    """name -> (pose, scale), validated; a sequence is named target_0, target_1, ..."""
+    items = poses.items() if isinstance(poses, Mapping) else ((f"target_{k}", p) for k, p in enumerate(poses))
+    out = {}
+    for name, pose in items:
+        if not isinstance(pose, pin.SE3):
+            raise InvalidSettingError(f"target '{name}' must be a pinocchio.SE3, got {type(pose).__name__}")
+        out[str(name)] = (pin.SE3(pose), check_positive(scale, "target scale"))
+    return out
+
+
+def _draw_target(vis: meshcat.Visualizer, name: str, pose: pin.SE3, scale: float) -> None:
+    shapes.triad(vis[f"targets/{name}"], scale)
+    vis[f"targets/{name}"].set_transform(pose.homogeneous)
+
+
+def _translation(p) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = p
+    return T
+
+
+def _ground(points: np.ndarray) -> float:
+    return float(np.min(points[:, 2]))
+
+
+def _thin(times: np.ndarray, min_gap: float) -> np.ndarray:
+    """Indices of frames at least `min_gap` apart, always keeping the first and the last."""
+    keep, last = [0], times[0]
+    for k in range(1, len(times)):
+        if times[k] - last >= min_gap - 1e-12:
+            keep.append(k)
+            last = times[k]
+    if keep[-1] != len(times) - 1:
+        keep.append(len(times) - 1)
+    return np.array(keep)
+
+
+def _auto_camera(state: Robot, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Look at the box spanned by the joints over the motion, from the front-right, above."""
+    picks = frames[np.linspace(0, len(frames) - 1, min(len(frames), 20)).astype(int)]
+    pts = []
+    for q in picks:
+        state.update(q)
+        pts += [state.data.oMi[j].translation.copy() for j in range(1, state.model.njoints)]
+    pts = np.array(pts) if pts else np.zeros((1, 3))
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    target = 0.5 * (lo + hi)
+    radius = 0.5 * float(np.linalg.norm(hi - lo)) + 0.15  # joint origins; meshes stick out ~0.15 m
+    direction = np.array([1.0, 0.6, 0.65])  # front-right, ~30 degrees above
+    # meshcat's camera has a 75 degree vertical field of view: 1.7 r keeps a sphere of radius r in view.
+    return target, target + 1.7 * radius * direction / np.linalg.norm(direction)
+
+
+def _place_camera(vis: meshcat.Visualizer, target: np.ndarray, position: np.ndarray) -> None:
+    """Put the camera at `position` (world, m).
+
+    meshcat 0.3's orbit controls always look at the world origin (meshcat-python issue
+    #133), so the camera rig stays at the origin and the camera is placed in y-up
+    coordinates; recordings then aim the controls at `target` (see player.html).
+    """
+    vis["/Cameras/default"].set_transform(np.eye(4))
+    x, y, z = (float(c) for c in position)
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [x, z, -y])
