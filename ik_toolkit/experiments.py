@@ -14,6 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 from .constraints import JointLimits, VelocityLimits
+from .errors import InvalidSettingError
 from .interpolation import PosePath, interpolate_poses, pose_path
 from .robot import Robot, load_robot
 from .solvers import DifferentialIK
@@ -101,7 +102,7 @@ def tzafestas_triangle(direction: str = "counterclockwise", side: float = 0.3, s
         direction: ``"counterclockwise"`` or ``"clockwise"`` seen from above (+z).
     """
     if direction not in ("counterclockwise", "clockwise"):
-        raise ValueError(f"direction must be 'counterclockwise' or 'clockwise', got {direction!r}")
+        raise InvalidSettingError(f"direction must be 'counterclockwise' or 'clockwise', got {direction!r}")
     robot = robot or tzafestas_arm()
     q0 = np.full(7, 0.2)
     start = robot.frame_pose(q0, "ee")

@@ -366,7 +366,8 @@ def track(robot_or_ik, q0, frame, poses, dt=None, *, iterations: int = 1, tolera
 
     Returns:
         a Trajectory with errors of every task of the stack at every sample (the tracked task
-        against the pose of that sample), the iterations used and the targets.
+        against the pose of that sample), the iterations used and the targets. Afterwards
+        the tracked task holds the last pose; its gain and feed-forward are restored.
     """
     from .constraints import JointLimits
     from .robot import Robot

@@ -5,6 +5,7 @@ import pinocchio as pin
 import pytest
 
 from ik_toolkit import experiments as ex
+from ik_toolkit.errors import InvalidSettingError
 
 
 @pytest.fixture(scope="module")
@@ -50,6 +51,11 @@ def test_tzafestas_triangle(arm, direction):
     assert np.abs(tip - rep.path.positions).max() <= 5e-4
     # as the paper notes: back at the start point, but in another arm configuration
     assert s["joint_return"] > 1e-3
+
+
+def test_tzafestas_triangle_direction_is_checked(arm):
+    with pytest.raises(InvalidSettingError, match="clockwise"):
+        ex.tzafestas_triangle("anticlockwise", robot=arm)
 
 
 def test_tzafestas_circle(arm):
