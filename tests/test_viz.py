@@ -11,7 +11,7 @@ import pinocchio as pin
 import pytest
 
 import ik_toolkit as ikt
-from ik_toolkit.viz import Viewer, as_frames
+from ik_toolkit.viz import Viewer, as_frames, collada
 from ik_toolkit.viz.recording import decode_scene, scene_payload
 
 # The only URLs a recording may contain: XML namespace names, which are never fetched.
@@ -89,7 +89,7 @@ def test_recording_embeds_every_mesh(ur5, ur5_page):
         obj = objects[path]["object"]["object"]
         assert obj["type"] == "_meshfile_object" and obj["format"] == "dae"
         with open(g.meshPath, encoding="utf-8") as f:
-            assert obj["data"] == f.read()  # the whole Collada file
+            assert obj["data"] == collada.split_materials(f.read())  # the whole Collada file (see collada.py)
     assert not any("/collisions/" in p for p in objects)  # collision geometry off by default
 
 
@@ -234,3 +234,25 @@ def test_live_viewer_follows_the_configuration(ur5):
     finally:
         if viewer._live is not None and viewer._live.window.server_proc is not None:
             viewer._live.window.server_proc.kill()
+
+
+def test_collada_split_keeps_every_triangle_and_material(ur5):
+    def triangles_by_material(text):
+        out = {}
+        for material, count in re.findall(r'<triangles[^>]*material="([^"]+)"[^>]*count="(\d+)"', text):
+            out[material] = out.get(material, 0) + int(count)
+        return out
+
+    split_any = False
+    for g in ur5.visual_model.geometryObjects:
+        with open(g.meshPath, encoding="utf-8") as f:
+            text = f.read()
+        out = collada.split_materials(text)
+        if out is text:
+            continue
+        split_any = True
+        assert max(collada.primitive_counts(text)) > 1 and collada.primitive_counts(out) == [1] * sum(collada.primitive_counts(text))
+        assert triangles_by_material(out) == triangles_by_material(text)
+        # every mesh part is instanced, with the material bindings of the original node
+        assert len(re.findall(r"<instance_geometry", out)) == sum(collada.primitive_counts(text))
+    assert split_any  # the UR5's meshes do need it

@@ -15,6 +15,8 @@ import numpy as np
 import pinocchio as pin
 from pinocchio.visualize import MeshcatVisualizer
 
+from . import collada
+
 AXIS_COLORS = (0xE8412C, 0x3CB44B, 0x2D6FE0)  # x red, y green, z blue
 
 
@@ -28,6 +30,12 @@ class _NodeNamedLoader(MeshcatVisualizer):
 
     def getViewerNodeName(self, geometry_object, geometry_type):  # noqa: N802 (Pinocchio's name)
         return self.node
+
+    def loadMeshFromFile(self, geometry_object):  # noqa: N802
+        mesh = super().loadMeshFromFile(geometry_object)
+        if hasattr(mesh, "dae_raw"):  # Pinocchio's DaeMeshGeometry: work around meshcat's merge bug
+            mesh.dae_raw = collada.split_materials(mesh.dae_raw)
+        return mesh
 
 
 def load_geometry(vis: meshcat.Visualizer, path: str, geometry_object: pin.GeometryObject,

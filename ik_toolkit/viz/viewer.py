@@ -414,8 +414,8 @@ def _auto_camera(state: Robot, frames: np.ndarray) -> tuple[np.ndarray, np.ndarr
     target = 0.5 * (lo + hi)
     radius = 0.5 * float(np.linalg.norm(hi - lo)) + 0.15  # joint origins; meshes stick out ~0.15 m
     direction = np.array([1.0, 0.6, 0.65])  # front-right, ~30 degrees above
-    # meshcat's camera has a 75 degree vertical field of view: 1.7 r keeps a sphere of radius r in view.
-    return target, target + 1.7 * radius * direction / np.linalg.norm(direction)
+    # meshcat's camera has a 75 degree vertical field of view: 1.35 r keeps a sphere of radius r (mostly) in view.
+    return target, target + 1.35 * radius * direction / np.linalg.norm(direction)
 
 
 def _place_camera(vis: meshcat.Visualizer, target: np.ndarray, position: np.ndarray) -> None:
