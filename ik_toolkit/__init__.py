@@ -29,6 +29,9 @@ __all__ = ["Robot", "load_robot", "IKToolkitError", "UnknownNameError", "Dimensi
            "profiles", "PosePath", "final_configuration", "interpolate_joints", "interpolate_poses", "pose_path",
            "Trajectory", "joint_trajectory", "segment_durations", "time_scale", "track"]
 __all__ += ["Viewer"]
+from .global_ik import IKResult, ReachabilityMap, all_solutions, reachability_map, solve_ik, solve_many
+
+__all__ += ["solve_ik", "IKResult", "all_solutions", "solve_many", "reachability_map", "ReachabilityMap"]
 
 
 def __getattr__(name: str):

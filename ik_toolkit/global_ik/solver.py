@@ -96,9 +96,11 @@ class Budget:
         self.iterations = 0
 
     def spend(self) -> bool:
-        """Count one iteration; False once the budget is exhausted."""
+        """Count one iteration; False (and nothing counted) once the budget is exhausted."""
+        if self.iterations >= self.max_iterations or time.perf_counter() >= self.deadline:
+            return False
         self.iterations += 1
-        return self.iterations <= self.max_iterations and time.perf_counter() < self.deadline
+        return True
 
     @property
     def exhausted(self) -> bool:

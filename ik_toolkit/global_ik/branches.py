@@ -1,0 +1,117 @@
+"""All solution branches of an IK problem (seed 001: the inverse is not unique).
+
+A non-redundant arm reaches a pose in finitely many ways: two for a planar 2-link arm
+(elbow up / down), four "postures" of a PUMA for a wrist position (shoulder left /
+right × elbow up / down), eight for a UR5 pose (× wrist flip). They are found by many
+descents from random configurations; two solutions are the same branch when their joint
+coordinates agree modulo 2π on revolute joints. A redundant arm has self-motion manifolds
+instead of points: its "branches" are then distinct samples of those manifolds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import InvalidSettingError, check_positive
+from .joints import TWO_PI
+from .problem import IKProblem
+from .solver import Budget, LMSettings, as_generator, descend, scratch_robot
+
+
+def wrap_angle(x: np.ndarray) -> np.ndarray:
+    """x wrapped to [−π, π)."""
+    return (x + np.pi) % TWO_PI - np.pi
+
+
+def nearest_turn(problem: IKProblem, q: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """q with each revolute coordinate moved by a multiple of 2π next to `reference`, within the limits."""
+    joints = problem.joints
+    idx = joints.bounded_q[joints.revolute]
+    lo, hi = joints.lower[joints.revolute], joints.upper[joints.revolute]
+    x = q[idx]
+    shifted = x + TWO_PI * np.round((reference[idx] - x) / TWO_PI)
+    shifted = np.where(shifted > hi, shifted - TWO_PI, shifted)
+    shifted = np.where(shifted < lo, shifted + TWO_PI, shifted)
+    q = q.copy()
+    q[idx] = np.where((shifted < lo) | (shifted > hi), x, shifted)
+    return q
+
+
+def branch_difference(problem: IKProblem, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """q1 ⊖ q0 over the active joints, revolute coordinates taken modulo 2π (rad or m)."""
+    dv = pin.difference(problem.model, q0, q1)
+    joints = problem.joints
+    revolute_v = joints.active[joints.bounded[joints.revolute]]
+    dv[revolute_v] = wrap_angle(dv[revolute_v])
+    return dv[joints.active]
+
+
+def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeout: float | None = 2.0,
+                  tol: float = 1e-5, min_distance: float = 1e-3, patience: int | None = 100, rng=0,
+                  settings: LMSettings = LMSettings()) -> list[np.ndarray]:
+    """The distinct solution branches of `targets`, nearest to `reference` first.
+
+    Args:
+        robot: the Robot.
+        targets: as for :func:`solve_ik` (dict frame -> pose / position, or tasks).
+        reference: configuration the solutions are sorted by (and whose value the joints
+            that do not move any goal keep); default ``robot.home``.
+        attempts: descents (the first from `reference`, then from random configurations).
+        timeout: wall-time budget (s) or None.
+        tol: success tolerance of each goal row (m, rad).
+        min_distance: two solutions are one branch when every active coordinate agrees to
+            this (rad or m; revolute joints modulo 2π).
+        patience: stop after this many converged descents without a new branch (None: never).
+        rng: seed or Generator of the random starts.
+
+    Returns:
+        Configurations (size nq), each within the joint limits and meeting tol on every
+        goal row, its revolute coordinates the 2π-representatives closest to `reference`,
+        sorted by ‖q ⊖ reference‖ (modulo 2π). Empty if the target is unreachable.
+    """
+    if not isinstance(attempts, (int, np.integer)) or attempts < 1:
+        raise InvalidSettingError(f"attempts must be an integer >= 1, got {attempts!r}")
+    if timeout is not None:
+        check_positive(timeout, "timeout (s)")
+    check_positive(min_distance, "min_distance (rad, m)")
+    if patience is not None and (not isinstance(patience, (int, np.integer)) or patience < 1):
+        raise InvalidSettingError(f"patience must be an integer >= 1 or None, got {patience!r}")
+    problem = IKProblem(robot, targets, tol, scratch=scratch_robot(robot))
+    generator = as_generator(rng)
+    reference = robot.check_q(robot.home if reference is None else reference, "reference")
+    start = problem.joints.into_limits(reference.copy())
+    _drop_free_joints(problem, generator, start)
+
+    budget = Budget(timeout, None)
+    found: list[np.ndarray] = []
+    since_new = 0
+    for k in range(attempts):
+        q = start if k == 0 else problem.joints.sample(generator, start)
+        result = descend(problem, q, budget, settings)
+        if result.converged and problem.joints.within_limits(result.q):
+            q = nearest_turn(problem, result.q, reference)
+            if all(np.max(np.abs(branch_difference(problem, q, other))) > min_distance for other in found):
+                found.append(q)
+                since_new = 0
+            else:
+                since_new += 1
+            if patience is not None and since_new >= patience:
+                break
+        if budget.exhausted:
+            break
+    found = [q for q in found if problem.report(q, problem.evaluate(q)[0])[0]]
+    return sorted(found, key=lambda q: float(np.linalg.norm(branch_difference(problem, reference, q))))
+
+
+def _drop_free_joints(problem: IKProblem, rng: np.random.Generator, start: np.ndarray, probes: int = 3) -> None:
+    """Solve only over joints that move some task at random configurations.
+
+    Example: the wrist of a PUMA under a wrist-centre position goal. Its joints would
+    otherwise keep their random start values and turn one branch into many.
+    """
+    free = np.ones(problem.n, dtype=bool)
+    for _ in range(probes):
+        free &= problem.free_columns(problem.joints.sample(rng, start))
+    if free.any() and not free.all():
+        problem.restrict(problem.joints.active[~free])
