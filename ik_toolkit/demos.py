@@ -1,16 +1,31 @@
-"""Demos behind ``ik-toolkit demo NAME`` (the README's headline demo is ``reach``)."""
+"""Demos behind ``ik-toolkit demo NAME`` (the README's headline demo is ``reach``).
+
+Each demo prints what it measures, returns it, and with ``record="file.html"`` writes a
+self-contained meshcat recording of the motion (see :mod:`ik_toolkit.viz`).
+"""
 
 from __future__ import annotations
 
 import time
+from typing import Callable
 
 import numpy as np
 import pinocchio as pin
 
 from .constraints import JointLimits, VelocityLimits
+from .errors import unknown_name
 from .robot import load_robot
 from .solvers import DifferentialIK
-from .tasks import FrameTask, PostureTask
+from .tasks import CoMTask, FrameTask, PostureTask
+
+
+def _record(robot, trajectory, record: str | None, out, viewer_options: dict | None = None, **options) -> None:
+    """Write `trajectory` to the HTML file `record` (if given) with Viewer(robot, **viewer_options)."""
+    if record:
+        from .viz import Viewer  # meshcat is imported only when recording
+
+        path = Viewer(robot, **(viewer_options or {})).record(trajectory, record, **options)
+        out(f"recording written to {path} ({path.stat().st_size / 1e6:.1f} MB)")
 
 
 def reach(robot_name: str = "panda", n_targets: int = 5, dt: float = 0.01, max_steps: int = 600, seed: int = 0,
@@ -52,10 +67,91 @@ def reach(robot_name: str = "panda", n_targets: int = 5, dt: float = 0.01, max_s
                        "step_time": float(np.median(times)), "reached": reached, "target_pose": pin.SE3(target)})
         out(f"{k:>6} {i + 1:>6} {pos * 1e3:>13.3f} {rot * 1e3:>15.3f} {np.median(times) * 1e6:>10.1f}  "
             f"{'reached' if reached else 'closest reachable (target out of reach or limits)'}")
-    if record:
-        from .viz import Viewer  # optional: the viewer module
-
-        viewer = Viewer(robot)
-        viewer.record(np.array(frames[::2]), record, dt=2 * dt, targets=[r["target_pose"] for r in report])
-        out(f"recording written to {record}")
+    _record(robot, np.array(frames), record, out, dt=dt, targets=[r["target_pose"] for r in report])
     return report
+
+
+def circle(robot_name: str = "panda", radius: float = 0.1, period: float = 4.0, dt: float = 0.01,
+           record: str | None = None, out=print) -> dict:
+    """The tool traces a horizontal circle at constant orientation (closed-loop tracking).
+
+    The circle starts at the tool's home position; prints the largest tracking errors.
+    """
+    from .interpolation import PosePath
+    from .trajectory import track
+
+    robot = load_robot(robot_name)
+    frame = robot.end_effectors["tool"]
+    start = robot.frame_pose(robot.home, frame)
+    times = np.arange(0.0, period + 0.5 * dt, dt)
+    phase = 2 * np.pi * times / period
+    centre = start.translation - [radius, 0.0, 0.0]
+    poses = [pin.SE3(start.rotation, centre + radius * np.array([np.cos(a), np.sin(a), 0.0])) for a in phase]
+    traj = track(robot, robot.home, frame, PosePath(times, poses), posture_weight=1e-6,
+                 constraints=[JointLimits(), VelocityLimits()])
+    position, orientation = traj.error("position"), traj.error("orientation")
+    out(f"{robot.name}: '{frame}' on a {radius * 100:.0f} cm circle in {period:.1f} s ({len(times)} samples, dt = {dt} s)")
+    out(f"largest tracking error: {position.max() * 1e3:.3f} mm, {orientation.max() * 1e3:.3f} mrad")
+    _record(robot, traj, record, out)
+    return {"position_error": float(position.max()), "orientation_error": float(orientation.max()), "trajectory": traj}
+
+
+def whole_body(n_targets: int = 3, dt: float = 0.01, steps: int = 400, seed: int = 0,
+               record: str | None = None, out=print) -> list[dict]:
+    """Talos reaches with its right hand while both soles and the centre of mass hold still.
+
+    Weighted stack of BENCHMARKS.md §2 (Pink's costs soles 100, CoM 10, hand 1 / 0.1, posture 1e-2,
+    squared into our weights); targets are
+    offsets of U([-0.1, -0.2, -0.2], [0.3, 0.2, 0.3]) m from the hand's home position.
+    Prints, per target, the hand error and how far the soles and the CoM drifted.
+    """
+    robot = load_robot("talos")
+    q = robot.home
+    feet = [robot.end_effectors["left_foot"], robot.end_effectors["right_foot"]]
+    hand = robot.end_effectors["right_hand"]
+    soles = [FrameTask(f, robot.frame_pose(q, f), weight=1e4) for f in feet]
+    robot.update(q)
+    com0 = robot.com().copy()
+    hand_task = FrameTask(hand, robot.frame_pose(q, hand), orientation_weight=0.01)
+    ik = DifferentialIK(robot, [*soles, CoMTask(com0, weight=100.0), hand_task, PostureTask(q, weight=1e-4)],
+                        [JointLimits(), VelocityLimits()])
+    rng = np.random.default_rng(seed)
+    home_hand = robot.frame_pose(q, hand)
+    frames, report = [q], []
+    out(f"talos: right hand to {n_targets} targets, soles and CoM held (up to {steps} steps of {dt} s each)")
+    out(f"{'target':>6} {'hand err [mm]':>14} {'sole drift [mm]':>16} {'CoM drift [mm]':>15}")
+    for k in range(n_targets):
+        target = pin.SE3(home_hand.rotation, home_hand.translation + rng.uniform([-0.1, -0.2, -0.2], [0.3, 0.2, 0.3]))
+        hand_task.set_target(target)
+        for _ in range(steps):
+            step = ik.step(q, dt)
+            q = step.q
+            frames.append(q)
+            if step.errors[hand_task.name]["position"] < 1e-3:
+                break
+        robot.update(q)
+        hand_err = float(np.linalg.norm(robot.frame_placement(hand).translation - target.translation))
+        drift = max(float(np.linalg.norm(robot.frame_pose(q, f).translation - t.target.translation)) for f, t in zip(feet, soles))
+        robot.update(q)
+        com_drift = float(np.linalg.norm(robot.com() - com0))
+        report.append({"target": k, "hand_error": hand_err, "sole_drift": drift, "com_drift": com_drift, "target_pose": target})
+        out(f"{k:>6} {hand_err * 1e3:>14.2f} {drift * 1e3:>16.3f} {com_drift * 1e3:>15.3f}")
+
+    def support(qk):  # sole corners: 0.1 m to the front, 0.11 m back, 0.069 m to each side (TSID's Talos soles)
+        corners = np.array([[0.1, 0.069, 0.0], [-0.11, 0.069, 0.0], [-0.11, -0.069, 0.0], [0.1, -0.069, 0.0]])
+        poses = [robot.frame_pose(qk, f) for f in feet]
+        return np.vstack([corners @ M.rotation.T + M.translation for M in poses])
+
+    _record(robot, np.array(frames), record, out, viewer_options={"com": True, "support": support}, dt=dt,
+            targets=[r["target_pose"] for r in report])
+    return report
+
+
+DEMOS: dict[str, Callable] = {"reach": reach, "circle": circle, "whole_body": whole_body}
+
+
+def get_demo(name: str) -> Callable:
+    """The demo called `name` (UnknownNameError with suggestions otherwise)."""
+    if name not in DEMOS:
+        raise unknown_name("demo", name, list(DEMOS))
+    return DEMOS[name]

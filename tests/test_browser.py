@@ -135,3 +135,18 @@ def test_recording_makes_no_network_request(driver, recording):
             urls.append(message["params"]["request"]["url"])
     assert urls, "Chromium's network log is empty: the check would prove nothing"
     assert all(u.startswith(("file:", "data:", "blob:")) for u in urls), [u for u in urls if not u.startswith("file:")]
+
+
+def test_screenshot_command_writes_the_picture(recording, tmp_path):
+    from PIL import Image
+
+    from ik_toolkit.cli import main
+
+    if os.environ.get("IKT_SKIP_BROWSER") == "1":
+        pytest.skip("IKT_SKIP_BROWSER=1: browser test skipped on request")
+    _, path = recording
+    png = tmp_path / "shot.png"
+    assert main(["screenshot", str(path), str(png), "--time", "0.5", "--size", "640x480"], out=lambda *a, **k: None) == 0
+    image = np.asarray(Image.open(png).convert("RGB"), dtype=float)
+    assert image.shape[1] == 640 and 300 < image.shape[0] <= 480
+    assert image.std() > 10  # a picture, not a blank page
