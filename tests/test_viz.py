@@ -256,3 +256,20 @@ def test_collada_split_keeps_every_triangle_and_material(ur5):
         # every mesh part is instanced, with the material bindings of the original node
         assert len(re.findall(r"<instance_geometry", out)) == sum(collada.primitive_counts(text))
     assert split_any  # the UR5's meshes do need it
+
+
+def test_trajectory_targets_become_a_moving_triad(ur5):
+    """A tracked Trajectory carries the poses it was asked to reach: drawn as a triad on its path."""
+    start = ur5.frame_pose(ur5.home, "tool0")
+    times = np.linspace(0.0, 0.5, 26)
+    poses = [pin.SE3(start.rotation, start.translation + [0.0, 0.2 * t, 0.0]) for t in times]
+    traj = ikt.track(ur5, ur5.home, "tool0", ikt.PosePath(times, poses))
+    commands = commands_of(Viewer(ur5).html(traj))
+    objects = {c["path"]: c["object"] for c in by_type(commands, "set_object")}
+    line = objects["/meshcat/targets/path"]["geometries"][0]["data"]["attributes"]["position"]["array"]
+    drawn = np.frombuffer(line.data if hasattr(line, "data") else line, dtype=np.float32).reshape(-1, 3)
+    assert np.allclose(drawn, [P.translation for P in poses], atol=1e-6)
+    (animation,) = by_type(commands, "set_animation")
+    clip = {a["path"]: a["clip"] for a in animation["animations"]}["/meshcat/targets/reference"]
+    keys = {t["name"]: t["keys"] for t in clip["tracks"]}[".position"]
+    assert np.allclose([k["time"] for k in keys], times) and np.allclose([k["value"] for k in keys], drawn, atol=1e-6)

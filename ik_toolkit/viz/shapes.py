@@ -110,6 +110,11 @@ def support_polygon(vis: meshcat.Visualizer, points: np.ndarray, color: int, lif
     vis["outline"].set_object(mg.Line(mg.PointsGeometry(loop), mg.LineBasicMaterial(color=color)))
 
 
+def path(vis: meshcat.Visualizer, points: np.ndarray, color: int) -> None:
+    """A polyline through `points` (k x 3, world m)."""
+    vis.set_object(mg.Line(mg.PointsGeometry(np.asarray(points, dtype=np.float32).T), mg.LineBasicMaterial(color=color)))
+
+
 def convex_hull_2d(points: np.ndarray) -> np.ndarray:
     """Indices of the convex hull of 2-D `points`, counter-clockwise (monotone chain)."""
     pts = np.asarray(points, dtype=float)

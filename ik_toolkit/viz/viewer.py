@@ -36,6 +36,7 @@ COLLISION_COLOR = (1.0, 0.55, 0.1, 0.55)
 OBSTACLE_COLOR = (0.85, 0.2, 0.2, 0.6)
 COM_COLOR = 0xF5C400
 SUPPORT_COLOR = 0x2E9E44
+REFERENCE_COLOR = 0x7A3DB8
 DEFAULT_DT = 0.04  # s per frame when a plain array of configurations is given
 
 
@@ -108,7 +109,7 @@ class Viewer:
             self._sent.clear()
             self._draw_scene(vis, self._q[None, :], live=True)
             self._live = vis
-            self._pose(vis, self._q)
+            self._show(self._q)
         return self._live
 
     def url(self) -> str:
@@ -127,7 +128,9 @@ class Viewer:
     def display(self, q) -> None:
         """Show configuration `q` in the live viewer."""
         self._q = self.robot.check_q(q)
-        self._pose(self.live, self._q)
+        if self._live is None:
+            self.live  # starts the viewer, drawn at self._q
+        self._show(self._q)
 
     def follow(self, q, fps: float = 30.0) -> bool:
         """``display(q)`` at most `fps` times per second; call it every control step.
@@ -145,13 +148,15 @@ class Viewer:
         """Play a trajectory in the live viewer in real time (scaled by `speed`)."""
         qs, times = as_frames(self.robot, trajectory, dt)
         check_positive(speed, "speed")
+        if self._live is None:
+            self.live  # start the server before the clock
         start = time.perf_counter()
         for q, t in zip(qs, times):
             wait = start + t / speed - time.perf_counter()
             if wait > 0:
                 time.sleep(wait)
             self._q = q
-            self._pose(self.live, q)
+            self._show(q)
 
     # ------------------------------------------------------------------ scene content
     def show_collisions(self, on: bool = True) -> None:
@@ -170,7 +175,7 @@ class Viewer:
         if self._live is not None:
             self._draw_com(self._live, self._q)
             self._sent.clear()
-            self._pose(self._live, self._q)
+            self._show(self._q)
 
     def show_target(self, name: str, pose: pin.SE3, scale: float = 0.1) -> None:
         """Draw (or move) a target frame as a triad of axes `scale` m long."""
@@ -207,6 +212,7 @@ class Viewer:
              autoplay: bool = True, max_fps: float = 60.0) -> str:
         """The self-contained HTML page of a recording (see :meth:`record`)."""
         qs, times = as_frames(self.robot, trajectory, dt)
+        reference = _reference_poses(trajectory, len(qs))
         keep = _thin(times, 1.0 / check_positive(max_fps, "max_fps"))
         qs, times = qs[keep], times[keep]
         extra = _named_targets(targets, 0.1) if targets is not None else {}
@@ -215,9 +221,16 @@ class Viewer:
         look_at = self._draw_scene(vis, qs, live=False)
         for name, (pose, size) in extra.items():
             _draw_target(vis, name, pose, size)
-        self._pose(vis, qs[0])
+        frames = [self._poses(q) for q in qs]
+        if reference is not None:  # the poses a tracked task was asked to reach: a moving triad on its path
+            shapes.triad(vis["targets/reference"], 0.08)
+            shapes.path(vis["targets/path"], reference[:, :3, 3], REFERENCE_COLOR)
+            for frame, M in zip(frames, reference[keep]):
+                frame["targets/reference"] = M
+        for node, M in frames[0].items():
+            vis[node].set_transform(M)
         if len(qs) > 1:
-            vis.set_animation(self._animation(vis, qs, times), play=autoplay)
+            vis.set_animation(_animation(vis, frames, times), play=autoplay)
         return render_html(window, title or f"ik_toolkit: {self.robot.name}", autoplay=autoplay, look_at=look_at)
 
     def record(self, trajectory, path: str | Path, dt: float | None = None, targets=None,
@@ -312,7 +325,7 @@ class Viewer:
         if self._live is not None:
             self._live[f"robot/{group}"].set_property("visible", bool(on))
             self._sent.clear()
-            self._pose(self._live, self._q)
+            self._show(self._q)
 
     def _poses(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """Node path -> 4x4 world transform of everything that moves with q."""
@@ -330,17 +343,15 @@ class Viewer:
             out["robot/com_ground"] = _translation([com[0], com[1], _ground(self._support_points(q)) if self._support is not None else 0.0])
         return out
 
-    def _pose(self, vis: meshcat.Visualizer, q: np.ndarray) -> None:
-        if vis is not self._live:
-            for node, M in self._poses(q).items():
-                vis[node].set_transform(M)
-            return
-        # Live: each transform is a round trip to the server, so unchanged ones are not re-sent.
+    def _show(self, q: np.ndarray) -> None:
+        """Move the live scene to q (the live viewer must exist)."""
+        vis = self._live
+        # Each transform is a round trip to the server, so unchanged ones are not re-sent.
         for node, M in self._poses(q).items():
             if not np.array_equal(self._sent.get(node), M):
                 vis[node].set_transform(M)
                 self._sent[node] = M
-        # Live only: obstacles may have been added, removed or moved since the last frame.
+        # Obstacles may have been added, removed or moved since the last frame.
         obstacles = list(getattr(self.robot, "obstacles", None) or ())
         if tuple(ob.name for ob in obstacles) != self._drawn_obstacles:
             self._drawn_obstacles = self._draw_obstacles(vis)
@@ -348,20 +359,6 @@ class Viewer:
             vis[f"obstacles/{ob.name}"].set_transform(ob.placement.homogeneous)
         if self._com and callable(self._support):
             shapes.support_polygon(vis["robot/support"], self._support_points(q), SUPPORT_COLOR)
-
-    def _animation(self, vis: meshcat.Visualizer, qs: np.ndarray, times: np.ndarray) -> Animation:
-        """A meshcat animation with one key per frame on every moving node (times in s)."""
-        poses = [self._poses(q) for q in qs]
-        t = [float(x) for x in times]
-        clips = {}
-        for node in poses[0]:
-            position = [list(map(float, p[node][:3, 3])) for p in poses]
-            quaternion = [list(map(float, pin.Quaternion(p[node][:3, :3]).coeffs())) for p in poses]  # x y z w, as three.js
-            clips[vis[node].path] = AnimationClip(tracks={
-                "position": AnimationTrack("position", "vector3", list(t), position),
-                "quaternion": AnimationTrack("quaternion", "quaternion", list(t), quaternion),
-            }, fps=1)  # key times are in seconds
-        return Animation(clips=clips)
 
 
 def _named_targets(poses, scale: float) -> dict[str, tuple[pin.SE3, float]]:
@@ -428,3 +425,28 @@ def _place_camera(vis: meshcat.Visualizer, target: np.ndarray, position: np.ndar
     vis["/Cameras/default"].set_transform(np.eye(4))
     x, y, z = (float(c) for c in position)
     vis["/Cameras/default/rotated/<object>"].set_property("position", [x, z, -y])
+
+
+def _reference_poses(trajectory, n: int) -> np.ndarray | None:
+    """The (n, 4, 4) target poses a Trajectory carries (``trajectory.targets``), if any."""
+    poses = getattr(trajectory, "targets", None)
+    if poses is None:
+        return None
+    poses = np.asarray(poses, dtype=float)
+    if poses.shape != (n, 4, 4):
+        raise DimensionError(f"trajectory targets have shape {poses.shape}, expected ({n}, 4, 4)")
+    return poses
+
+
+def _animation(vis: meshcat.Visualizer, frames: list[dict[str, np.ndarray]], times: np.ndarray) -> Animation:
+    """A meshcat animation: one key per frame (times in s) on every node of the frames' rigid transforms."""
+    t = [float(x) for x in times]
+    clips = {}
+    for node in frames[0]:
+        position = [list(map(float, f[node][:3, 3])) for f in frames]
+        quaternion = [list(map(float, pin.Quaternion(f[node][:3, :3]).coeffs())) for f in frames]  # x y z w, as three.js
+        clips[vis[node].path] = AnimationClip(tracks={
+            "position": AnimationTrack("position", "vector3", list(t), position),
+            "quaternion": AnimationTrack("quaternion", "quaternion", list(t), quaternion),
+        }, fps=1)  # key times are in seconds
+    return Animation(clips=clips)
