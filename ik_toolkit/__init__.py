@@ -19,6 +19,7 @@ from .solvers import *  # noqa: F401,F403
 from .solvers import __all__ as _solver_names
 from .tasks import *  # noqa: F401,F403
 from .tasks import __all__ as _task_names
+from .collision import CollisionAvoidance, CollisionModel, CollisionPenetrationTask, ObstacleSet, PairDistances
 from . import profiles
 from .interpolation import PosePath, final_configuration, interpolate_joints, interpolate_poses, pose_path
 from .trajectory import Trajectory, joint_trajectory, segment_durations, time_scale, track
@@ -28,6 +29,7 @@ __all__ = ["Robot", "load_robot", "IKToolkitError", "UnknownNameError", "Dimensi
            "InvalidSettingError", *_task_names, *_constraint_names, *_solver_names,
            "profiles", "PosePath", "final_configuration", "interpolate_joints", "interpolate_poses", "pose_path",
            "Trajectory", "joint_trajectory", "segment_durations", "time_scale", "track"]
+__all__ += ["CollisionAvoidance", "CollisionPenetrationTask", "CollisionModel", "PairDistances", "ObstacleSet"]
 __all__ += ["Viewer"]
 from .global_ik import IKResult, ReachabilityMap, all_solutions, reachability_map, solve_ik, solve_many
 

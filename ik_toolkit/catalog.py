@@ -33,6 +33,8 @@ class RobotSpec:
         postures: name -> configuration (rad / m) overriding or adding to the SRDF ones.
         home: name of the default posture in ``postures`` or the SRDF.
         description: one line for ``ik-toolkit robots``.
+        collision_geometry: shapes for real-time collision avoidance: ``"convex"`` hulls
+            of the meshes, ``"capsule"`` or the raw ``"mesh"`` (ik_toolkit.collision.geometry).
     """
 
     name: str
@@ -43,6 +45,7 @@ class RobotSpec:
     postures: dict[str, list[float]] = field(default_factory=dict)
     home: str = "home"
     description: str = ""
+    collision_geometry: str = "convex"
 
 
 def example_robot_data_dir() -> Path:

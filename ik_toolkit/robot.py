@@ -49,6 +49,8 @@ class Robot:
         postures: name -> configuration, added to those of the SRDF.
         end_effectors: role -> frame name.
         home: name of the default posture.
+        collision_geometry: shapes of ``robot.collision`` (``"convex"`` hulls, ``"capsule"``
+            or the original ``"mesh"``), see :mod:`ik_toolkit.collision.geometry`.
     """
 
     def __init__(
@@ -61,6 +63,7 @@ class Robot:
         postures: dict[str, Sequence[float]] | None = None,
         end_effectors: dict[str, str] | None = None,
         home: str | None = None,
+        collision_geometry: str = "convex",
     ) -> None:
         self.model = model
         self.data = model.createData()
@@ -94,6 +97,11 @@ class Robot:
         self._q_key: bytes | None = None
         self._com_valid = False
         self._com_jacobian: np.ndarray | None = None
+        from .collision.geometry import check_kind
+
+        self.collision_geometry = check_kind(collision_geometry)
+        self._collision = None  # ik_toolkit.collision.CollisionModel, built on first use
+        self._obstacles = None  # ik_toolkit.collision.ObstacleSet
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -350,6 +358,40 @@ class Robot:
         self.update(q)
         return pin.SE3(self.data.oMf[fid])
 
+    # ------------------------------------------------------------------ obstacles, real-time collision geometry
+    @property
+    def collision(self):
+        """Collision geometry for control rate (an ``ik_toolkit.collision.CollisionModel``).
+
+        Shapes enclosing ``collision_model``'s (kind ``collision_geometry``), with its pairs,
+        plus the obstacles; built on first use. ``collision_model`` keeps the original meshes.
+        """
+        if self._collision is None:
+            from .collision import CollisionModel
+
+            self._collision = CollisionModel(self.model, self.collision_model, self.collision_geometry)
+        return self._collision
+
+    @property
+    def obstacles(self):
+        """The obstacles by name (an ``ik_toolkit.collision.ObstacleSet``); shared with copies."""
+        if self._obstacles is None:
+            from .collision import ObstacleSet
+
+            self._obstacles = ObstacleSet()
+        return self._obstacles
+
+    def add_obstacle(self, name: str, geometry, placement: pin.SE3) -> None:
+        """Add a convex coal shape (Sphere, Box, Capsule, Cylinder, Convex...) at `placement` (world ← obstacle)."""
+        self.obstacles.add(name, geometry, placement)
+
+    def move_obstacle(self, name: str, placement: pin.SE3) -> None:
+        """New pose of obstacle `name` (world ← obstacle); cheap enough for every control step."""
+        self.obstacles.move(name, placement)
+
+    def remove_obstacle(self, name: str) -> None:
+        self.obstacles.remove(name)
+
     def copy(self) -> "Robot":
         """An independent Robot over the same (immutable) model, with its own data."""
         other = Robot.__new__(Robot)
@@ -378,6 +420,7 @@ def load_robot(name: str) -> Robot:
         postures=spec.postures,
         end_effectors=spec.end_effectors,
         home=spec.home,
+        collision_geometry=spec.collision_geometry,
     )
 
 

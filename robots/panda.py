@@ -11,4 +11,6 @@ SPEC = RobotSpec(
     # The usual "ready" posture, fingers half open (m).
     postures={"home": [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.02, 0.02]},
     description="Panda 7-dof arm with gripper; end effector panda_hand_tcp",
+    # Convex hulls of the meshes: tight (capsules would be 2.1-2.5x their volume) and ~1 us per pair in coal.
+    collision_geometry="convex",
 )

@@ -15,4 +15,6 @@ SPEC = RobotSpec(
     },
     home="half_sitting",  # from the SRDF
     description="Talos humanoid, 32 joints + free flyer; soles and grippers",
+    # Convex hulls of the meshes: the boxy torso and base make capsules 2-3x the hull volume.
+    collision_geometry="convex",
 )

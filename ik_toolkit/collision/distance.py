@@ -1,0 +1,336 @@
+"""Signed distances, witness points and distance Jacobians of the pairs near contact.
+
+Conventions (pinned down by tests/test_collision.py against coal 3):
+
+- a pair is (a, b) with a a robot body and b a robot body or an obstacle;
+- ``distance`` d is signed: > 0 apart, < 0 in penetration (coal's EPA depth);
+- ``normal`` n is the unit vector from a towards b, in penetration too (moving b along n
+  separates the pair); the witness points satisfy ``p_b = p_a + d n`` (world, m);
+- the Jacobian of d along the tangent space is ``J_d = nᵀ (J_{p_b} − J_{p_a})`` with
+  the witness points held fixed on their bodies (the derivative of d where the closest
+  points are unique).
+
+Only pairs closer than an *activation distance* are computed by coal. Every pair keeps a
+lower bound L of its distance, valid at the last configuration: after a step Δ it drops by
+the motion bound of :mod:`.motion_bound` (and by the displacement of a moved obstacle),
+and it is raised to the bounding-sphere gap ``|c_a − c_b| − r_a − r_b``; coal runs only
+where L is below the activation distance, and then sets L to the exact distance. Pairs far
+apart thus cost a few vectorised floating-point operations per step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import InvalidSettingError
+from .geometry import bounding_sphere, check_kind, simplify
+from .motion_bound import coordinate_levers, pair_weights, placement_displacement
+from .obstacles import ObstacleSet
+
+PAIR_KINDS = ("self", "environment", "both")
+_GJK_TOLERANCE = 1e-10
+
+
+def check_pairs(pairs: str) -> str:
+    if pairs not in PAIR_KINDS:
+        raise InvalidSettingError(f"unknown pair selection '{pairs}'; choose one of {', '.join(PAIR_KINDS)}")
+    return pairs
+
+
+@dataclass(frozen=True)
+class PairDistances:
+    """The pairs nearer than the activation distance at one configuration (K rows).
+
+    Attributes:
+        name_a, name_b: geometry names (b may be an obstacle name).
+        environment: (K,) True for robot–obstacle pairs.
+        pair_index: (K,) index of the pair in ``CollisionModel.pair_names``.
+        distance: (K,) signed distance d (m), negative in penetration.
+        point_a, point_b: (K, 3) witness points in the world (m), ``p_b = p_a + d n``.
+        normal: (K, 3) unit normal from a towards b (world axes).
+        jacobian: (K, nv) ∂d/∂q in the tangent space (m per rad or m).
+        activation_distance: pairs at or beyond it are left out (m).
+    """
+
+    name_a: tuple[str, ...]
+    name_b: tuple[str, ...]
+    environment: np.ndarray
+    pair_index: np.ndarray
+    distance: np.ndarray
+    point_a: np.ndarray
+    point_b: np.ndarray
+    normal: np.ndarray
+    jacobian: np.ndarray
+    activation_distance: float
+
+    def __len__(self) -> int:
+        return len(self.distance)
+
+    @property
+    def min_distance(self) -> float:
+        """Smallest signed distance (m); inf when no pair is within the activation distance."""
+        return float(self.distance.min()) if len(self.distance) else float("inf")
+
+    def closest(self, count: int = 1) -> list[tuple[str, str, float]]:
+        """The `count` closest pairs as (name_a, name_b, distance), nearest first."""
+        order = np.argsort(self.distance)[:count]
+        return [(self.name_a[k], self.name_b[k], float(self.distance[k])) for k in order]
+
+    def select(self, rows: np.ndarray, activation_distance: float | None = None) -> "PairDistances":
+        """The rows `rows` (boolean mask or indices) as a new PairDistances."""
+        rows = np.flatnonzero(rows) if rows.dtype == bool else rows
+        return PairDistances(
+            tuple(self.name_a[k] for k in rows), tuple(self.name_b[k] for k in rows), self.environment[rows],
+            self.pair_index[rows], self.distance[rows], self.point_a[rows], self.point_b[rows], self.normal[rows],
+            self.jacobian[rows], self.activation_distance if activation_distance is None else activation_distance,
+        )
+
+
+class CollisionModel:
+    """Simplified robot geometry, the robot's obstacles mirrored into it, and distance queries.
+
+    ``geometry_model`` holds one simplified object per object of ``robot.collision_model``
+    (same names, order and self pairs: the URDF pairs minus those the SRDF disables), then
+    one object per obstacle (attached to the world) with a pair between the obstacle and
+    every robot body that can move. It is rebuilt from ``robot.obstacles`` whenever
+    obstacles are added or removed; moving one only copies its pose.
+
+    No state lives on the Robot's Pinocchio model; distances are computed from the
+    ``data`` of the robot passed to :meth:`compute` after its ``update(q)``.
+    """
+
+    def __init__(self, model: pin.Model, collision_model: pin.GeometryModel, kind: str = "convex"):
+        self.kind = check_kind(kind)
+        self.robot_geometry = simplify(collision_model, kind)
+        self.nv = model.nv
+        self.n_robot_geometries = self.robot_geometry.ngeoms
+        self.n_self_pairs = len(self.robot_geometry.collisionPairs)
+        # mask[j, i] = 1 when velocity coordinate i moves joint j (i belongs to an ancestor of j or j).
+        self._support_mask = np.zeros((model.njoints, model.nv))
+        for j in range(1, model.njoints):
+            for k in model.supports[j]:
+                if k > 0:
+                    self._support_mask[j, model.idx_vs[k]:model.idx_vs[k] + model.nvs[k]] = 1.0
+        spheres = []
+        for obj in self.robot_geometry.geometryObjects:
+            s = bounding_sphere(obj.geometry)
+            spheres.append((obj.placement.act(s.centre), s.radius))  # centre in the parent joint's frame
+        self._robot_centre = np.array([c for c, _ in spheres]).reshape(-1, 3)
+        self._robot_radius = np.array([r for _, r in spheres])
+        self._robot_joint = np.array([o.parentJoint for o in self.robot_geometry.geometryObjects], dtype=int)
+        self._moving_geometries = np.flatnonzero(self._robot_joint > 0)
+        self._moving_joints, self._moving_slot = np.unique(self._robot_joint[self._moving_geometries], return_inverse=True)
+        self._moving_joints = self._moving_joints.tolist()
+        self._moving_centre = self._robot_centre[self._moving_geometries]
+        extent = np.linalg.norm(self._robot_centre, axis=1) + self._robot_radius
+        self._levers = coordinate_levers(model, self._robot_joint, extent)
+        self._cache: tuple | None = None
+        self._bound_owner = None  # the robot data the lower bounds refer to
+        self._build(ObstacleSet())
+
+    # -------------------------------------------------------------- obstacles
+    def _build(self, obstacles: ObstacleSet) -> None:
+        """Mirror the obstacle set into a fresh geometry model (called on add/remove only)."""
+        gm = pin.GeometryModel(self.robot_geometry)  # shares the (immutable) shapes
+        movable = [g for g in range(self.n_robot_geometries) if self._robot_joint[g] > 0]
+        radius = list(self._robot_radius)
+        obstacle_centres = []
+        self._obstacle_pose, self._obstacle_extent, self._obstacle_rows = [], [], []
+        for obs in obstacles:
+            index = gm.addGeometryObject(pin.GeometryObject(obs.name, 0, 0, obs.placement, obs.geometry))
+            for g in movable:
+                gm.addCollisionPair(pin.CollisionPair(g, index))
+            sphere = bounding_sphere(obs.geometry)
+            obstacle_centres.append(sphere.centre)
+            radius.append(sphere.radius)
+            self._obstacle_pose.append(pin.SE3(obs.placement))
+            self._obstacle_extent.append(float(np.linalg.norm(sphere.centre) + sphere.radius))
+        self.geometry_model = gm
+        self.geometry_data = gm.createData()
+        for request in self.geometry_data.distanceRequests:
+            # coal's default 1e-6 leaves distance noise that swamps finite differences; the
+            # tighter tolerance costs nothing measurable on convex shapes.
+            request.gjk_tolerance = _GJK_TOLERANCE
+            request.epa_tolerance = _GJK_TOLERANCE
+        self._names = [o.name for o in gm.geometryObjects]
+        self._first = np.array([p.first for p in gm.collisionPairs], dtype=int)
+        self._second = np.array([p.second for p in gm.collisionPairs], dtype=int)
+        self._environment = self._second >= self.n_robot_geometries
+        self._joint = np.concatenate((self._robot_joint, np.zeros(len(obstacles), dtype=int)))
+        self._radius = np.array(radius)
+        self._reach = self._radius[self._first] + self._radius[self._second]  # per pair: r_a + r_b
+        self._obstacle_centre_local = np.array(obstacle_centres).reshape(-1, 3)
+        # World centres of the bounding spheres: fixed bodies now, moving bodies every step, obstacles on move.
+        self._centre = np.concatenate((self._robot_centre, self._obstacle_centre_local))
+        self._pair_rows = {kind: np.flatnonzero(sel) for kind, sel in
+                           (("self", ~self._environment), ("environment", self._environment),
+                            ("both", np.ones(len(self._first), dtype=bool)))}
+        self._obstacle_rows = [np.flatnonzero(self._second == self.n_robot_geometries + i) for i in range(len(obstacles))]
+        self._weights = pair_weights(self._levers, self._support_mask, self._first, self._second, self._joint)
+        self._structure = (id(obstacles), obstacles.structure_version)
+        self._poses = None
+        self._cache = None
+        self._bound_owner = None
+
+    def _sync(self, obstacles: ObstacleSet) -> None:
+        if (id(obstacles), obstacles.structure_version) != self._structure:
+            self._build(obstacles)
+        if obstacles.pose_version != self._poses:
+            base = self.n_robot_geometries
+            for i, obs in enumerate(obstacles):
+                self.geometry_model.geometryObjects[base + i].placement = obs.placement
+                self._centre[base + i] = obs.placement.act(self._obstacle_centre_local[i])
+                if self._bound_owner is not None:
+                    self._lower[self._obstacle_rows[i]] -= placement_displacement(
+                        self._obstacle_pose[i], obs.placement, self._obstacle_extent[i])
+                self._obstacle_pose[i] = pin.SE3(obs.placement)
+            self._poses = obstacles.pose_version
+            self._cache = None
+
+    @property
+    def pair_names(self) -> list[tuple[str, str]]:
+        """(name_a, name_b) of every pair, self pairs first."""
+        return [(self._names[a], self._names[b]) for a, b in zip(self._first, self._second)]
+
+    # -------------------------------------------------------------- distances
+    def compute(self, robot, pairs: str = "both", activation_distance: float = np.inf) -> PairDistances:
+        """Pairs of kind `pairs` closer than `activation_distance` (m) at the robot's last update.
+
+        Results are cached on (configuration, obstacle poses, pair kind): a constraint and
+        a task asking at the same configuration share one computation.
+        """
+        self._sync(robot.obstacles)
+        q = robot.q
+        key = (id(robot.data), pairs, self._structure, self._poses)
+        if self._cache is not None:
+            cached_key, cached_q, cached = self._cache
+            if cached_key == key and np.array_equal(cached_q, q) and activation_distance <= cached.activation_distance:
+                if activation_distance == cached.activation_distance:
+                    return cached
+                return cached.select(cached.distance < activation_distance, activation_distance)
+        self._advance_bounds(robot)
+        result = self._compute(robot, self._pair_rows[pairs], activation_distance)
+        self._cache = (key, q.copy(), result)
+        return result
+
+    def _advance_bounds(self, robot) -> None:
+        """Lower the distance bounds by the largest change the motion since the last call allows."""
+        if self._bound_owner != id(robot.data):
+            self._lower = np.full(len(self._first), -np.inf)
+            self._bound_owner = id(robot.data)
+        else:
+            step = np.abs(pin.difference(robot.model, self._bound_q, robot.q))
+            self._lower -= self._weights @ step
+        self._bound_q = robot.q.copy()
+
+    def _candidates(self, robot, rows: np.ndarray, activation_distance: float) -> np.ndarray:
+        """Pairs among `rows` whose distance bound is below the activation distance."""
+        if not np.isfinite(activation_distance) or len(rows) == 0:
+            return rows
+        lower = self._lower[rows]
+        maybe = lower < activation_distance
+        if not maybe.any():
+            return rows[maybe]
+        rows = rows[maybe]
+        centre = self._update_centres(robot)
+        delta = centre[self._first[rows]] - centre[self._second[rows]]
+        gap = np.sqrt(np.einsum("ij,ij->i", delta, delta)) - self._reach[rows]
+        lower = np.maximum(lower[maybe], gap)
+        self._lower[rows] = lower
+        return rows[lower < activation_distance]
+
+    def _update_centres(self, robot) -> np.ndarray:
+        """World centres of all bounding spheres (G x 3) at the robot's last update."""
+        oMi = robot.data.oMi
+        poses = np.array([oMi[j].homogeneous for j in self._moving_joints])[self._moving_slot]
+        centre = self._centre
+        centre[self._moving_geometries] = np.einsum("gij,gj->gi", poses[:, :3, :3], self._moving_centre) + poses[:, :3, 3]
+        return centre
+
+    def _compute(self, robot, rows: np.ndarray, activation_distance: float) -> PairDistances:
+        candidates = self._candidates(robot, rows, activation_distance)
+        gm, gd = self.geometry_model, self.geometry_data
+        pin.updateGeometryPlacements(robot.model, robot.data, gm, gd)
+        kept, dist, pa, normal = [], [], [], []
+        lower = self._lower
+        for k in candidates.tolist():
+            res = pin.computeDistance(gm, gd, k)
+            d = res.min_distance
+            lower[k] = d
+            if d < activation_distance or d != d:  # NaN: kept for repair
+                kept.append(k)
+                dist.append(d)
+                pa.append(res.getNearestPoint1())
+                normal.append(res.normal)
+        kept = np.array(kept, dtype=int)
+        dist = np.array(dist, dtype=float)
+        pa = np.array(pa, dtype=float).reshape(-1, 3)
+        normal = np.array(normal, dtype=float).reshape(-1, 3)
+        self._repair(robot, kept, dist, pa, normal)
+        lower[kept] = dist
+        pb = pa + dist[:, None] * normal
+        return PairDistances(
+            tuple(self._names[a] for a in self._first[kept]), tuple(self._names[b] for b in self._second[kept]),
+            self._environment[kept], kept, dist, pa, pb, normal,
+            self._jacobian(robot, kept, pa, pb, normal), float(activation_distance),
+        )
+
+    def _repair(self, robot, kept: np.ndarray, dist: np.ndarray, pa: np.ndarray, normal: np.ndarray) -> None:
+        """Replace, in place, what coal could not resolve by the bounding-sphere estimate.
+
+        coal 3's EPA can fail in deep penetration (it then reports −DBL_MAX) and a normal
+        may be degenerate at exact contact. There d = |c_b − c_a| − r_a − r_b (a lower bound
+        of the distance), n = (c_b − c_a)/|c_b − c_a| and p_a = c_a + r_a n, so the pair is
+        still pushed apart, with finite numbers.
+        """
+        norm = np.linalg.norm(normal, axis=1)
+        good = np.isfinite(dist) & (dist > -self._reach[kept]) & np.isfinite(pa).all(axis=1) & (np.abs(norm - 1.0) < 1e-6)
+        if good.all():
+            return
+        bad = ~good
+        self._update_centres(robot)
+        a, b = self._first[kept[bad]], self._second[kept[bad]]
+        delta = self._centre[b] - self._centre[a]
+        length = np.linalg.norm(delta, axis=1)
+        n = np.where(length[:, None] > 1e-12, delta / np.maximum(length, 1e-12)[:, None], np.array([0.0, 0.0, 1.0]))
+        dist[bad] = length - self._radius[a] - self._radius[b]
+        pa[bad] = self._centre[a] + self._radius[a][:, None] * n
+        normal[bad] = n
+
+    def _jacobian(self, robot, kept: np.ndarray, pa: np.ndarray, pb: np.ndarray, normal: np.ndarray) -> np.ndarray:
+        """J_d = nᵀ(J_{p_b} − J_{p_a}) for every kept pair (K x nv).
+
+        With the WORLD joint Jacobian (spatial velocity at the world origin, filled by
+        ``computeJointJacobians`` in ``Robot.update``), a point p on joint j moves at
+        v + ω × p, so nᵀ J_p = [n; p × n]ᵀ J6 restricted to the support of j.
+        """
+        if len(kept) == 0:
+            return np.zeros((0, self.nv))
+        J6 = robot.data.J
+        ja, jb = self._joint[self._first[kept]], self._joint[self._second[kept]]
+        return (_moment_row(pb, normal) @ J6) * self._support_mask[jb] - (_moment_row(pa, normal) @ J6) * self._support_mask[ja]
+
+    def distances(self, robot, q=None, pairs: str = "both", max_distance: float = np.inf) -> PairDistances:
+        """All pairs of kind `pairs` nearer than `max_distance` (m), at `q` or the last update.
+
+        For inspection and plotting; `q` is validated and the robot updated if given.
+        """
+        check_pairs(pairs)
+        if not float(max_distance) > 0:
+            raise InvalidSettingError(f"max_distance must be > 0 (m, inf for every pair), got {max_distance!r}")
+        if q is not None:
+            robot.update(robot.check_q(q))
+        return self.compute(robot, pairs, max_distance)
+
+
+def _moment_row(p: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Rows [n, p × n] (K x 6); written out because np.cross costs ~15 µs on small arrays."""
+    w = np.empty((len(n), 6))
+    w[:, :3] = n
+    w[:, 3] = p[:, 1] * n[:, 2] - p[:, 2] * n[:, 1]
+    w[:, 4] = p[:, 2] * n[:, 0] - p[:, 0] * n[:, 2]
+    w[:, 5] = p[:, 0] * n[:, 1] - p[:, 1] * n[:, 0]
+    return w
