@@ -27,7 +27,7 @@ def wrap_angle(x: np.ndarray) -> np.ndarray:
 def nearest_turn(problem: IKProblem, q: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """q with each revolute coordinate moved by a multiple of 2π next to `reference`, within the limits."""
     joints = problem.joints
-    idx = joints.bounded_q[joints.revolute]
+    idx = joints.bounded_q_index[joints.revolute]
     lo, hi = joints.lower[joints.revolute], joints.upper[joints.revolute]
     x = q[idx]
     shifted = x + TWO_PI * np.round((reference[idx] - x) / TWO_PI)

@@ -16,6 +16,13 @@ TWO_PI = 2.0 * np.pi
 _REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
 
 
+def _as_slice(index: np.ndarray):
+    """A contiguous index array as a slice (numpy indexes a slice several times faster)."""
+    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        return slice(int(index[0]), int(index[0]) + len(index))
+    return index
+
+
 class JointSpace:
     """Active velocity coordinates of `robot` (``active``, size n) and their bounds.
 
@@ -23,7 +30,8 @@ class JointSpace:
         active: velocity indices that the solver moves; a step dq has size n.
         columns: ``active`` as a slice when contiguous (cheap Jacobian column selection).
         bounded: positions in the step of the coordinates with position limits.
-        bounded_q: their indices in q; ``lower`` / ``upper`` their limits (rad or m).
+        bounded_q_index: their indices in q (``bounded_q``: the same, as a slice when
+            contiguous); ``lower`` / ``upper`` their limits (rad or m).
         revolute: bounded coordinates of revolute joints (angles, equal modulo 2π).
         wraps: revolute coordinates whose range covers a full turn (UR5: ±2π, elbow ±π):
             leaving the range is undone by ±2π - same pose - never by clamping.
@@ -43,13 +51,14 @@ class JointSpace:
         # Only vector-space joints: q ⊕ dq is q[active_q] += dq, no pin.integrate.
         self.vector_space = bool(np.all(nqs[joints] == nvs[joints]))
         j = joint_of_v[self.active]
-        self.active_q = idx_qs[j] + self.active - idx_vs[j] if self.vector_space else None
+        self.active_q = _as_slice(idx_qs[j] + self.active - idx_vs[j]) if self.vector_space else None
 
         lim = robot.limits
         position = {int(v): k for k, v in enumerate(self.active)}
         sel = [i for i, v in enumerate(lim.v_index) if int(v) in position]
         self.bounded = np.array([position[int(lim.v_index[i])] for i in sel], dtype=int)
-        self.bounded_q = lim.q_index[sel].astype(int)
+        self.bounded_q_index = lim.q_index[sel].astype(int)
+        self.bounded_q = _as_slice(self.bounded_q_index)
         self.lower, self.upper = lim.lower[sel].copy(), lim.upper[sel].copy()
         self.revolute = np.array([model.joints[int(joint_of_v[lim.v_index[i]])].shortname() in _REVOLUTE for i in sel], dtype=bool)
         self.wraps = self.revolute & (self.upper - self.lower >= TWO_PI - 1e-9)
@@ -136,14 +145,16 @@ class JointSpace:
         blocked[self.bounded[out]] = True
         return q_new, blocked
 
-    def sample(self, rng: np.random.Generator, seed: np.ndarray) -> np.ndarray:
-        """`seed` with the bounded coordinates uniform within their limits and continuous joints at a uniform angle.
+    def sample(self, rng: np.random.Generator, seed: np.ndarray, spread: float = 1.0) -> np.ndarray:
+        """`seed` with the bounded coordinates uniform in the middle `spread` of their range and
+        continuous joints at a uniform angle.
 
         (Robot.random_configuration loops over joint types in Python: 175 µs for a Panda,
         too slow for restarts.)
         """
         q = seed.copy()
-        q[self.bounded_q] = self.lower + (self.upper - self.lower) * rng.random(len(self.lower))
+        span = self.upper - self.lower
+        q[self.bounded_q] = self.lower + span * (0.5 + spread * (rng.random(len(span)) - 0.5))
         if len(self.continuous_q):
             a = rng.uniform(-np.pi, np.pi, len(self.continuous_q))
             q[self.continuous_q] = np.cos(a)

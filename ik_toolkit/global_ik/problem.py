@@ -145,6 +145,8 @@ class IKProblem:
             self.checked_rows = None
         else:
             self._compile_tasks(as_tasks(targets))
+        self._single_pose = self.frames is not None and len(self.frames) == 1 and self.frames[0].rotation is not None \
+            and self.frames[0].offset is None
         # Frame goals move the joints supporting their frame; other tasks may move any joint.
         if self.frames is not None:
             self.joints = JointSpace.of_frames(robot, [g.fid for g in self.frames])
@@ -208,6 +210,13 @@ class IKProblem:
 
     def _evaluate_frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         model, data, cols = self.model, self.data, self._columns
+        if self._single_pose:  # the common case, without the stacking copies
+            g = self.frames[0]
+            J = pin.computeFrameJacobian(model, data, q, g.fid, LWA)[:, cols]
+            M = data.oMf[g.fid]
+            e_o, E = orientation_error(M.rotation, g.rotation, "log")
+            J[3:] = E @ J[3:]
+            return np.concatenate((M.translation - g.translation, e_o)), J
         r = np.empty(self.dim)
         J = np.empty((self.dim, self.n))
         for g in self.frames:

@@ -122,11 +122,11 @@ def damped_step(J: np.ndarray, e: np.ndarray, damping: float) -> np.ndarray:
     m, n = J.shape
     if m <= n:
         A = J @ J.T
-        A.flat[:: m + 1] += damping
+        A.ravel()[:: m + 1] += damping  # ravel: a view of the fresh product
         _, _, y, info = dgesv(A, e)
         return -(J.T @ y) if info == 0 else -(J.T @ np.linalg.lstsq(A, e, rcond=None)[0])
     A = J.T @ J
-    A.flat[:: n + 1] += damping
+    A.ravel()[:: n + 1] += damping
     _, _, x, info = dgesv(A, J.T @ e)
     return -x if info == 0 else -np.linalg.lstsq(A, J.T @ e, rcond=None)[0]
 

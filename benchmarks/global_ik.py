@@ -1,0 +1,183 @@
+"""BENCHMARKS.md §3: global IK on the TRAC-IK protocol, side by side with roboticstoolbox's ik_LM,
+and solve_many throughput against the number of workers.
+
+    python benchmarks/global_ik.py [--samples 10000] [--robots ur5 panda xarm7] [--throughput 2000]
+
+Protocol: joint configurations uniform within the URDF limits, target = FK pose of the
+end effector; every query from the mid-range configuration, no warm start; success =
+each Cartesian component (x, y, z and the error rotation vector log3(R R_tᵀ), world
+axes) within 1e-5 and all joints within the limits, within a 5 ms timeout. Success is
+re-checked here with Robot.frame_pose, independently of the solver's own report.
+Times: time.perf_counter around each call; mean (the protocol's figure) and median over
+the successful queries.
+
+roboticstoolbox-python (extra ``bench``) runs ``ETS.ik_LM`` (C++ Levenberg-Marquardt:
+30 iterations x up to 100 restarts, tol 1e-12 on ½eᵀe, joint limits on) on the same
+URDF and the same targets; it is skipped when not installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+import warnings
+
+import numpy as np
+import pinocchio as pin
+
+import ik_toolkit as ikt
+from ik_toolkit import catalog
+
+TOL, TIMEOUT = 1e-5, 0.005
+ROBOTS = {  # name -> (URDF below example-robot-data's robots/, end-effector frame)
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0"),
+    "panda": ("panda_description/urdf/panda.urdf", "panda_hand_tcp"),
+    "xarm7": ("xarm_description/urdf/xarm7.urdf", "link_eef"),
+}
+
+
+def load(name: str):
+    return ikt.load_robot(name) if name in ("ur5", "panda") else ikt.Robot.from_urdf(
+        catalog.example_robot_data_dir() / ROBOTS[name][0], name=name)
+
+
+def protocol_targets(robot, frame: str, n: int, seed: int) -> tuple[np.ndarray, list[np.ndarray], list[pin.SE3]]:
+    """(mid-range start, sampled configurations, their FK poses)."""
+    lim = robot.limits
+    mid = robot.neutral()
+    mid[lim.q_index] = 0.5 * (lim.lower + lim.upper)
+    rng = np.random.default_rng(seed)
+    samples = []
+    for _ in range(n):
+        q = mid.copy()
+        q[lim.q_index] = rng.uniform(lim.lower, lim.upper)
+        samples.append(q)
+    return mid, samples, [robot.frame_pose(q, frame) for q in samples]
+
+
+def meets_protocol(robot, q: np.ndarray, frame: str, target: pin.SE3) -> bool:
+    M = robot.frame_pose(q, frame)
+    err = np.concatenate((M.translation - target.translation, pin.log3(M.rotation @ target.rotation.T)))
+    lim = robot.limits
+    x = q[lim.q_index]
+    return bool(np.max(np.abs(err)) <= TOL and np.all(x >= lim.lower) and np.all(x <= lim.upper))
+
+
+def summary(label: str, ok: list[bool], times: list[float], extra: str = "") -> dict:
+    ok_arr, t = np.array(ok), np.array(times)
+    ts = t[ok_arr] * 1e3
+    row = {"label": label, "n": len(ok), "success": float(ok_arr.mean()),
+           "mean_ms": float(ts.mean()) if ts.size else np.nan, "median_ms": float(np.median(ts)) if ts.size else np.nan,
+           "p95_ms": float(np.percentile(ts, 95)) if ts.size else np.nan}
+    print(f"  {label:<26} success {100 * row['success']:7.2f} %   mean {row['mean_ms']:.3f} ms   "
+          f"median {row['median_ms']:.3f} ms   p95 {row['p95_ms']:.3f} ms  {extra}", flush=True)
+    return row
+
+
+def run_ours(robot, frame, mid, targets) -> dict:
+    ok, times, iters, restarts = [], [], [], []
+    for i, target in enumerate(targets):
+        t0 = time.perf_counter()
+        result = ikt.solve_ik(robot, {frame: target}, seed=mid, timeout=TIMEOUT, tol=TOL, rng=i)
+        times.append(time.perf_counter() - t0)
+        good = result.success and meets_protocol(robot, result.q, frame, target)
+        if result.success and not good:
+            raise AssertionError(f"solve_ik claimed a success that fails the protocol check (target {i})")
+        ok.append(good)
+        iters.append(result.iterations)
+        restarts.append(result.restarts)
+    it = np.array(iters)[np.array(ok)]
+    rs = np.array(restarts)[np.array(ok)]
+    return summary("ik_toolkit solve_ik", ok, times, f"iterations mean {it.mean():.1f}, restarts mean {rs.mean():.2f}")
+
+
+def run_rtb(name, robot, frame, mid, targets) -> dict | None:
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            import roboticstoolbox as rtb
+            import xacrodoc.packages
+    except ImportError:
+        print("  roboticstoolbox-python not installed (pip install ik_toolkit[bench]): skipped")
+        return None
+    root = catalog.example_robot_data_dir()
+    xacrodoc.packages.update_package_cache({"example-robot-data": str(root.parent)})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ets = rtb.Robot.URDF(str(root / ROBOTS[name][0]), gripper=frame).ets(end=frame)
+    lim = robot.limits
+    assert np.allclose(ets.qlim, [lim.lower[: ets.n], lim.upper[: ets.n]]), "URDF limits differ between libraries"
+    q0 = mid[: ets.n]
+    ok, times = [], []
+    for target in targets:
+        T = target.homogeneous
+        t0 = time.perf_counter()
+        sol = ets.ik_LM(T, q0=q0, ilimit=30, slimit=100, tol=1e-12, joint_limits=True)
+        times.append(time.perf_counter() - t0)
+        q = mid.copy()
+        q[: ets.n] = sol.q
+        ok.append(bool(sol.success) and meets_protocol(robot, q, frame, target))
+    return summary("roboticstoolbox ik_LM (C++)", ok, times)
+
+
+def _import_toolkit() -> None:
+    import ik_toolkit.global_ik  # noqa: F401
+
+
+def throughput(n: int, max_workers: int) -> None:
+    """solve_many on n UR5 targets: serial, local processes, and a local Dask cluster."""
+    robot = load("ur5")
+    mid, _, targets = protocol_targets(robot, "tool0", n, seed=99)
+    jobs = [{"tool0": T} for T in targets]
+    print(f"\nsolve_many throughput: {n} UR5 targets, mid-range seed, 500-iteration budget per solve")
+    reference = None
+    rows = []
+    for workers in range(1, max_workers + 1):
+        t0 = time.perf_counter()
+        results = ikt.solve_many(robot, jobs, seed=mid, workers=workers, progress=False)
+        rows.append((f"processes, {workers} worker(s)", time.perf_counter() - t0, results))
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        print("  distributed not installed (pip install ik_toolkit[distributed]): Dask skipped")
+    else:
+        for workers in range(1, max_workers + 1):
+            with LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None) as cluster, Client(cluster) as client:
+                client.run(_import_toolkit)  # a long-lived cluster has the package imported
+                t0 = time.perf_counter()
+                results = ikt.solve_many(robot, jobs, seed=mid, client=client, progress=False)
+                rows.append((f"Dask LocalCluster, {workers} worker(s)", time.perf_counter() - t0, results))
+    base = rows[0][1]
+    for label, seconds, results in rows:
+        reference = reference or results
+        same = all(np.array_equal(a.q, b.q) for a, b in zip(reference, results))
+        print(f"  {label:<34} {n / seconds:8.0f} targets/s   speed-up {base / seconds:4.2f}   "
+              f"success {np.mean([r.success for r in results]):.4f}   identical to serial: {same}", flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=10000)
+    parser.add_argument("--robots", nargs="+", default=["ur5", "panda", "xarm7"], choices=list(ROBOTS))
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--throughput", type=int, default=2000, help="targets for the solve_many figure (0: skip)")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    args = parser.parse_args()
+    print(f"TRAC-IK protocol: {args.samples} samples, tol {TOL}, timeout {TIMEOUT * 1e3:.0f} ms, "
+          f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    for name in args.robots:
+        robot = load(name)
+        frame = ROBOTS[name][1]
+        mid, _, targets = protocol_targets(robot, frame, args.samples, args.seed)
+        print(f"{name} ({frame}, {len(robot.limits.q_index)} bounded joints)")
+        ours = run_ours(robot, frame, mid, targets)
+        theirs = run_rtb(name, robot, frame, mid, targets)
+        if theirs is not None:
+            print(f"  mean-time ratio ik_toolkit / roboticstoolbox: {ours['mean_ms'] / theirs['mean_ms']:.2f}")
+    if args.throughput:
+        throughput(args.throughput, args.workers)
+
+
+if __name__ == "__main__":
+    main()
