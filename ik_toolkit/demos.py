@@ -97,13 +97,14 @@ def circle(robot_name: str = "panda", radius: float = 0.1, period: float = 4.0, 
 
 
 def whole_body(n_targets: int = 3, dt: float = 0.01, steps: int = 400, seed: int = 0,
-               record: str | None = None, out=print) -> list[dict]:
+               record: str | None = None, out=print) -> dict:
     """Talos reaches with its right hand while both soles and the centre of mass hold still.
 
     Weighted stack of BENCHMARKS.md §2 (Pink's costs soles 100, CoM 10, hand 1 / 0.1, posture 1e-2,
     squared into our weights); targets are
     offsets of U([-0.1, -0.2, -0.2], [0.3, 0.2, 0.3]) m from the hand's home position.
-    Prints, per target, the hand error and how far the soles and the CoM drifted.
+    Prints, per target, the hand error and how far the soles and the CoM drifted. Returns
+    ``{"targets": one dict per target, "frames": (N, nq) configurations, "dt": dt}``.
     """
     robot = load_robot("talos")
     q = robot.home
@@ -137,14 +138,25 @@ def whole_body(n_targets: int = 3, dt: float = 0.01, steps: int = 400, seed: int
         report.append({"target": k, "hand_error": hand_err, "sole_drift": drift, "com_drift": com_drift, "target_pose": target})
         out(f"{k:>6} {hand_err * 1e3:>14.2f} {drift * 1e3:>16.3f} {com_drift * 1e3:>15.3f}")
 
-    def support(qk):  # sole corners: 0.1 m to the front, 0.11 m back, 0.069 m to each side (TSID's Talos soles)
-        corners = np.array([[0.1, 0.069, 0.0], [-0.11, 0.069, 0.0], [-0.11, -0.069, 0.0], [0.1, -0.069, 0.0]])
-        poses = [robot.frame_pose(qk, f) for f in feet]
+    _record(robot, np.array(frames), record, out, viewer_options={"com": True, "support": sole_corners(robot)}, dt=dt,
+            targets=[r["target_pose"] for r in report])
+    return {"targets": report, "frames": np.array(frames), "dt": dt}
+
+
+def sole_corners(robot) -> Callable[[np.ndarray], np.ndarray]:
+    """q -> world corners (8, 3) of Talos's two soles, for ``Viewer(support=...)``.
+
+    Soles reach 0.1 m to the front, 0.11 m back and 0.069 m to each side of the sole frames
+    (the contact surfaces TSID uses for Talos).
+    """
+    corners = np.array([[0.1, 0.069, 0.0], [-0.11, 0.069, 0.0], [-0.11, -0.069, 0.0], [0.1, -0.069, 0.0]])
+    feet = [robot.end_effectors["left_foot"], robot.end_effectors["right_foot"]]
+
+    def points(q: np.ndarray) -> np.ndarray:
+        poses = [robot.frame_pose(q, f) for f in feet]
         return np.vstack([corners @ M.rotation.T + M.translation for M in poses])
 
-    _record(robot, np.array(frames), record, out, viewer_options={"com": True, "support": support}, dt=dt,
-            targets=[r["target_pose"] for r in report])
-    return report
+    return points
 
 
 DEMOS: dict[str, Callable] = {"reach": reach, "circle": circle, "whole_body": whole_body}
