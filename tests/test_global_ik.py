@@ -88,8 +88,12 @@ def test_fast_frame_path_matches_the_tasks(panda):
     target = panda.frame_pose(panda.random_configuration(rng), "panda_hand_tcp")
     point = np.array([0.3, -0.2, 0.5])
     q = panda.random_configuration(rng)
-    fast = IKProblem(panda, {"panda_hand_tcp": target, "panda_link5": point})
-    r, _, J = fast.evaluate(q)
+    fast = IKProblem(panda, {"panda_hand_tcp": target, "panda_link5": point}, length_scale=0.5)
+    r, e, J = fast.evaluate(q)
+    # Position rows are weighted by 1/L = 2 in the descent, orientation rows by 1.
+    w = np.array([2.0] * 3 + [1.0] * 3 + [2.0] * 3)
+    np.testing.assert_allclose(e, w * r, atol=1e-15)
+    J = J / w[:, None]
     panda.update(q)
     pose = ikt.FrameTask("panda_hand_tcp", target).compute(panda)
     position = ikt.PositionTask("panda_link5", point).compute(panda)

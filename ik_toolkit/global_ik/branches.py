@@ -77,7 +77,7 @@ def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeou
     check_positive(min_distance, "min_distance (rad, m)")
     if patience is not None and (not isinstance(patience, (int, np.integer)) or patience < 1):
         raise InvalidSettingError(f"patience must be an integer >= 1 or None, got {patience!r}")
-    problem = IKProblem(robot, targets, tol, scratch=scratch_robot(robot))
+    problem = IKProblem(robot, targets, tol, scratch=scratch_robot(robot), length_scale=settings.length_scale)
     generator = as_generator(rng)
     reference = robot.check_q(robot.home if reference is None else reference, "reference")
     start = problem.joints.into_limits(reference.copy())

@@ -127,11 +127,13 @@ class IKProblem:
         robot: the Robot (its data is never touched).
         targets: dict frame -> SE3 / 4x4 pose or (3,) position, or a list of Task objects.
         tol: success tolerance on each goal row (m or rad), > 0.
+        length_scale: L (m) of dict frame targets: the descent minimises
+            ``‖p − p_t‖²/L² + ‖log3(R R_tᵀ)‖²`` (task lists use their own weights).
         scratch: a ``robot.copy()`` to evaluate tasks on; reuse one across solves
             (creating Pinocchio data costs 20 µs for a UR5, 1 ms for a Talos).
     """
 
-    def __init__(self, robot, targets, tol: float = 1e-5, scratch=None):
+    def __init__(self, robot, targets, tol: float = 1e-5, scratch=None, length_scale: float = 0.25):
         self.tol = check_positive(tol, "tol (m, rad)")
         self.robot = robot
         self.scratch = scratch if scratch is not None else robot.copy()
@@ -141,7 +143,9 @@ class IKProblem:
             self.frames = frame_goals(robot, targets)
             self.goals, self.preferences, self.tasks = [], [], []
             self.dim = self.frames[-1].rows.stop
-            self.sqrt_weights = None
+            # Metres compared with radians through a length L: position rows weighted 1/L².
+            scale = 1.0 / check_positive(length_scale, "length_scale (m)")
+            self.sqrt_weights = np.concatenate([[scale] * 3 + [1.0] * (g.rows.stop - g.rows.start - 3) for g in self.frames])
             self.checked_rows = None
         else:
             self._compile_tasks(as_tasks(targets))
@@ -154,6 +158,8 @@ class IKProblem:
             self.joints = JointSpace.of(robot, np.arange(self.model.nv))
         self.n = self.joints.n
         self._columns = self.joints.columns
+        # ‖r‖² ≥ G / max(W): a lower bound of the residual from the error index G = ‖W^½ r‖².
+        self._r2_per_G = 1.0 if self.sqrt_weights is None else 1.0 / float(np.max(self.sqrt_weights)) ** 2
         self._tol2 = self.tol * self.tol
 
     def _compile_tasks(self, tasks: list[Task]) -> None:
@@ -206,7 +212,8 @@ class IKProblem:
                 J[rows] = value.jacobian[:, self._columns]
         if self.sqrt_weights is None:
             return r, r, J
-        return r, r * self.sqrt_weights, J * self.sqrt_weights[:, None]
+        J *= self.sqrt_weights[:, None]  # J is a fresh array
+        return r, r * self.sqrt_weights, J
 
     def _evaluate_frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         model, data, cols = self.model, self.data, self._columns
@@ -240,7 +247,7 @@ class IKProblem:
         """Every checked goal row within tol (the success test). G = ‖e‖² short-cuts the common case."""
         if self.checked_rows is not None:
             return float(np.max(np.abs(r[self.checked_rows]))) <= self.tol
-        if G is not None and self.sqrt_weights is None and G > self.dim * self._tol2:
+        if G is not None and G * self._r2_per_G > self.dim * self._tol2:
             return False  # some |r_i| > tol since ‖r‖² > dim tol²
         return float(np.max(np.abs(r))) <= self.tol
 
