@@ -54,7 +54,8 @@ def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeou
 
     Args:
         robot: the Robot.
-        targets: as for :func:`solve_ik` (dict frame -> pose / position, or tasks).
+        targets: as for :func:`solve_ik` (dict frame -> pose / position, or tasks; only
+            the goals count here, preferences at priority ≥ 1 are not used).
         reference: configuration the solutions are sorted by (and whose value the joints
             that do not move any goal keep); default ``robot.home``.
         attempts: descents (the first from `reference`, then from random configurations).

@@ -158,6 +158,7 @@ class IKProblem:
             self.joints = JointSpace.of(robot, np.arange(self.model.nv))
         self.n = self.joints.n
         self._columns = self.joints.columns
+        self._weight_column = None if self.sqrt_weights is None else self.sqrt_weights[:, None]
         # ‖r‖² ≥ G / max(W): a lower bound of the residual from the error index G = ‖W^½ r‖².
         self._r2_per_G = 1.0 if self.sqrt_weights is None else 1.0 / float(np.max(self.sqrt_weights)) ** 2
         self._tol2 = self.tol * self.tol
@@ -212,7 +213,7 @@ class IKProblem:
                 J[rows] = value.jacobian[:, self._columns]
         if self.sqrt_weights is None:
             return r, r, J
-        J *= self.sqrt_weights[:, None]  # J is a fresh array
+        J *= self._weight_column  # J is a fresh array
         return r, r * self.sqrt_weights, J
 
     def _evaluate_frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

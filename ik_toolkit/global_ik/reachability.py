@@ -90,7 +90,7 @@ class ReachabilityMap:
         shown = frac > 0
         points = ax.scatter(*self.positions[shown].T, c=frac[shown], cmap="viridis", vmin=0.0, vmax=1.0, s=12)
         ax.scatter(*self.positions[~shown].T, c="lightgrey", s=2, alpha=0.3)
-        fig.colorbar(points, ax=ax, shrink=0.7, label="reachable fraction of orientations" if len(self.orientations) else "reachable")
+        fig.colorbar(points, ax=ax, shrink=0.7, pad=0.12, label="reachable fraction of orientations" if len(self.orientations) else "reachable")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_zlabel("z (m)")
