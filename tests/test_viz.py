@@ -205,6 +205,8 @@ def test_bad_input_is_refused_with_a_message(ur5, tmp_path):
         Viewer("ur5")
     with pytest.raises(ikt.DimensionError, match="support polygon"):
         Viewer(ur5, com=True, support=np.zeros((2, 3))).html(ur5.home)
+    with pytest.raises(ikt.DimensionError, match="support polygon"):
+        Viewer(ur5, com=True, support=np.zeros((4, 4))).html(ur5.home)
     assert not list(tmp_path.iterdir())
 
 
@@ -232,8 +234,7 @@ def test_live_viewer_follows_the_configuration(ur5):
             assert np.allclose(transforms[f"/meshcat/robot/visuals/{ur5.model.names[j]}"], data.oMi[j].homogeneous)
         assert np.allclose(transforms["/meshcat/targets/goal"], ur5.frame_pose(q, "tool0").homogeneous)
     finally:
-        if viewer._live is not None and viewer._live.window.server_proc is not None:
-            viewer._live.window.server_proc.kill()
+        viewer.close()
 
 
 def test_collada_split_keeps_every_triangle_and_material(ur5):
@@ -273,3 +274,16 @@ def test_trajectory_targets_become_a_moving_triad(ur5):
     clip = {a["path"]: a["clip"] for a in animation["animations"]}["/meshcat/targets/reference"]
     keys = {t["name"]: t["keys"] for t in clip["tracks"]}[".position"]
     assert np.allclose([k["time"] for k in keys], times) and np.allclose([k["value"] for k in keys], drawn, atol=1e-6)
+
+
+def test_inline_output_embeds_the_recording(ur5):
+    """For Jupyter without a server: an iframe whose srcdoc is the whole page."""
+    import html
+
+    out = Viewer(ur5).inline(height=300)
+    assert out.data.startswith('<div style="height: 300px') and out.data.count("<iframe") == 1
+    start = out.data.index('srcdoc="') + len('srcdoc="')
+    page = html.unescape(out.data[start:out.data.index('"', start)])
+    commands = commands_of(page)
+    assert len(by_type(commands, "set_object")) == len(ur5.visual_model.geometryObjects)
+    assert not by_type(commands, "set_animation")  # one configuration: nothing to animate

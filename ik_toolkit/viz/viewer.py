@@ -18,6 +18,7 @@ transforms, so they animate exactly); ``robot/com``, ``robot/com_ground``,
 
 from __future__ import annotations
 
+import html
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -74,8 +75,9 @@ class Viewer:
         visuals: draw the visual meshes.
         collisions: draw the collision geometry (translucent orange).
         com: draw the centre of mass (yellow sphere and its ground projection).
-        support: support polygon to draw at the ground: world points (k x 3, m) or a
-            callable ``q -> points``; their convex hull in x-y is drawn.
+        support: support polygon to draw at the ground: world points (k x 3, or k x 2 at
+            z = 0, m), an object with such ``vertices``, or a callable ``q -> points``
+            (e.g. :func:`ik_toolkit.demos.sole_corners`); their convex hull in x-y is drawn.
         zmq_url: connect to a running ``meshcat-server`` instead of starting one.
     """
 
@@ -124,6 +126,27 @@ class Viewer:
     def jupyter_cell(self, height: int = 400):
         """The live viewer as a Jupyter cell output (make it the cell's last expression)."""
         return self.live.jupyter_cell(height=height)
+
+    def inline(self, trajectory=None, height: int = 420, **options):
+        """A recording (default: the current configuration) as a Jupyter cell output.
+
+        Self-contained like :meth:`record` (no server; it survives in a saved notebook, at
+        the size of a recording); `options` as for :meth:`html`.
+        """
+        from IPython.display import HTML
+
+        page = self.html(self._q if trajectory is None else trajectory, **options)
+        return HTML(f'<div style="height: {int(height)}px; width: 100%">'
+                    f'<iframe srcdoc="{html.escape(page, quote=True)}" style="width: 100%; height: 100%; border: none">'
+                    '</iframe></div>')
+
+    def close(self) -> None:
+        """Stop the meshcat server this viewer started (a later live call starts a new one)."""
+        process = getattr(self._live.window, "server_proc", None) if self._live is not None else None
+        if process is not None:
+            process.kill()
+            process.wait()
+        self._live = None
 
     def display(self, q) -> None:
         """Show configuration `q` in the live viewer."""
@@ -314,10 +337,13 @@ class Viewer:
             shapes.support_polygon(vis["robot/support"], self._support_points(q), SUPPORT_COLOR)
 
     def _support_points(self, q: np.ndarray) -> np.ndarray:
+        """The support polygon's points at q, (k, 3) world m; 2-D points lie at z = 0."""
         pts = self._support(q) if callable(self._support) else self._support
-        pts = np.asarray(pts, dtype=float)
-        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 3:
-            raise DimensionError(f"support polygon needs k >= 3 points of shape (k, 3), got {pts.shape}")
+        pts = np.asarray(getattr(pts, "vertices", pts), dtype=float)  # also a SupportPolygon
+        if pts.ndim == 2 and pts.shape[1] == 2:
+            pts = np.column_stack([pts, np.zeros(len(pts))])
+        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 3 or not np.isfinite(pts).all():
+            raise DimensionError(f"support polygon needs k >= 3 finite points of shape (k, 2) or (k, 3), got {pts.shape}")
         return pts
 
     def _set_group(self, group: str, on: bool) -> None:
