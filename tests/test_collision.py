@@ -101,22 +101,33 @@ def test_pair_distances_follow_the_conventions(panda_world):
 
 
 # ---------------------------------------------------------------- simplified geometry
+def joint_frame_vertices(obj):
+    """Vertices of a mesh or box object in its parent joint's frame (None for curved shapes)."""
+    geometry = obj.geometry
+    if isinstance(geometry, coal.Box):
+        pts = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * geometry.halfSide
+    else:
+        pts = mesh_vertices(geometry)
+    return None if pts is None else pts @ obj.placement.rotation.T + obj.placement.translation
+
+
 @pytest.mark.parametrize("name", ["ur5", "panda", "talos"])
 def test_convex_hulls_enclose_and_match_the_meshes(request, name):
-    """Each hull contains every mesh vertex and has the volume of scipy's hull of the same vertices."""
+    """Each hull contains every vertex of the meshes (and boxes) it replaces and has the
+    volume of scipy's hull of those vertices: enclosing and tight."""
     robot = request.getfixturevalue(name)
-    simplified = robot.collision.robot_geometry
-    meshes = robot.collision_model
+    simplified, members = robot.collision.robot_geometry, robot.collision.members
+    originals = robot.collision_model.geometryObjects
     checked = 0
-    for original, hull in zip(meshes.geometryObjects, simplified.geometryObjects):
-        assert original.name == hull.name and original.parentJoint == hull.parentJoint
-        vertices = mesh_vertices(original.geometry)
-        if vertices is None or not isinstance(original.geometry, coal.BVHModelBase):
-            continue
-        points = np.array(hull.geometry.points())
+    for hull, group in zip(simplified.geometryObjects, members):
+        assert all(originals[i].parentJoint == hull.parentJoint for i in group)
+        vertices = [joint_frame_vertices(originals[i]) for i in group]
+        if any(v is None for v in vertices) or not isinstance(hull.geometry, coal.ConvexBase):
+            continue  # a kept primitive (cylinder)
+        vertices = np.vstack(vertices)
+        points = joint_frame_vertices(hull)
         facets = ConvexHull(points).equations  # a·x + b ≤ 0 inside
-        inside = vertices @ facets[:, :3].T + facets[:, 3]
-        assert inside.max() < 1e-9
+        assert (vertices @ facets[:, :3].T + facets[:, 3]).max() < 1e-9
         assert ConvexHull(points).volume == pytest.approx(ConvexHull(vertices).volume, rel=1e-9)
         checked += 1
     assert checked >= 7
@@ -138,11 +149,16 @@ def test_capsules_enclose_the_meshes(panda):
 
 
 def test_self_pairs_are_the_srdf_enabled_pairs(panda, talos):
-    for robot, count in ((panda, 44), (talos, 887)):
-        original = [(robot.collision_model.geometryObjects[p.first].name, robot.collision_model.geometryObjects[p.second].name)
-                    for p in robot.collision_model.collisionPairs]
-        assert robot.collision.pair_names[: robot.collision.n_self_pairs] == original
-        assert robot.collision.n_self_pairs == count
+    """The pairs of robot.collision are those of robot.collision_model (SRDF-disabled ones
+    removed) mapped onto the per-link simplified objects."""
+    for robot, count in ((panda, 20), (talos, 887)):
+        model = robot.collision
+        owner = {i: k for k, group in enumerate(model.members) for i in group}
+        names = [o.name for o in model.robot_geometry.geometryObjects]
+        expected = {tuple(sorted((names[owner[p.first]], names[owner[p.second]]))) for p in robot.collision_model.collisionPairs}
+        got = [tuple(sorted(p)) for p in model.pair_names[: model.n_self_pairs]]
+        assert set(got) == expected and len(got) == model.n_self_pairs == count
+    assert panda.collision.members[9] == [9, 10, 11, 12]  # the four boxes of the left finger: one hull
     names = panda.collision.pair_names
     assert ("panda_link0_0", "panda_link1_0") not in names  # "Adjacent" in the SRDF
     assert ("panda_link1_0", "panda_link7_0") in names
@@ -216,16 +232,16 @@ def test_far_pairs_cost_no_narrow_phase(panda_world, monkeypatch):
     robot.add_obstacle("far", coal.Box(0.5, 0.5, 0.5), se3([10.0, 0.0, 0.0]))
     robot.update(robot.home)
     robot.collision.compute(robot, "both", 0.05)
-    calls = []
+    narrow = []
     original = pin.computeDistance
-    monkeypatch.setattr(pin, "computeDistance", lambda *a: calls.append(a[2]) or original(*a))
+    monkeypatch.setattr(pin, "computeDistance", lambda gm, gd, k: narrow.append(k) or original(gm, gd, k))
     q = robot.integrate(robot.home, np.full(robot.nv, 1e-3))
     robot.update(q)
     near = robot.collision.compute(robot, "both", 0.05)
-    assert len(near) == 0 and calls == []  # every pair of the home posture is > 0.13 m apart
+    assert len(near) == 0 and narrow == []  # every pair of the home posture is > 0.13 m apart
     robot.move_obstacle("far", se3([0.3, 0.0, 0.75]))  # right above the hand: its pairs come back
     near = robot.collision.compute(robot, "both", 0.05)
-    assert "far" in near.name_b and 0 < len(calls) < len(robot.collision.pair_names)
+    assert "far" in near.name_b and 0 < len(narrow) < len(robot.collision.pair_names) / 2
 
 
 # ---------------------------------------------------------------- the constraint
@@ -440,7 +456,7 @@ def test_obstacle_registry(panda_world):
     robot = panda_world
     n_self = robot.collision.n_self_pairs
     robot.add_obstacle("ball", coal.Sphere(0.1), se3([0.5, 0.0, 0.5]))
-    movable = sum(1 for g in robot.collision_model.geometryObjects if g.parentJoint > 0)
+    movable = sum(1 for g in robot.collision.robot_geometry.geometryObjects if g.parentJoint > 0)
     robot.update(robot.home)
     d0 = robot.collision.distances(robot, pairs="environment", max_distance=1.0)
     assert len(robot.collision.pair_names) == n_self + movable

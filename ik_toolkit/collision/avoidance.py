@@ -81,7 +81,7 @@ class CollisionAvoidance(Constraint):
         rate = min(self.approach_speed / (d_i - d_s), 1.0 / dt)  # 1/s
         h = rate * (near.distance - d_s)
         G = -near.jacobian
-        keep = np.linalg.norm(G, axis=1) > _MIN_ROW_NORM
+        keep = np.einsum("ij,ij->i", G, G) > _MIN_ROW_NORM**2
         if not keep.all():
             G, h = G[keep], h[keep]
         inside = h < 0

@@ -20,7 +20,7 @@ apart thus cost a few vectorised floating-point operations per step.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -31,6 +31,11 @@ from .motion_bound import coordinate_levers, pair_weights, placement_displacemen
 from .obstacles import ObstacleSet
 
 PAIR_KINDS = ("self", "environment", "both")
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
+_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
+_LEVI_CIVITA = _LEVI_CIVITA.reshape(3, 9)  # (p × n)_i = Σ_jk ε_ijk p_j n_k
+_SPHERE_TEST_MIN_ROWS = 5  # fewer rows left by the motion bound go straight to coal
 _GJK_TOLERANCE = 1e-10
 
 
@@ -45,7 +50,7 @@ class PairDistances:
     """The pairs nearer than the activation distance at one configuration (K rows).
 
     Attributes:
-        name_a, name_b: geometry names (b may be an obstacle name).
+        name_a, name_b: (K,) geometry names (b may be an obstacle name).
         environment: (K,) True for robot–obstacle pairs.
         pair_index: (K,) index of the pair in ``CollisionModel.pair_names``.
         distance: (K,) signed distance d (m), negative in penetration.
@@ -55,8 +60,8 @@ class PairDistances:
         activation_distance: pairs at or beyond it are left out (m).
     """
 
-    name_a: tuple[str, ...]
-    name_b: tuple[str, ...]
+    name_a: np.ndarray
+    name_b: np.ndarray
     environment: np.ndarray
     pair_index: np.ndarray
     distance: np.ndarray
@@ -83,7 +88,7 @@ class PairDistances:
         """The rows `rows` (boolean mask or indices) as a new PairDistances."""
         rows = np.flatnonzero(rows) if rows.dtype == bool else rows
         return PairDistances(
-            tuple(self.name_a[k] for k in rows), tuple(self.name_b[k] for k in rows), self.environment[rows],
+            self.name_a[rows], self.name_b[rows], self.environment[rows],
             self.pair_index[rows], self.distance[rows], self.point_a[rows], self.point_b[rows], self.normal[rows],
             self.jacobian[rows], self.activation_distance if activation_distance is None else activation_distance,
         )
@@ -92,10 +97,12 @@ class PairDistances:
 class CollisionModel:
     """Simplified robot geometry, the robot's obstacles mirrored into it, and distance queries.
 
-    ``geometry_model`` holds one simplified object per object of ``robot.collision_model``
-    (same names, order and self pairs: the URDF pairs minus those the SRDF disables), then
-    one object per obstacle (attached to the world) with a pair between the obstacle and
-    every robot body that can move. It is rebuilt from ``robot.obstacles`` whenever
+    ``geometry_model`` holds the simplified robot objects (one per link, see
+    :func:`~ik_toolkit.collision.geometry.simplify`; ``members[i]`` lists the objects of
+    ``robot.collision_model`` that object i encloses) with the self pairs of
+    ``robot.collision_model`` (the URDF pairs minus those the SRDF disables), then one
+    object per obstacle (attached to the world) with a pair between the obstacle and every
+    robot body that can move. It is rebuilt from ``robot.obstacles`` whenever
     obstacles are added or removed; moving one only copies its pose.
 
     No state lives on the Robot's Pinocchio model; distances are computed from the
@@ -104,7 +111,7 @@ class CollisionModel:
 
     def __init__(self, model: pin.Model, collision_model: pin.GeometryModel, kind: str = "convex"):
         self.kind = check_kind(kind)
-        self.robot_geometry = simplify(collision_model, kind)
+        self.robot_geometry, self.members = simplify(collision_model, kind)
         self.nv = model.nv
         self.n_robot_geometries = self.robot_geometry.ngeoms
         self.n_self_pairs = len(self.robot_geometry.collisionPairs)
@@ -122,9 +129,9 @@ class CollisionModel:
         self._robot_radius = np.array([r for _, r in spheres])
         self._robot_joint = np.array([o.parentJoint for o in self.robot_geometry.geometryObjects], dtype=int)
         self._moving_geometries = np.flatnonzero(self._robot_joint > 0)
-        self._moving_joints, self._moving_slot = np.unique(self._robot_joint[self._moving_geometries], return_inverse=True)
-        self._moving_joints = self._moving_joints.tolist()
-        self._moving_centre = self._robot_centre[self._moving_geometries]
+        self._moving_joints = self._robot_joint[self._moving_geometries].tolist()  # one per moving geometry
+        self._moving_centre = np.hstack((self._robot_centre[self._moving_geometries],
+                                         np.ones((len(self._moving_geometries), 1))))[:, :, None]  # homogeneous
         extent = np.linalg.norm(self._robot_centre, axis=1) + self._robot_radius
         self._levers = coordinate_levers(model, self._robot_joint, extent)
         self._cache: tuple | None = None
@@ -158,10 +165,15 @@ class CollisionModel:
         self._names = [o.name for o in gm.geometryObjects]
         self._first = np.array([p.first for p in gm.collisionPairs], dtype=int)
         self._second = np.array([p.second for p in gm.collisionPairs], dtype=int)
+        names = np.array(self._names, dtype=object)
+        self._name_first, self._name_second = names[self._first], names[self._second]
         self._environment = self._second >= self.n_robot_geometries
         self._joint = np.concatenate((self._robot_joint, np.zeros(len(obstacles), dtype=int)))
         self._radius = np.array(radius)
         self._reach = self._radius[self._first] + self._radius[self._second]  # per pair: r_a + r_b
+        self._reach_list = self._reach.tolist()  # no penetration is deeper than r_a + r_b
+        self._empty = PairDistances(names[:0], names[:0], np.zeros(0, dtype=bool), np.zeros(0, dtype=int), np.zeros(0),
+                                    np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, self.nv)), 0.0)
         self._obstacle_centre_local = np.array(obstacle_centres).reshape(-1, 3)
         # World centres of the bounding spheres: fixed bodies now, moving bodies every step, obstacles on move.
         self._centre = np.concatenate((self._robot_centre, self._obstacle_centre_local))
@@ -170,6 +182,7 @@ class CollisionModel:
                             ("both", np.ones(len(self._first), dtype=bool)))}
         self._obstacle_rows = [np.flatnonzero(self._second == self.n_robot_geometries + i) for i in range(len(obstacles))]
         self._weights = pair_weights(self._levers, self._support_mask, self._first, self._second, self._joint)
+        self._mask_a, self._mask_b = self._support_mask[self._joint[self._first]], self._support_mask[self._joint[self._second]]
         self._structure = (id(obstacles), obstacles.structure_version)
         self._poses = None
         self._cache = None
@@ -203,17 +216,16 @@ class CollisionModel:
         a task asking at the same configuration share one computation.
         """
         self._sync(robot.obstacles)
-        q = robot.q
-        key = (id(robot.data), pairs, self._structure, self._poses)
+        key = (id(robot.data), robot.q.tobytes(), pairs, self._structure, self._poses)
         if self._cache is not None:
-            cached_key, cached_q, cached = self._cache
-            if cached_key == key and np.array_equal(cached_q, q) and activation_distance <= cached.activation_distance:
+            cached_key, cached = self._cache
+            if cached_key == key and activation_distance <= cached.activation_distance:
                 if activation_distance == cached.activation_distance:
                     return cached
                 return cached.select(cached.distance < activation_distance, activation_distance)
         self._advance_bounds(robot)
         result = self._compute(robot, self._pair_rows[pairs], activation_distance)
-        self._cache = (key, q.copy(), result)
+        self._cache = (key, result)
         return result
 
     def _advance_bounds(self, robot) -> None:
@@ -232,9 +244,9 @@ class CollisionModel:
             return rows
         lower = self._lower[rows]
         maybe = lower < activation_distance
-        if not maybe.any():
-            return rows[maybe]
         rows = rows[maybe]
+        if len(rows) < _SPHERE_TEST_MIN_ROWS:  # the sphere test costs about what coal needs for these
+            return rows
         centre = self._update_centres(robot)
         delta = centre[self._first[rows]] - centre[self._second[rows]]
         gap = np.sqrt(np.einsum("ij,ij->i", delta, delta)) - self._reach[rows]
@@ -244,53 +256,54 @@ class CollisionModel:
 
     def _update_centres(self, robot) -> np.ndarray:
         """World centres of all bounding spheres (G x 3) at the robot's last update."""
-        oMi = robot.data.oMi
-        poses = np.array([oMi[j].homogeneous for j in self._moving_joints])[self._moving_slot]
+        oMi = robot.data.oMi.tolist()  # one call: indexing the bound vector costs ~0.6 µs per item
+        poses = np.array([oMi[j].homogeneous for j in self._moving_joints])
         centre = self._centre
-        centre[self._moving_geometries] = np.einsum("gij,gj->gi", poses[:, :3, :3], self._moving_centre) + poses[:, :3, 3]
+        centre[self._moving_geometries] = np.matmul(poses[:, :3], self._moving_centre)[:, :, 0]
         return centre
 
     def _compute(self, robot, rows: np.ndarray, activation_distance: float) -> PairDistances:
         candidates = self._candidates(robot, rows, activation_distance)
         gm, gd = self.geometry_model, self.geometry_data
-        pin.updateGeometryPlacements(robot.model, robot.data, gm, gd)
-        kept, dist, pa, normal = [], [], [], []
-        lower = self._lower
+        if len(candidates):
+            pin.updateGeometryPlacements(robot.model, robot.data, gm, gd)
+        kept, dist, pa, normal, bad = [], [], [], [], []
+        lower, deepest = self._lower, self._reach_list
         for k in candidates.tolist():
             res = pin.computeDistance(gm, gd, k)
             d = res.min_distance
             lower[k] = d
-            if d < activation_distance or d != d:  # NaN: kept for repair
+            if d < activation_distance or d != d:  # NaN is kept, for repair
+                n, p = res.normal, res.getNearestPoint1()
+                if not (d > -deepest[k] and abs(n @ n - 1.0) < 1e-6 and p @ p < 1e12):  # NaN fails these too
+                    bad.append(len(kept))
                 kept.append(k)
                 dist.append(d)
-                pa.append(res.getNearestPoint1())
-                normal.append(res.normal)
+                pa.append(p)
+                normal.append(n)
+        if not kept:
+            return replace(self._empty, activation_distance=float(activation_distance))
         kept = np.array(kept, dtype=int)
         dist = np.array(dist, dtype=float)
-        pa = np.array(pa, dtype=float).reshape(-1, 3)
-        normal = np.array(normal, dtype=float).reshape(-1, 3)
-        self._repair(robot, kept, dist, pa, normal)
-        lower[kept] = dist
+        pa = np.array(pa, dtype=float)
+        normal = np.array(normal, dtype=float)
+        if bad:
+            self._repair(robot, kept, np.array(bad), dist, pa, normal)
+            lower[kept] = dist
         pb = pa + dist[:, None] * normal
         return PairDistances(
-            tuple(self._names[a] for a in self._first[kept]), tuple(self._names[b] for b in self._second[kept]),
-            self._environment[kept], kept, dist, pa, pb, normal,
+            self._name_first[kept], self._name_second[kept], self._environment[kept], kept, dist, pa, pb, normal,
             self._jacobian(robot, kept, pa, pb, normal), float(activation_distance),
         )
 
-    def _repair(self, robot, kept: np.ndarray, dist: np.ndarray, pa: np.ndarray, normal: np.ndarray) -> None:
-        """Replace, in place, what coal could not resolve by the bounding-sphere estimate.
+    def _repair(self, robot, kept: np.ndarray, bad: np.ndarray, dist: np.ndarray, pa: np.ndarray, normal: np.ndarray) -> None:
+        """Replace, in place, rows `bad` that coal could not resolve by the bounding-sphere estimate.
 
         coal 3's EPA can fail in deep penetration (it then reports −DBL_MAX) and a normal
         may be degenerate at exact contact. There d = |c_b − c_a| − r_a − r_b (a lower bound
         of the distance), n = (c_b − c_a)/|c_b − c_a| and p_a = c_a + r_a n, so the pair is
         still pushed apart, with finite numbers.
         """
-        norm = np.linalg.norm(normal, axis=1)
-        good = np.isfinite(dist) & (dist > -self._reach[kept]) & np.isfinite(pa).all(axis=1) & (np.abs(norm - 1.0) < 1e-6)
-        if good.all():
-            return
-        bad = ~good
         self._update_centres(robot)
         a, b = self._first[kept[bad]], self._second[kept[bad]]
         delta = self._centre[b] - self._centre[a]
@@ -309,9 +322,14 @@ class CollisionModel:
         """
         if len(kept) == 0:
             return np.zeros((0, self.nv))
+        K = len(kept)
         J6 = robot.data.J
-        ja, jb = self._joint[self._first[kept]], self._joint[self._second[kept]]
-        return (_moment_row(pb, normal) @ J6) * self._support_mask[jb] - (_moment_row(pa, normal) @ J6) * self._support_mask[ja]
+        points, normals = np.concatenate((pa, pb)), np.concatenate((normal, normal))
+        # (p × n)ᵀ J_ang = vec(p nᵀ)ᵀ (Eᵀ J_ang) with E the Levi-Civita symbol as a 3 x 9 matrix:
+        # two products instead of np.cross, which costs ~15 µs on such small arrays.
+        moments = (points[:, :, None] * normals[:, None, :]).reshape(-1, 9)
+        rates = normals @ J6[:3] + moments @ (_LEVI_CIVITA.T @ J6[3:])
+        return rates[K:] * self._mask_b[kept] - rates[:K] * self._mask_a[kept]
 
     def distances(self, robot, q=None, pairs: str = "both", max_distance: float = np.inf) -> PairDistances:
         """All pairs of kind `pairs` nearer than `max_distance` (m), at `q` or the last update.
@@ -325,12 +343,3 @@ class CollisionModel:
             robot.update(robot.check_q(q))
         return self.compute(robot, pairs, max_distance)
 
-
-def _moment_row(p: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """Rows [n, p × n] (K x 6); written out because np.cross costs ~15 µs on small arrays."""
-    w = np.empty((len(n), 6))
-    w[:, :3] = n
-    w[:, 3] = p[:, 1] * n[:, 2] - p[:, 2] * n[:, 1]
-    w[:, 4] = p[:, 2] * n[:, 0] - p[:, 0] * n[:, 2]
-    w[:, 5] = p[:, 0] * n[:, 1] - p[:, 1] * n[:, 0]
-    return w

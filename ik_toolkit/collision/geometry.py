@@ -184,19 +184,62 @@ def simplify_shape(obj: pin.GeometryObject, kind: str) -> SimpleShape:
     return _simplified_mesh(obj.meshPath, tuple(np.asarray(obj.meshScale, dtype=float)), kind, np.ascontiguousarray(pts).tobytes())
 
 
-def simplify(collision_model: pin.GeometryModel, kind: str) -> pin.GeometryModel:
-    """A new GeometryModel with one simplified object per object of `collision_model`.
+class SimplifiedGeometry(NamedTuple):
+    """The simplified model and, per simplified object, the original objects it encloses."""
 
-    Objects keep their names, parent joints and frames and their order, and the collision
-    pairs are copied, so pair k and object i mean the same in both models.
+    model: pin.GeometryModel
+    members: list[list[int]]
+
+
+def _corners(box: coal.Box) -> np.ndarray:
+    return np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * np.asarray(box.halfSide)
+
+
+def _joint_frame_vertices(obj: pin.GeometryObject) -> np.ndarray | None:
+    """Vertices of a mesh, convex or box in its parent joint's frame; None for curved shapes."""
+    geometry = obj.geometry
+    pts = _corners(geometry) if isinstance(geometry, coal.Box) else mesh_vertices(geometry)
+    if pts is None:
+        return None
+    return pts @ obj.placement.rotation.T + obj.placement.translation
+
+
+def simplify(collision_model: pin.GeometryModel, kind: str) -> SimplifiedGeometry:
+    """A GeometryModel of simplified objects, one per link, with the original pairs.
+
+    The objects of one link (same parent frame) made of meshes and boxes, like the four
+    boxes of a Panda finger, become one hull (or capsule) around all their vertices: SRDF
+    pairs are per link, so the pairs stay exactly those of `collision_model`, and a link
+    costs one distance instead of one per piece. Other objects are simplified one by one
+    (:func:`simplify_shape`). A merged object takes the name of the link's first object.
+    With kind ``"mesh"`` the objects are copied unchanged.
     """
     check_kind(kind)
-    simplified = pin.GeometryModel()
-    for obj in collision_model.geometryObjects:
-        shape = simplify_shape(obj, kind)
-        simplified.addGeometryObject(
-            pin.GeometryObject(obj.name, obj.parentJoint, obj.parentFrame, obj.placement * shape.offset, shape.geometry)
-        )
+    objects = list(collision_model.geometryObjects)
+    groups: dict[int, list[int]] = {}
+    for index, obj in enumerate(objects):
+        groups.setdefault(obj.parentFrame if kind != "mesh" else -1 - index, []).append(index)
+    simplified, members, owner = pin.GeometryModel(), [], {}
+    for group in groups.values():
+        first = objects[group[0]]
+        vertices = [_joint_frame_vertices(objects[i]) for i in group] if len(group) > 1 else [None]
+        if all(v is not None for v in vertices):
+            pts = np.vstack(vertices)
+            geometry, placement = (convex_hull(pts), pin.SE3.Identity()) if kind == "convex" else fit_capsule(pts)
+            parts = [(first, geometry, placement, group)]
+        else:
+            parts = []
+            for i in group:
+                shape = simplify_shape(objects[i], kind)
+                parts.append((objects[i], shape.geometry, objects[i].placement * shape.offset, [i]))
+        for obj, geometry, placement, originals in parts:
+            index = simplified.addGeometryObject(pin.GeometryObject(obj.name, obj.parentJoint, obj.parentFrame, placement, geometry))
+            members.append(originals)
+            owner.update({i: index for i in originals})
+    seen = set()
     for pair in collision_model.collisionPairs:
-        simplified.addCollisionPair(pin.CollisionPair(pair.first, pair.second))
-    return simplified
+        a, b = sorted((owner[pair.first], owner[pair.second]))
+        if a != b and (a, b) not in seen:
+            seen.add((a, b))
+            simplified.addCollisionPair(pin.CollisionPair(a, b))
+    return SimplifiedGeometry(simplified, members)
