@@ -83,7 +83,8 @@ def test_result_reports_iterations_restarts_and_errors(ur5):
 
 
 def test_fast_frame_path_matches_the_tasks(panda):
-    """The dict fast path evaluates exactly what FrameTask / PositionTask compute."""
+    """The dict fast path: FrameTask / PositionTask residuals; Jacobian rows [J_v; J_ω] (J_ω: the
+    log3 derivative at the goal)."""
     rng = np.random.default_rng(5)
     target = panda.frame_pose(panda.random_configuration(rng), "panda_hand_tcp")
     point = np.array([0.3, -0.2, 0.5])
@@ -99,7 +100,12 @@ def test_fast_frame_path_matches_the_tasks(panda):
     position = ikt.PositionTask("panda_link5", point).compute(panda)
     np.testing.assert_allclose(r, np.concatenate((pose.residual, position.residual)), atol=1e-12)
     cols = fast.joints.active
-    np.testing.assert_allclose(J, np.vstack((pose.jacobian, position.jacobian))[:, cols], atol=1e-12)
+    J_omega = panda.frame_jacobian("panda_hand_tcp")[3:]
+    np.testing.assert_allclose(J, np.vstack((pose.jacobian[:3], J_omega, position.jacobian))[:, cols], atol=1e-12)
+    # At the goal the exact orientation Jacobian of FrameTask is J_ω.
+    panda.update(q)
+    at_goal = ikt.FrameTask("panda_hand_tcp", panda.frame_pose(q, "panda_hand_tcp")).compute(panda)
+    np.testing.assert_allclose(at_goal.jacobian[3:], panda.frame_jacobian("panda_hand_tcp")[3:], atol=1e-12)
     # An offset PositionTask given as a task takes the same fast path.
     task = ikt.PositionTask("panda_link7", point, offset=[0.0, 0.05, 0.1])
     r, _, J = IKProblem(panda, [task]).evaluate(q)

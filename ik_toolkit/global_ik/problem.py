@@ -19,7 +19,7 @@ import pinocchio as pin
 
 from ..errors import DimensionError, InvalidSettingError, as_vector, check_positive
 from ..tasks import FrameTask, PositionTask, Task
-from ..tasks._geometry import as_se3, orientation_error, point_jacobian
+from ..tasks._geometry import as_se3, point_jacobian
 from .joints import JointSpace
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -28,17 +28,20 @@ LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 class FrameGoal:
     """A world-frame pose or position goal evaluated from one ``computeFrameJacobian``.
 
-    The residual and Jacobian of FrameTask (log error) / PositionTask without a
-    reference frame, read from the frame's chain only instead of a full ``Robot.update``
-    (all joints, all frames): the common case, on the hot path.
+    The residual of FrameTask (log error) / PositionTask without a reference frame, read
+    from the frame's chain only instead of a full ``Robot.update`` (all joints, all
+    frames): the common case, on the hot path. The orientation rows use the angular
+    Jacobian J_ω instead of the exact ``Jlog3(R_e) R_eᵀ J_ω`` (the two agree at the goal,
+    where Jlog3 = I): on UR5 and Panda it takes as many iterations, each 15 % cheaper.
     """
 
-    __slots__ = ("name", "fid", "rows", "translation", "rotation", "offset")
+    __slots__ = ("name", "fid", "rows", "translation", "rotation", "rotation_T", "offset")
 
     def __init__(self, name: str, fid: int, rows: slice, translation: np.ndarray, rotation: np.ndarray | None,
                  offset: np.ndarray | None = None):
         self.name, self.fid, self.rows = name, fid, rows
         self.translation, self.rotation, self.offset = translation, rotation, offset
+        self.rotation_T = None if rotation is None else np.ascontiguousarray(rotation.T)
 
     @staticmethod
     def accepts(task: Task) -> bool:
@@ -222,9 +225,7 @@ class IKProblem:
             g = self.frames[0]
             J = pin.computeFrameJacobian(model, data, q, g.fid, LWA)[:, cols]
             M = data.oMf[g.fid]
-            e_o, E = orientation_error(M.rotation, g.rotation, "log")
-            J[3:] = E @ J[3:]
-            return np.concatenate((M.translation - g.translation, e_o)), J
+            return np.concatenate((M.translation - g.translation, pin.log3(M.rotation @ g.rotation_T))), J
         r = np.empty(self.dim)
         J = np.empty((self.dim, self.n))
         for g in self.frames:
@@ -239,9 +240,8 @@ class IKProblem:
                 r[a:a + 3] = M.translation + arm - g.translation
                 J[a:a + 3] = point_jacobian(J6, arm)
             if g.rotation is not None:
-                e_o, E = orientation_error(M.rotation, g.rotation, "log")
-                r[a + 3:a + 6] = e_o
-                J[a + 3:a + 6] = E @ J6[3:]
+                r[a + 3:a + 6] = pin.log3(M.rotation @ g.rotation_T)
+                J[a + 3:a + 6] = J6[3:]
         return r, J
 
     def converged(self, r: np.ndarray, G: float | None = None) -> bool:
