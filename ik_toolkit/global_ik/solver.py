@@ -93,9 +93,8 @@ class Budget:
 
     __slots__ = ("deadline", "max_iterations", "iterations")
 
-    def __init__(self, timeout: float | None, max_iterations: int | None, start: float | None = None):
-        start = time.perf_counter() if start is None else start
-        self.deadline = np.inf if timeout is None else start + timeout
+    def __init__(self, timeout: float | None, max_iterations: int | None):
+        self.deadline = np.inf if timeout is None else time.perf_counter() + timeout
         self.max_iterations = max_iterations if max_iterations is not None else np.inf
         self.iterations = 0
 
@@ -251,7 +250,9 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
             minimised without disturbing the goals and not part of the success test.
         seed: first configuration (size nq); default ``robot.home``. Wrapped / clamped
             into the joint limits.
-        timeout: wall-time budget (s), > 0, or None for `max_iterations` only.
+        timeout: wall-time budget of the descents (s), > 0, or None for `max_iterations`
+            only. Validation and set-up (tens of µs, about 1 ms on a robot's first call)
+            come on top; ``IKResult.time`` includes them.
         tol: success tolerance on every goal row (m or rad; for a pose: each of x, y, z
             and of the error rotation vector, see ``ik_toolkit.global_ik.problem``).
         max_iterations: budget of residual evaluations over all descents (deterministic,
@@ -267,7 +268,9 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
     check_budget(timeout, max_iterations)
     problem = IKProblem(robot, targets, tol, scratch=scratch_robot(robot), length_scale=settings.length_scale)
     q0 = problem.joints.into_limits(robot.check_q(robot.home if seed is None else seed, "seed"))
-    budget = Budget(timeout, max_iterations, start=t0)
+    # The clock starts after the set-up: a first call also builds the robot's cached joint
+    # structure (about a millisecond), which should not eat a 5 ms budget.
+    budget = Budget(timeout, max_iterations)
     generator = None
     best, restarts = None, 0
     q = q0
