@@ -47,6 +47,16 @@ def test_processes_match_serial(ur5, serial):
     same_results(ikt.solve_many(ur5, targets, workers=2, chunk_size=7, progress=False), results)
 
 
+def test_task_lists_in_processes(panda):
+    """Task stacks (hand goal + posture preference) travel to the workers too."""
+    rng = np.random.default_rng(2)
+    jobs = [[ikt.FrameTask("panda_hand_tcp", panda.frame_pose(panda.random_configuration(rng), "panda_hand_tcp")),
+             ikt.PostureTask(panda.home, priority=1)] for _ in range(4)]
+    serial = ikt.solve_many(panda, jobs, workers=1, progress=False)
+    assert all(r.success for r in serial)
+    same_results(ikt.solve_many(panda, jobs, workers=2, chunk_size=1, progress=False), serial)
+
+
 def test_dask_local_cluster_matches_serial(ur5, serial):
     import distributed  # the 'distributed' extra, installed by the 'test' extra
     targets, results = serial
