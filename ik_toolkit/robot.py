@@ -363,13 +363,15 @@ class Robot:
     def collision(self):
         """Collision geometry for control rate (an ``ik_toolkit.collision.CollisionModel``).
 
-        Shapes enclosing ``collision_model``'s (kind ``collision_geometry``), with its pairs,
-        plus the obstacles; built on first use. ``collision_model`` keeps the original meshes.
+        Shapes enclosing ``collision_model``'s (kind ``collision_geometry``), with its pairs
+        (without an SRDF, minus those of adjacent links), plus the obstacles; built on first
+        use. ``collision_model`` keeps the original meshes.
         """
         if self._collision is None:
             from .collision import CollisionModel
 
-            self._collision = CollisionModel(self.model, self.collision_model, self.collision_geometry)
+            self._collision = CollisionModel(self.model, self.collision_model, self.collision_geometry,
+                                             ignore_adjacent=self.srdf is None)
         return self._collision
 
     @property

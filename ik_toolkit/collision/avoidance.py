@@ -33,7 +33,6 @@ from ..solvers.qp import QProblem, make_backend
 from .distance import PairDistances, check_pairs
 
 _RATE_MARGIN = 0.9  # fraction of the jointly reachable separation rate that is required
-_MIN_ROW_NORM = 1e-9  # a pair the joints cannot move apart (both bodies fixed to the world) adds no row
 
 
 class CollisionAvoidance(Constraint):
@@ -81,14 +80,11 @@ class CollisionAvoidance(Constraint):
         rate = min(self.approach_speed / (d_i - d_s), 1.0 / dt)  # 1/s
         h = rate * (near.distance - d_s)
         G = -near.jacobian
-        keep = np.einsum("ij,ij->i", G, G) > _MIN_ROW_NORM**2
-        if not keep.all():
-            G, h = G[keep], h[keep]
         inside = h < 0
         if inside.any():
             wanted = np.minimum(-h[inside], self.approach_speed)
             h[inside] = -self._shared_separation(robot, q, dt, -G[inside], wanted, G[~inside], h[~inside])
-        return Inequality(G, h) if len(h) else None
+        return Inequality(G, h)
 
     def _shared_separation(self, robot, q, dt, J, wanted, G_other, h_other) -> np.ndarray:
         """Rates (m/s) the separating rows J (∂d/∂q) reach together, at most `wanted` (see module doc)."""

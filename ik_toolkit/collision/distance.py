@@ -107,11 +107,20 @@ class CollisionModel:
 
     No state lives on the Robot's Pinocchio model; distances are computed from the
     ``data`` of the robot passed to :meth:`compute` after its ``update(q)``.
+
+    Args:
+        model, collision_model: the robot's kinematic model and original collision geometry.
+        kind: ``"convex"``, ``"capsule"`` or ``"mesh"`` (see :mod:`.geometry`).
+        ignore_adjacent: drop the self pairs of bodies on a joint and its parent (what an
+            SRDF marks "Adjacent"), for robots that come without an SRDF.
     """
 
-    def __init__(self, model: pin.Model, collision_model: pin.GeometryModel, kind: str = "convex"):
+    def __init__(self, model: pin.Model, collision_model: pin.GeometryModel, kind: str = "convex",
+                 ignore_adjacent: bool = False):
         self.kind = check_kind(kind)
         self.robot_geometry, self.members = simplify(collision_model, kind)
+        if ignore_adjacent:  # no SRDF: drop the pairs of links joined by one joint, which touch by design
+            self.robot_geometry = _without_adjacent_pairs(model, self.robot_geometry)
         self.nv = model.nv
         self.n_robot_geometries = self.robot_geometry.ngeoms
         self.n_self_pairs = len(self.robot_geometry.collisionPairs)
@@ -146,6 +155,7 @@ class CollisionModel:
         radius = list(self._robot_radius)
         obstacle_centres = []
         self._obstacle_pose, self._obstacle_extent, self._obstacle_rows = [], [], []
+        box_min, box_max = [], []  # each obstacle's axis-aligned box in its own frame
         for obs in obstacles:
             index = gm.addGeometryObject(pin.GeometryObject(obs.name, 0, 0, obs.placement, obs.geometry))
             for g in movable:
@@ -154,6 +164,9 @@ class CollisionModel:
             obstacle_centres.append(sphere.centre)
             radius.append(sphere.radius)
             self._obstacle_pose.append(pin.SE3(obs.placement))
+            obs.geometry.computeLocalAABB()
+            box_min.append(np.array(obs.geometry.aabb_local.min_))
+            box_max.append(np.array(obs.geometry.aabb_local.max_))
             self._obstacle_extent.append(float(np.linalg.norm(sphere.centre) + sphere.radius))
         self.geometry_model = gm
         self.geometry_data = gm.createData()
@@ -172,9 +185,12 @@ class CollisionModel:
         self._radius = np.array(radius)
         self._reach = self._radius[self._first] + self._radius[self._second]  # per pair: r_a + r_b
         self._reach_list = self._reach.tolist()  # no penetration is deeper than r_a + r_b
-        self._empty = PairDistances(names[:0], names[:0], np.zeros(0, dtype=bool), np.zeros(0, dtype=int), np.zeros(0),
-                                    np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, self.nv)), 0.0)
+        self._empty = {0.0: PairDistances(names[:0], names[:0], np.zeros(0, dtype=bool), np.zeros(0, dtype=int), np.zeros(0),
+                                          np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, self.nv)), 0.0)}
         self._obstacle_centre_local = np.array(obstacle_centres).reshape(-1, 3)
+        self._obstacle_box_min, self._obstacle_box_max = np.array(box_min).reshape(-1, 3), np.array(box_max).reshape(-1, 3)
+        self._obstacle_rotation = np.array([M.rotation for M in self._obstacle_pose]).reshape(-1, 3, 3)
+        self._obstacle_translation = np.array([M.translation for M in self._obstacle_pose]).reshape(-1, 3)
         # World centres of the bounding spheres: fixed bodies now, moving bodies every step, obstacles on move.
         self._centre = np.concatenate((self._robot_centre, self._obstacle_centre_local))
         self._pair_rows = {kind: np.flatnonzero(sel) for kind, sel in
@@ -200,6 +216,7 @@ class CollisionModel:
                     self._lower[self._obstacle_rows[i]] -= placement_displacement(
                         self._obstacle_pose[i], obs.placement, self._obstacle_extent[i])
                 self._obstacle_pose[i] = pin.SE3(obs.placement)
+                self._obstacle_rotation[i], self._obstacle_translation[i] = obs.placement.rotation, obs.placement.translation
             self._poses = obstacles.pose_version
             self._cache = None
 
@@ -248,8 +265,16 @@ class CollisionModel:
         if len(rows) < _SPHERE_TEST_MIN_ROWS:  # the sphere test costs about what coal needs for these
             return rows
         centre = self._update_centres(robot)
-        delta = centre[self._first[rows]] - centre[self._second[rows]]
+        a = self._first[rows]
+        delta = centre[a] - centre[self._second[rows]]
         gap = np.sqrt(np.einsum("ij,ij->i", delta, delta)) - self._reach[rows]
+        env = np.flatnonzero(rows >= self.n_self_pairs)  # obstacle pairs come last
+        if len(env):  # a table's sphere is useless: bound by the robot sphere's gap to the obstacle's box
+            o = self._second[rows[env]] - self.n_robot_geometries
+            local = np.einsum("kji,kj->ki", self._obstacle_rotation[o], centre[a[env]] - self._obstacle_translation[o])
+            outside = local - np.minimum(np.maximum(local, self._obstacle_box_min[o]), self._obstacle_box_max[o])
+            box_gap = np.sqrt(np.einsum("ij,ij->i", outside, outside)) - self._radius[a[env]]
+            gap[env] = np.maximum(gap[env], box_gap)
         lower = np.maximum(lower[maybe], gap)
         self._lower[rows] = lower
         return rows[lower < activation_distance]
@@ -282,7 +307,10 @@ class CollisionModel:
                 pa.append(p)
                 normal.append(n)
         if not kept:
-            return replace(self._empty, activation_distance=float(activation_distance))
+            empty = self._empty.get(activation_distance)
+            if empty is None:  # dataclasses.replace costs ~10 µs: keep one per activation distance
+                empty = self._empty[activation_distance] = replace(self._empty[0.0], activation_distance=float(activation_distance))
+            return empty
         kept = np.array(kept, dtype=int)
         dist = np.array(dist, dtype=float)
         pa = np.array(pa, dtype=float)
@@ -343,3 +371,14 @@ class CollisionModel:
             robot.update(robot.check_q(q))
         return self.compute(robot, pairs, max_distance)
 
+
+def _without_adjacent_pairs(model: pin.Model, geometry: pin.GeometryModel) -> pin.GeometryModel:
+    """A copy of `geometry` without the pairs of objects on a joint and its parent joint."""
+    kept = pin.GeometryModel()
+    for obj in geometry.geometryObjects:
+        kept.addGeometryObject(obj)
+    for pair in geometry.collisionPairs:
+        ja, jb = geometry.geometryObjects[pair.first].parentJoint, geometry.geometryObjects[pair.second].parentJoint
+        if model.parents[ja] != jb and model.parents[jb] != ja:
+            kept.addCollisionPair(pin.CollisionPair(pair.first, pair.second))
+    return kept
