@@ -210,29 +210,46 @@ def test_bad_input_is_refused_with_a_message(ur5, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
-def test_live_viewer_follows_the_configuration(ur5):
-    """A real meshcat server: display(q) places every moving joint where forward kinematics says."""
+def test_live_viewer_follows_the_configuration():
+    """A real meshcat server: display, follow and play place every moving joint where forward
+    kinematics says; obstacles added or moved while live are drawn where they are."""
     import base64
 
     import umsgpack
 
-    viewer = Viewer(ur5)
-    try:
-        q = motion(ur5, n=2)[1]
-        viewer.display(q)
-        assert viewer.follow(ur5.home, fps=1e-3) is True  # first call draws
-        assert viewer.follow(q, fps=1e-3) is False  # the next one, within 1000 s, is skipped
-        viewer.display(q)
-        viewer.show_target("goal", ur5.frame_pose(q, "tool0"))
+    robot = ikt.load_robot("ur5")  # its own: obstacles are added below
+
+    def server_transforms(viewer):
         scene = viewer.live.static_html()  # the server's copy of the scene
         blobs = re.findall(r"fetch\(\"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)\"\)", scene)
         commands = [umsgpack.unpackb(base64.b64decode(b)) for b in blobs]
-        transforms = {c["path"]: np.array(c["matrix"]).reshape(4, 4).T for c in commands if c["type"] == "set_transform"}
-        data = ur5.model.createData()
-        pin.forwardKinematics(ur5.model, data, q)
-        for j in range(1, ur5.model.njoints):
-            assert np.allclose(transforms[f"/meshcat/robot/visuals/{ur5.model.names[j]}"], data.oMi[j].homogeneous)
-        assert np.allclose(transforms["/meshcat/targets/goal"], ur5.frame_pose(q, "tool0").homogeneous)
+        return {c["path"]: np.array(c["matrix"]).reshape(4, 4).T for c in commands if c["type"] == "set_transform"}
+
+    def assert_shows(viewer, q):
+        transforms = server_transforms(viewer)
+        data = robot.model.createData()
+        pin.forwardKinematics(robot.model, data, q)
+        for j in range(1, robot.model.njoints):
+            assert np.allclose(transforms[f"/meshcat/robot/visuals/{robot.model.names[j]}"], data.oMi[j].homogeneous)
+        return transforms
+
+    viewer = Viewer(robot)
+    try:
+        qs = motion(robot, n=8)
+        viewer.display(qs[3])
+        assert_shows(viewer, qs[3])
+        assert viewer.follow(qs[5], fps=1e-3) is True  # first call draws
+        assert viewer.follow(qs[6], fps=1e-3) is False  # the next one, within 1000 s, is skipped
+        assert_shows(viewer, qs[5])
+        viewer.show_target("goal", robot.frame_pose(qs[7], "tool0"))
+        viewer.play(qs, dt=0.002)
+        transforms = assert_shows(viewer, qs[-1])
+        assert np.allclose(transforms["/meshcat/targets/goal"], robot.frame_pose(qs[7], "tool0").homogeneous)
+        robot.add_obstacle("ball", coal.Sphere(0.1), pin.SE3(np.eye(3), np.array([0.5, 0.0, 0.2])))
+        viewer.display(qs[0])
+        robot.move_obstacle("ball", pin.SE3(np.eye(3), np.array([0.5, 0.3, 0.2])))
+        viewer.display(qs[0])
+        assert np.allclose(server_transforms(viewer)["/meshcat/obstacles/ball"][:3, 3], [0.5, 0.3, 0.2])
     finally:
         viewer.close()
 
