@@ -13,10 +13,20 @@ import numpy as np
 import pinocchio as pin
 
 from .constraints import JointLimits, VelocityLimits
-from .errors import unknown_name
+from .catalog import catalog_names, get_spec
+from .errors import InvalidSettingError, unknown_name
 from .robot import load_robot
 from .solvers import DifferentialIK
 from .tasks import CoMTask, FrameTask, PostureTask
+
+
+def _tool_frame(robot) -> str:
+    """The frame of the robot's "tool" end effector (arms of the catalog have one)."""
+    if "tool" not in robot.end_effectors:
+        arms = [n for n in catalog_names() if "tool" in get_spec(n).end_effectors]
+        raise InvalidSettingError(f"robot '{robot.name}' has no 'tool' end effector for this demo; "
+                                  f"use one of: {', '.join(arms)}")
+    return robot.end_effectors["tool"]
 
 
 def _record(robot, trajectory, record: str | None, out, viewer_options: dict | None = None, **options) -> None:
@@ -37,7 +47,7 @@ def reach(robot_name: str = "panda", n_targets: int = 5, dt: float = 0.01, max_s
     next. Returns one dict per target; with `record`, writes a meshcat HTML recording there.
     """
     robot = load_robot(robot_name)
-    frame = robot.end_effectors["tool"]
+    frame = _tool_frame(robot)
     rng = np.random.default_rng(seed)
     task = FrameTask(frame, robot.frame_pose(robot.home, frame))
     ik = DifferentialIK(robot, [task, PostureTask(robot.home, weight=1e-6)], [JointLimits(), VelocityLimits()], backend=backend)
@@ -81,7 +91,7 @@ def circle(robot_name: str = "panda", radius: float = 0.1, period: float = 4.0, 
     from .trajectory import track
 
     robot = load_robot(robot_name)
-    frame = robot.end_effectors["tool"]
+    frame = _tool_frame(robot)
     start = robot.frame_pose(robot.home, frame)
     times = np.arange(0.0, period + 0.5 * dt, dt)
     phase = 2 * np.pi * times / period

@@ -113,6 +113,10 @@ def test_demo_reach_records_every_frame(tmp_path):
 def test_demo_options_that_do_not_apply_are_refused(capsys):
     assert run("demo", "whole_body", "--robot", "ur5")[0] == 2
     assert "Talos only" in capsys.readouterr().err
+    assert run("demo", "reach", "--robot", "talos")[0] == 2
+    assert "robot 'talos' has no 'tool' end effector for this demo; use one of: panda, ur5" in capsys.readouterr().err
+    assert run("demo", "circle", "--targets", "3")[0] == 2
+    assert "no targets" in capsys.readouterr().err
 
 
 def test_bench_lists_and_runs_the_scripts():
