@@ -171,7 +171,7 @@ class MeshClearance:
 
 
 def run(variants: dict, q0, targets, reached, steps: int, mesh_targets: int, mesh_steps: int, clearance=None):
-    stats = {name: {"times": [], "reached": 0, "tried": 0, "failures": 0, "clearance": np.inf} for name in variants}
+    stats = {name: {"times": [], "reached": 0, "tried": 0, "failures": 0, "clearance": np.inf, "path": []} for name in variants}
     for index, target in enumerate(targets):
         for name, variant in variants.items():
             raw = "raw meshes" in name
@@ -189,11 +189,14 @@ def run(variants: dict, q0, targets, reached, steps: int, mesh_targets: int, mes
                     s["failures"] += 1
                     break
                 s["times"].append(time.perf_counter() - t0)
-                if clearance is not None and ("barrier" in name or "Collision" in name) and not raw:
-                    s["clearance"] = min(s["clearance"], clearance(q))
+                s["path"].append(q)
                 if reached(q, target):
                     s["reached"] += 1
                     break
+    if clearance is not None:  # after the timing: mesh distances would flush the caches between steps
+        for name, s in stats.items():
+            if ("barrier" in name or "Collision" in name) and "raw meshes" not in name:
+                s["clearance"] = min(clearance(q) for q in s["path"])
     return stats
 
 

@@ -364,8 +364,9 @@ def test_start_in_penetration_is_pushed_apart_without_nan(panda_world):
         distances.append(avoid.last.min_distance)
         q = step.q
     assert distances[0] < -0.01
-    assert np.all(np.diff(distances) > -1e-9)  # only ever apart
-    assert robot.collision.distances(robot, q, pairs="environment").min_distance > 0.0099
+    assert np.all(np.diff(distances) > -1e-6), np.diff(distances).min()  # only ever apart (to second order)
+    # pushed out to d_s, or to the hold band just below it (5 % of d_i − d_s)
+    assert robot.collision.distances(robot, q, pairs="environment").min_distance > 0.01 - 0.05 * 0.04 - 1e-6
 
 
 def test_squeezed_and_deep_penetration_stay_finite_and_get_no_deeper(panda_world):
@@ -397,23 +398,28 @@ def test_squeezed_and_deep_penetration_stay_finite_and_get_no_deeper(panda_world
 
 
 def test_velocity_damper_rows(panda_world):
-    """G = −J_d, h = ξ (d − d_s)/(d_i − d_s) with the rate capped at 1/dt; a lone penetrating
-    pair is asked to separate at min(rate (d_s − d), ξ) (90 % of it, see avoidance.py)."""
+    """G = −J_d, h = ξ (d − d_s)/(d_i − d_s) with the rate capped at 1/dt; a lone pair well
+    below d_s is asked to separate at min(rate (d_s − d), ξ) (90 % of it, see avoidance.py),
+    one just below d_s (within 5 % of d_i − d_s) is held: h = 0."""
     robot = panda_world
     q = robot.home
     hand = robot.frame_pose(q, "panda_hand")
-    robot.add_obstacle("ball", coal.Sphere(0.04), se3(hand.translation + hand.rotation @ np.array([0.09, 0.0, 0.0])))
+    robot.add_obstacle("ball", coal.Sphere(0.04), se3(hand.translation + hand.rotation @ np.array([0.084, 0.0, 0.0])))
     robot.update(q)
     avoid = ikt.CollisionAvoidance(safety_distance=0.01, influence_distance=0.1, pairs="environment", approach_speed=0.3)
     for dt, rate in ((0.01, 0.3 / 0.09), (0.5, 2.0)):  # 1/dt = 2/s < ξ/(d_i − d_s) caps the rate
         res = avoid.compute(robot, q, dt, np.zeros(robot.nv))
         near = avoid.last
         inside = near.distance < 0.01
-        assert inside.sum() == 1 and (~inside).sum() >= 2
+        assert inside.sum() == 1 and near.distance[inside][0] < 0.01 - 0.05 * 0.09 and (~inside).sum() >= 2
         np.testing.assert_allclose(res.G, -near.jacobian)
         np.testing.assert_allclose(res.h[~inside], rate * (near.distance[~inside] - 0.01))
         wanted = min(rate * (0.01 - near.distance[inside][0]), 0.3)
         assert -res.h[inside][0] == pytest.approx(0.9 * wanted, rel=1e-4)
+    robot.move_obstacle("ball", se3(hand.translation + hand.rotation @ np.array([0.09, 0.0, 0.0])))
+    res = avoid.compute(robot, q, 0.01, np.zeros(robot.nv))
+    held = (avoid.last.distance < 0.01) & (avoid.last.distance > 0.01 - 0.05 * 0.09)
+    assert held.sum() == 1 and res.h[held][0] == 0.0
 
 
 def test_penetration_task_is_seed_000_map_with_its_jacobian(panda_world, rng):

@@ -10,7 +10,8 @@ with d_s the safety distance and ξ the approach speed allowed at d_i (m/s). The
 Pairs beyond d_i add no row.
 
 Below d_s (in contact, in penetration) the pairs must separate, each at
-s_k = min(rate·(d_s − d_k), ξ). Pairs can disagree: an obstacle squeezed between two
+s_k = min(rate·(d_s − d_k), ξ); within 5 % of d_i − d_s below d_s, where the first-order
+prediction leaves pairs that ride along d_s, they are only held (ḋ ≥ 0). Pairs can disagree: an obstacle squeezed between two
 links asks them to move apart in opposite directions, and no v achieves both. The
 separating pairs P therefore get the rates they can reach together: a small QP finds
 
@@ -32,6 +33,7 @@ from ..errors import InvalidSettingError, check_positive
 from ..solvers.qp import QProblem, make_backend
 from .distance import PairDistances, check_pairs
 
+_HOLD_BAND = 0.05  # fraction of d_i − d_s below d_s where a pair is held rather than pushed out
 _RATE_MARGIN = 0.9  # fraction of the jointly reachable separation rate that is required
 
 
@@ -80,7 +82,9 @@ class CollisionAvoidance(Constraint):
         rate = min(self.approach_speed / (d_i - d_s), 1.0 / dt)  # 1/s
         h = rate * (near.distance - d_s)
         G = -near.jacobian
-        inside = h < 0
+        # Just below d_s (linearisation errors leave pairs there), rows only hold: ḋ ≥ 0.
+        inside = near.distance < d_s - _HOLD_BAND * (d_i - d_s)
+        np.maximum(h, 0.0, out=h, where=~inside)
         if inside.any():
             wanted = np.minimum(-h[inside], self.approach_speed)
             h[inside] = -self._shared_separation(robot, q, dt, -G[inside], wanted, G[~inside], h[~inside])

@@ -35,7 +35,9 @@ _LEVI_CIVITA = np.zeros((3, 3, 3))
 _LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
 _LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
 _LEVI_CIVITA = _LEVI_CIVITA.reshape(3, 9)  # (p × n)_i = Σ_jk ε_ijk p_j n_k
-_SPHERE_TEST_MIN_ROWS = 5  # fewer rows left by the motion bound go straight to coal
+# Below this many rows left by the motion bound, coal (1-3 µs a pair) costs less than the
+# ~30 µs of numpy calls of the sphere and box tests, so the rows go straight to coal.
+_SPHERE_TEST_MIN_ROWS = 24
 _GJK_TOLERANCE = 1e-10
 
 
@@ -138,7 +140,9 @@ class CollisionModel:
         self._robot_radius = np.array([r for _, r in spheres])
         self._robot_joint = np.array([o.parentJoint for o in self.robot_geometry.geometryObjects], dtype=int)
         self._moving_geometries = np.flatnonzero(self._robot_joint > 0)
-        self._moving_joints = self._robot_joint[self._moving_geometries].tolist()  # one per moving geometry
+        # Poses are read once per joint (reading one costs ~0.4 µs) and gathered per geometry.
+        joints, self._moving_slot = np.unique(self._robot_joint[self._moving_geometries], return_inverse=True)
+        self._moving_joints = joints.tolist()
         self._moving_centre = np.hstack((self._robot_centre[self._moving_geometries],
                                          np.ones((len(self._moving_geometries), 1))))[:, :, None]  # homogeneous
         extent = np.linalg.norm(self._robot_centre, axis=1) + self._robot_radius
@@ -262,7 +266,7 @@ class CollisionModel:
         lower = self._lower[rows]
         maybe = lower < activation_distance
         rows = rows[maybe]
-        if len(rows) < _SPHERE_TEST_MIN_ROWS:  # the sphere test costs about what coal needs for these
+        if len(rows) < _SPHERE_TEST_MIN_ROWS:
             return rows
         centre = self._update_centres(robot)
         a = self._first[rows]
@@ -282,7 +286,7 @@ class CollisionModel:
     def _update_centres(self, robot) -> np.ndarray:
         """World centres of all bounding spheres (G x 3) at the robot's last update."""
         oMi = robot.data.oMi.tolist()  # one call: indexing the bound vector costs ~0.6 µs per item
-        poses = np.array([oMi[j].homogeneous for j in self._moving_joints])
+        poses = np.array([oMi[j].homogeneous for j in self._moving_joints])[self._moving_slot]
         centre = self._centre
         centre[self._moving_geometries] = np.matmul(poses[:, :3], self._moving_centre)[:, :, 0]
         return centre
