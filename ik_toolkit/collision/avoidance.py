@@ -10,17 +10,19 @@ with d_s the safety distance and ξ the approach speed allowed at d_i (m/s). The
 Pairs beyond d_i add no row.
 
 Below d_s (in contact, in penetration) the pairs must separate, each at
-s_k = min(rate·(d_s − d_k), ξ); within 5 % of d_i − d_s below d_s, where the first-order
-prediction leaves pairs that ride along d_s, they are only held (ḋ ≥ 0). Pairs can disagree: an obstacle squeezed between two
-links asks them to move apart in opposite directions, and no v achieves both. The
-separating pairs P therefore get the rates they can reach together: a small QP finds
+s_k = min(rate·(d_s − d_k), ξ). Within 5 % of d_i − d_s below d_s, where linearisation
+errors leave pairs that slide along d_s, a pair is only held (ḋ ≥ 0). Separating pairs
+can disagree: an obstacle squeezed between two links asks them to move apart in opposite
+directions, and no v achieves both. The separating pairs P therefore get the rates they
+can reach together: a small QP (the same daqp backend) finds
 
     v* = argmin ‖J_P v − s‖² + μ‖v‖²   s.t.  J_P v ≥ 0 (none deeper), the other pairs' rows,
                                             the velocity limits and the joint-limit box,
 
-and the rows require ḋ_k ≥ min(J_k v*, s_k). A lone pair is pushed out at s_k; a squeezed
-pair is held where it is (ḋ ≥ 0); v* itself satisfies every row, so the request is never
-impossible because of collisions, and the numbers stay finite.
+and the rows require ḋ_k ≥ 0.9 min(J_k v*, s_k). A lone pair is pushed out at 0.9 s_k; a
+squeezed pair is held where it is; v* satisfies every collision row, so collisions alone
+never make the step infeasible (a JointLimits gain below 1 at a limit still can), and
+the numbers stay finite.
 """
 
 from __future__ import annotations

@@ -12,10 +12,11 @@ Conventions (pinned down by tests/test_collision.py against coal 3):
 
 Only pairs closer than an *activation distance* are computed by coal. Every pair keeps a
 lower bound L of its distance, valid at the last configuration: after a step Δ it drops by
-the motion bound of :mod:`.motion_bound` (and by the displacement of a moved obstacle),
-and it is raised to the bounding-sphere gap ``|c_a − c_b| − r_a − r_b``; coal runs only
-where L is below the activation distance, and then sets L to the exact distance. Pairs far
-apart thus cost a few vectorised floating-point operations per step.
+the motion bound of :mod:`.motion_bound` (and by the displacement of a moved obstacle).
+When many pairs are then below the activation distance, L is raised to the gap between
+bounding spheres ``|c_a − c_b| − r_a − r_b`` (and, for an obstacle, between the robot
+sphere and the obstacle's own box); coal runs only where L is still below, and sets L to
+the exact distance. Pairs far apart thus cost a few vectorised floating-point operations.
 """
 
 from __future__ import annotations

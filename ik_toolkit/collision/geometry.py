@@ -13,7 +13,9 @@ Kinds (the per-robot choice ``RobotSpec.collision_geometry``):
   but with a smooth distance;
 - ``"mesh"``: the original geometry, unchanged (for comparisons).
 
-Primitive shapes of the URDF (box, cylinder, sphere) are kept as they are.
+The pieces of one link made of meshes and boxes (the Panda's four finger boxes) become one
+shape around all their vertices; other primitive shapes of the URDF (cylinder, sphere)
+are kept as they are. Hulls and capsules of a mesh are computed once per process.
 """
 
 from __future__ import annotations

@@ -2,11 +2,11 @@
 
     φ_col(q) = (1/m) Σ_k [m − d_k]⁺,        J_col = −(1/m) Σ_{k: d_k < m} J_{d_k}
 
-over the pairs (a_k, b_k) closer than the margin m. The seed writes |p_a − p_b| for the
-distance; the signed d of ``robot.collision`` equals it while the pair is apart and
-keeps growing φ in penetration, where |p_a − p_b| would shrink again. With
-J_d = nᵀ(J_{p_b} − J_{p_a}) and n = (p_b − p_a)/|p_b − p_a| this is the seed's
-(1/m) Σ (−J_{p_a} + J_{p_b})ᵀ ... with the sign of the map made explicit.
+over the pairs (a_k, b_k) closer than the margin m (m). The seed writes |p_a − p_b| for
+d_k; we use the signed distance of ``robot.collision``, equal to it while the pair is
+apart, so that φ keeps growing in penetration where |p_a − p_b| would shrink again. With
+J_d = nᵀ(J_{p_b} − J_{p_a}) and n = (p_b − p_a)/|p_b − p_a|, −J_d/m is the seed's
+(1/m) (−J_{p_a} + J_{p_b})ᵀ (p_a − p_b)/|p_a − p_b| term for term.
 """
 
 from __future__ import annotations
