@@ -225,7 +225,7 @@ class IKProblem:
             g = self.frames[0]
             J = pin.computeFrameJacobian(model, data, q, g.fid, LWA)[:, cols]
             M = data.oMf[g.fid]
-            return np.concatenate((M.translation - g.translation, pin.log3(M.rotation @ g.rotation_T))), J
+            return np.concatenate((M.translation - g.translation, pin.log3(M.rotation.dot(g.rotation_T)))), J
         r = np.empty(self.dim)
         J = np.empty((self.dim, self.n))
         for g in self.frames:
@@ -240,7 +240,7 @@ class IKProblem:
                 r[a:a + 3] = M.translation + arm - g.translation
                 J[a:a + 3] = point_jacobian(J6, arm)
             if g.rotation is not None:
-                r[a + 3:a + 6] = pin.log3(M.rotation @ g.rotation_T)
+                r[a + 3:a + 6] = pin.log3(M.rotation.dot(g.rotation_T))
                 J[a + 3:a + 6] = J6[3:]
         return r, J
 
