@@ -1,7 +1,7 @@
 """BENCHMARKS.md §3: global IK on the TRAC-IK protocol, side by side with roboticstoolbox's ik_LM,
 and solve_many throughput against the number of workers.
 
-    python benchmarks/global_ik.py [--samples 10000] [--robots ur5 panda xarm7] [--throughput 2000]
+    python benchmarks/global_ik.py [--samples 10000] [--repeats 3] [--robots ur5 panda xarm7] [--throughput 2000]
 
 Protocol: joint configurations uniform within the URDF limits, target = FK pose of the
 end effector; every query from the mid-range configuration, no warm start; success =
@@ -156,6 +156,10 @@ def throughput(n: int, max_workers: int) -> None:
               f"success {np.mean([r.success for r in results]):.4f}   identical to serial: {same}", flush=True)
 
 
+def _median(rows: list[dict], key: str) -> float:
+    return float(np.median([row[key] for row in rows]))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=10000)
@@ -163,6 +167,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--throughput", type=int, default=2000, help="targets for the solve_many figure (0: skip)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--repeats", type=int, default=3, help="protocol runs per robot; medians are quoted")
     args = parser.parse_args()
     print(f"TRAC-IK protocol: {args.samples} samples, tol {TOL}, timeout {TIMEOUT * 1e3:.0f} ms, "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
@@ -171,10 +176,20 @@ def main() -> None:
         frame = ROBOTS[name][1]
         mid, _, targets = protocol_targets(robot, frame, args.samples, args.seed)
         print(f"{name} ({frame}, {len(robot.limits.q_index)} bounded joints)")
-        ours = run_ours(robot, frame, mid, targets)
-        theirs = run_rtb(name, robot, frame, mid, targets)
-        if theirs is not None:
-            print(f"  mean-time ratio ik_toolkit / roboticstoolbox: {ours['mean_ms'] / theirs['mean_ms']:.2f}")
+        runs = {"ours": [], "rtb": []}
+        for _ in range(args.repeats):  # the two libraries alternate, so both see the same load
+            runs["ours"].append(run_ours(robot, frame, mid, targets))
+            theirs = run_rtb(name, robot, frame, mid, targets)
+            if theirs is not None:
+                runs["rtb"].append(theirs)
+        if args.repeats > 1:
+            for key, label in (("ours", "ik_toolkit"), ("rtb", "roboticstoolbox")):
+                if runs[key]:
+                    print(f"  median of {args.repeats} runs, {label}: success {100 * _median(runs[key], 'success'):.2f} %, "
+                          f"mean {_median(runs[key], 'mean_ms'):.3f} ms, median {_median(runs[key], 'median_ms'):.3f} ms")
+        if runs["rtb"]:
+            ratios = [a["mean_ms"] / b["mean_ms"] for a, b in zip(runs["ours"], runs["rtb"])]
+            print(f"  mean-time ratio ik_toolkit / roboticstoolbox (median over runs): {np.median(ratios):.2f}")
     if args.throughput:
         throughput(args.throughput, args.workers)
 
