@@ -269,8 +269,10 @@ class Viewer:
             max_fps: frames closer together than 1/max_fps s are dropped (the last is kept).
 
         The file holds meshcat's viewer code, every mesh and the animation: it opens offline
-        and makes no network request. Size: about 1 MB of viewer code plus the gzip-compressed
-        meshes (Panda ~4 MB, UR5 ~2 MB, Talos ~3.5 MB) plus ~60 bytes per moving joint per frame.
+        and makes no network request. Size (measured): the scene alone is 4.0 MB for the UR5,
+        6.3 MB for the Panda, 5.4 MB for Talos (0.85 MB of viewer code, the rest the meshes,
+        gzip-compressed and base64-encoded); each frame adds ~75 bytes per moving joint
+        (compressed), e.g. 0.7 kB per Panda frame, 2.8 kB per Talos frame.
         """
         path = Path(path)
         page = self.html(trajectory, dt=dt, targets=targets, title=title, autoplay=autoplay, max_fps=max_fps)
