@@ -138,10 +138,14 @@ def throughput(n: int, max_workers: int) -> None:
         results = ikt.solve_many(robot, jobs, seed=mid, workers=workers, progress=False)
         rows.append((f"processes, {workers} worker(s)", time.perf_counter() - t0, results))
     try:
+        import dask
         from distributed import Client, LocalCluster
     except ImportError:
         print("  distributed not installed (pip install ik_toolkit[distributed]): Dask skipped")
     else:
+        # The worker's statistical profiler samples Python stacks every 10 ms: it slows
+        # pure-Python work like this by a third, so it is off here.
+        dask.config.set({"distributed.worker.profile.enabled": False})
         for workers in range(1, max_workers + 1):
             with LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None) as cluster, Client(cluster) as client:
                 client.run(_import_toolkit)  # a long-lived cluster has the package imported

@@ -6,6 +6,10 @@ laptops, and the same ``Client`` API reaches a remote scheduler by address. Each
 is independent and a few hundred microseconds long, so the work is sent in chunks and
 the robot model is shipped once per worker.
 
+Tip: Dask workers sample their Python stacks every 10 ms for the dashboard's profile,
+which slows these pure-Python solves by about a third; start clusters with
+``dask.config.set({"distributed.worker.profile.enabled": False})`` for throughput.
+
 Reproducibility: target i draws its restarts from ``SeedSequence(rng).spawn`` child i,
 whatever the chunking or the worker that runs it, and the default budget is a number
 of iterations, not a timeout (a loaded worker would otherwise stop earlier). Serial,
@@ -26,22 +30,24 @@ from .problem import IKProblem
 from .solver import IKResult, check_budget, scratch_robot, solve_ik
 
 
-def _portable(robot) -> bytes:
-    """What a worker needs to rebuild the robot: its Pinocchio model (geometry is not needed)."""
-    return pickle.dumps((uuid.uuid4().hex, robot.model, robot.name))
+def _portable(robot) -> tuple[str, bytes]:
+    """What a worker needs to rebuild the robot: a token and its pickled Pinocchio model
+    (geometry is not needed)."""
+    return uuid.uuid4().hex, pickle.dumps((robot.model, robot.name))
 
 
 _worker_robots: dict[str, object] = {}
 
 
-def _worker_robot(payload: bytes):
+def _worker_robot(payload: tuple[str, bytes]):
     """The robot of `payload`, rebuilt once per worker process (keyed by the payload's token)."""
     from ..robot import Robot
 
-    token, model, name = pickle.loads(payload)
+    token, model_bytes = payload
     robot = _worker_robots.get(token)
     if robot is None:
         _worker_robots.clear()  # one robot at a time: a worker serves one solve_many call
+        model, name = pickle.loads(model_bytes)
         robot = _worker_robots[token] = Robot(model, name=name)
     return robot
 
@@ -53,7 +59,7 @@ def _solve_chunk(robot, start: int, targets: Sequence, seeds: Sequence[np.ndarra
     ]
 
 
-def _solve_chunk_remote(payload: bytes, start: int, targets, seeds, entropy, options) -> list[IKResult]:
+def _solve_chunk_remote(payload: tuple[str, bytes], start: int, targets, seeds, entropy, options) -> list[IKResult]:
     return _solve_chunk(_worker_robot(payload), start, targets, seeds, entropy, options)
 
 
