@@ -87,9 +87,11 @@ def run_ours(robot, frame, mid, targets) -> dict:
         ok.append(good)
         iters.append(result.iterations)
         restarts.append(result.restarts)
-    it = np.array(iters)[np.array(ok)]
-    rs = np.array(restarts)[np.array(ok)]
-    return summary("ik_toolkit solve_ik", ok, times, f"iterations mean {it.mean():.1f}, restarts mean {rs.mean():.2f}")
+    good = np.array(ok)
+    it, rs = np.array(iters), np.array(restarts)
+    failed = f", failures ran {it[~good].mean():.0f} iterations" if (~good).any() else ""
+    return summary("ik_toolkit solve_ik", ok, times,
+                   f"iterations mean {it[good].mean():.1f}, restarts mean {rs[good].mean():.2f}{failed}")
 
 
 def run_rtb(name, robot, frame, mid, targets) -> dict | None:

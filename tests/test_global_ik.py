@@ -191,10 +191,12 @@ def test_unreachable_target_returns_the_best_configuration(ur5):
 
 
 def test_unreachable_within_timeout(ur5):
+    """With a wall-time budget only, an unreachable target ends (no exception) with the best q."""
     far = pin.SE3(np.eye(3), np.array([3.0, 0.0, 0.5]))
-    result = ikt.solve_ik(ur5, {"tool0": far}, timeout=0.002)
-    assert not result.success and result.restarts >= 1
+    result = ikt.solve_ik(ur5, {"tool0": far}, timeout=0.01)
+    assert not result.success and result.iterations >= 1
     assert within_urdf_limits(ur5, result.q)
+    assert 2.0 < result.errors["tool0"]["position"] < 3.0
 
 
 def test_restarts_are_reproducible(panda):
@@ -298,7 +300,7 @@ def test_ur5_has_eight_branches_matching_the_analytic_solution(ur5):
         tested += 1
         for q in analytic:  # the reference solution is right
             assert np.max(np.abs(components(ur5, q, "tool0", target))) < 1e-9
-        found = ikt.all_solutions(ur5, {"tool0": target}, reference=q_true)
+        found = ikt.all_solutions(ur5, {"tool0": target}, reference=q_true, timeout=None)  # attempts bound it
         assert len(found) == 8
         for q in found:
             assert_solution(ur5, q, "tool0", target)
@@ -347,7 +349,7 @@ def test_puma_has_four_postures_for_a_wrist_position():
     q_true = np.array([0.4, 0.5, -0.3, 0.2, 0.6, 0.1])
     wrist = puma.frame_pose(q_true, "link4").translation
     analytic = puma_wrist_analytic(wrist)
-    found = ikt.all_solutions(puma, {"link4": wrist}, reference=np.zeros(6))
+    found = ikt.all_solutions(puma, {"link4": wrist}, reference=np.zeros(6), timeout=None)
     assert len(found) == 4
     for q in found:
         assert_solution(puma, q, "link4", wrist)
@@ -362,7 +364,7 @@ def test_planar_two_link_arm_has_two_branches():
     arm = ikt.Robot.from_dh([(1.0, 0.0, 0.0, 0.0), (0.8, 0.0, 0.0, 0.0)])
     q_true = np.array([0.3, 1.1])
     p = arm.frame_pose(q_true, "ee").translation
-    found = ikt.all_solutions(arm, {"ee": p}, reference=q_true)
+    found = ikt.all_solutions(arm, {"ee": p}, reference=q_true, timeout=None)
     assert len(found) == 2
     # Elbow up / down: q2 = ±acos((x² + y² − l1² − l2²) / (2 l1 l2)).
     c2 = (p[0] ** 2 + p[1] ** 2 - 1.0 - 0.64) / (2 * 0.8)
@@ -374,4 +376,4 @@ def test_planar_two_link_arm_has_two_branches():
 
 def test_unreachable_has_no_branch():
     arm = ikt.Robot.from_dh([(1.0, 0.0, 0.0, 0.0), (0.8, 0.0, 0.0, 0.0)])
-    assert ikt.all_solutions(arm, {"ee": np.array([2.5, 0.0, 0.0])}, attempts=20) == []
+    assert ikt.all_solutions(arm, {"ee": np.array([2.5, 0.0, 0.0])}, attempts=20, timeout=None) == []

@@ -154,25 +154,36 @@ def damped_step(J: np.ndarray, e: np.ndarray, damping: float) -> np.ndarray:
     return -x
 
 
-def step_within_limits(problem: IKProblem, q: np.ndarray, J: np.ndarray, e: np.ndarray, damping: float) -> np.ndarray:
-    """q ⊕ dq for the damped step, within the limits.
+def step_within_limits(problem: IKProblem, q: np.ndarray, J: np.ndarray, e: np.ndarray, damping: float,
+                       held: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """q ⊕ dq for the damped step, within the limits, and the coordinates held at a limit.
 
-    Coordinates that the step pushes past a limit are fixed there and the step is
-    re-solved for the others on the linearised residual ``e + J dq_fixed``.
+    `held` (mask over the step, or None) are coordinates sitting at a limit that earlier
+    steps pushed outwards: they stay fixed while the gradient ``Jᵀe`` still pushes them
+    out (the sign of their bound multiplier) and are released otherwise. Coordinates that
+    this step pushes past a limit are fixed there and the step is re-solved for the
+    others on the linearised residual ``e + J dq_fixed``. Holding saves that second solve
+    on the following steps, which matters against limits (Panda: 40 % of the steps).
     """
     joints = problem.joints
-    dq = damped_step(J, e, damping)
+    if held is not None:
+        x = q[joints.bounded_q]
+        g = e.dot(J)[joints.bounded]
+        held = held.copy()
+        held[joints.bounded] &= np.where(x >= joints.upper, g < 0.0, g > 0.0)  # still pushed outwards
+        if not held.any():
+            held = None
+    dq = damped_step(J if held is None else J * ~held, e, damping)
     q_new, blocked = joints.move(q, dq)
     if blocked is None:
-        return q_new
+        return q_new, held
     fixed = np.zeros(joints.n)
     fixed[joints.bounded] = q_new[joints.bounded_q] - q[joints.bounded_q]
     fixed[~blocked] = 0.0
-    free = J.copy()
-    free[:, blocked] = 0.0
-    dq = damped_step(free, e + J.dot(fixed), damping)
+    held = blocked if held is None else held | blocked
+    dq = damped_step(J * ~held, e + J.dot(fixed), damping)
     dq[blocked] = fixed[blocked]
-    return joints.move(q, dq)[0]
+    return joints.move(q, dq)[0], held
 
 
 @dataclass
@@ -191,16 +202,17 @@ def descend(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSetti
     G = float(e.dot(e))
     mu = settings.damping
     G_window = G
+    held = None
     for k in range(1, settings.attempt_iterations + 1):
         if problem.converged(r, G):
             return Descent(q, r, G, True)
         if not budget.spend():
             break
-        q_new = step_within_limits(problem, q, J, e, mu * G + MIN_DAMPING)
+        q_new, held_new = step_within_limits(problem, q, J, e, mu * G + MIN_DAMPING, held)
         r_new, e_new, J_new = problem.evaluate(q_new)
         G_new = float(e_new.dot(e_new))
         if G_new < G:
-            q, r, e, J, G = q_new, r_new, e_new, J_new, G_new
+            q, r, e, J, G, held = q_new, r_new, e_new, J_new, G_new, held_new
             mu = max(mu * settings.decrease, settings.min_damping)
         else:
             mu *= settings.increase
