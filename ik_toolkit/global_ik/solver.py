@@ -9,8 +9,9 @@ by damped Gauss-Newton steps on the stacked weighted goal residual ``e = W^½ r`
 A step is kept only if the error index ``G = ‖e‖²`` decreases (seed 002's rule for the
 step size h); otherwise μ grows, which shortens and turns the step towards the gradient.
 Joint limits hold at every iterate: revolute joints with a full-turn range wrap by ±2π,
-other coordinates that a step pushes past a limit are fixed at it and the step is
-re-solved for the others on the linearised residual. A descent that stalls (a local
+other coordinates that a step pushes past a limit are fixed at it, the step is
+re-solved for the others on the linearised residual, and they stay held there while
+the gradient keeps pushing them outwards (their bound multiplier). A descent that stalls (a local
 minimum, often against a limit) restarts from a uniform random configuration; the best
 configuration found is returned when the budget runs out.
 """
