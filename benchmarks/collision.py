@@ -11,7 +11,8 @@ Talos: the whole body of §2 (soles and CoM fixed, right gripper to start + U([-
 
 Libraries and variants run interleaved target by target so that machine load hits all alike:
 ik_toolkit without / with CollisionAvoidance (convex hulls, bounding-sphere and motion-bound
-filters), Pink without / with SelfCollisionBarrier (d_min = 1 cm, the 40 closest pairs) on the
+filters) and, on the Panda, with one never-binding inequality row (what any G v ≤ h block
+costs DifferentialIK and daqp, the share of the collision step that is not collision), Pink without / with SelfCollisionBarrier (d_min = 1 cm, the 40 closest pairs) on the
 same hull scene and on the raw meshes (those only on the first --mesh-targets targets, at
 most --mesh-steps steps: a Talos step costs Pink a quarter of a second there).
 A step is QP build + solve + integration, including the distances for the next one.
@@ -33,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 import ik_toolkit as ikt
+from ik_toolkit.constraints import Inequality
 from diff_ik import pose_errors, targets_for
 from talos_wholebody import FEET, HAND as TALOS_HAND, scenario as talos_scenario
 
@@ -60,13 +62,21 @@ def scene_geometry(robot, base: pin.GeometryModel) -> pin.GeometryModel:
     return scene
 
 
+class InactiveRow(ikt.Constraint):
+    """One inequality row that never binds: what a G v ≤ h block costs DifferentialIK and daqp."""
+
+    def compute(self, robot, q, dt, v_prev):
+        return Inequality(np.full((1, robot.nv), 1e-3), np.array([1e3]))
+
+
 class Ours:
-    """ik_toolkit's weighted stack, with or without CollisionAvoidance."""
+    """ik_toolkit's weighted stack, with CollisionAvoidance (`pairs`), one inactive row ("row") or neither."""
 
     def __init__(self, robot, tasks, hand_task, pairs: str | None):
         self.hand = hand_task
-        self.avoid = ikt.CollisionAvoidance(D_S, D_I, pairs=pairs) if pairs else None
-        constraints = [ikt.JointLimits(), ikt.VelocityLimits()] + ([self.avoid] if self.avoid else [])
+        self.avoid = ikt.CollisionAvoidance(D_S, D_I, pairs=pairs) if pairs not in (None, "row") else None
+        extra = [self.avoid] if self.avoid else [InactiveRow()] if pairs == "row" else []
+        constraints = [ikt.JointLimits(), ikt.VelocityLimits()] + extra
         self.ik = ikt.DifferentialIK(robot, tasks, constraints)
         self.rows: list[int] = []
 
@@ -123,8 +133,8 @@ def panda_variants(robot, meshes_too: bool) -> dict:
         posture.set_target(robot.home)
         return Pink(robot, [hand, posture], hand, geometry)
 
-    variants = {"ik_toolkit": ours(None), "ik_toolkit + CollisionAvoidance": ours("both"),
-                "Pink": pink(None), "Pink + barrier, hulls": pink(scene_geometry(robot, robot.collision.robot_geometry))}
+    variants = {"ik_toolkit": ours(None), "ik_toolkit + 1 inactive row": ours("row"),
+                "ik_toolkit + CollisionAvoidance": ours("both"), "Pink": pink(None), "Pink + barrier, hulls": pink(scene_geometry(robot, robot.collision.robot_geometry))}
     if meshes_too:
         variants["Pink + barrier, raw meshes"] = pink(scene_geometry(robot, robot.collision_model))
     return variants
