@@ -21,6 +21,8 @@ import pinocchio as pin
 from ..constraints.base import Bounds, Constraint, Equality, Inequality
 from ..errors import InvalidSettingError, check_positive
 from ..tasks.base import Task, TaskValue
+from ..tasks.inequality import InequalityTask
+from .metric import check_metric
 from .qp import Backend, QProblem, make_backend
 
 
@@ -87,14 +89,22 @@ class DifferentialIK:
         backend: ``"daqp"`` (default: fastest on these small dense QPs, see benchmarks/),
             ``"proxsuite"``, ``"osqp"``, ``"qpsolvers:<name>"`` or a Backend instance.
         damping: λ ≥ 0 on ‖v‖² (s²/rad²), keeps H positive definite at singularities.
-        hierarchy: ``"weighted"`` (one QP; task priorities ignored).
+        hierarchy: ``"weighted"`` (one QP; task priorities ignored) or ``"strict"`` (levels by
+            task priority, solved lexicographically: see ``solvers/hierarchy.py``). Inequality
+            tasks (e.g. CoMRegionTask) are solved by that cascade, as one level when weighted.
+        metric: diagonal M (nv,) of the joint-space metric; the damping becomes λ vᵀ M v and
+            least norm becomes least M-norm (seed 003 eq. 74; see ``solvers/metric.py``).
+        projection_iterations: strict hierarchy only: Gauss–Newton iterations that remove the
+            second-order drift of the top level's equality tasks and the contacts (0: off).
     """
 
     def __init__(self, robot, tasks: list[Task], constraints: list[Constraint] | None = None,
                  backend: str | Backend = "daqp", damping: float = 1e-6, hierarchy: str = "weighted",
-                 tolerance: float = 1e-9):
-        if hierarchy not in ("weighted",):
-            raise InvalidSettingError(f"unknown hierarchy '{hierarchy}'; choose 'weighted'")
+                 tolerance: float = 1e-9, metric=None, projection_iterations: int = 2):
+        if hierarchy not in ("weighted", "strict"):
+            raise InvalidSettingError(f"unknown hierarchy '{hierarchy}'; choose 'weighted' or 'strict'")
+        if not isinstance(projection_iterations, (int, np.integer)) or projection_iterations < 0:
+            raise InvalidSettingError(f"projection_iterations must be an integer >= 0, got {projection_iterations!r}")
         tasks = list(tasks)
         constraints = list(constraints or [])
         for t in tasks:
@@ -123,6 +133,14 @@ class DifferentialIK:
         self._robot_error_tasks = [t for t in tasks if t.errors_need_robot]
         self._target_tasks = [t for t in tasks if hasattr(t, "target")]
         self._static_results = [c.compute(robot, None, None, None) if c.static else None for c in self.constraints]
+        metric = check_metric(metric, robot.nv)
+        self._metric_scale = None if metric is None else 1.0 / np.sqrt(metric)
+        self._damping_diag = self.damping if metric is None else self.damping * metric
+        self.cascade = None
+        if hierarchy == "strict" or any(isinstance(t, InequalityTask) for t in tasks):
+            from .hierarchy import TaskHierarchy
+
+            self.cascade = TaskHierarchy(self, strict=hierarchy == "strict", projection_iterations=projection_iterations)
 
     # ------------------------------------------------------------------ building
     def _stack_tasks(self, dt: float) -> tuple[dict[str, TaskValue], np.ndarray, np.ndarray, np.ndarray]:
@@ -192,7 +210,7 @@ class DifferentialIK:
         values, J, e, w = self._stack_tasks(dt)
         WJ = J * w[:, None]
         H = J.T @ WJ  # one product over all tasks, never an nv x nv matrix per task
-        H.flat[:: H.shape[0] + 1] += self.damping
+        H.flat[:: H.shape[0] + 1] += self._damping_diag
         c = -(e @ WJ)
         lower, upper, G, h, A, b, relaxed = self._evaluate_constraints(q, dt)
         return QProblem(H, c, lower, upper, G, h, A, b), values, relaxed
@@ -217,6 +235,8 @@ class DifferentialIK:
         self._check_targets()
         if v_prev is not None:
             self.v_prev = v_prev
+        if self.cascade is not None:
+            return self.cascade.step(q, dt)
         qp, values, relaxed = self._build(q, dt)
         sol = self.backend.solve(qp, self._warm)
         status = StepStatus.RELAXED if relaxed else StepStatus.OK

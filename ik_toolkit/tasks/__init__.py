@@ -2,6 +2,7 @@
 
 from .base import Task, TaskValue
 from .dual_arm import DualArmAbsoluteTask, DualArmRelativeTask, dual_arm_kinematics
+from .inequality import CoMRegionTask, InequalityTask, InequalityValue, PositionRangeTask
 from .frame import FrameTask, OrientationTask, PositionTask, RelativeFrameTask, RelativePositionTask
 from .joint_space import CoMTask, JointLimitPenetrationTask, PostureTask
 from .vector import AlignmentTask, RelativeAlignmentTask, RelativeVectorTask, VectorTask
@@ -10,5 +11,5 @@ __all__ = [
     "Task", "TaskValue", "FrameTask", "PositionTask", "OrientationTask", "RelativeFrameTask",
     "RelativePositionTask", "VectorTask", "RelativeVectorTask", "AlignmentTask", "RelativeAlignmentTask",
     "CoMTask", "PostureTask", "JointLimitPenetrationTask", "DualArmAbsoluteTask", "DualArmRelativeTask",
-    "dual_arm_kinematics",
+    "dual_arm_kinematics", "InequalityTask", "InequalityValue", "CoMRegionTask", "PositionRangeTask",
 ]

@@ -1,0 +1,183 @@
+"""BENCHMARKS.md §2: Talos whole-body step, strict priorities vs Pink's weighted stack, same run.
+
+    python benchmarks/talos_wholebody.py [--targets 10] [--seed 0] [--steps 400]
+
+Talos (talos_reduced, free flyer, half_sitting). Both soles fixed, CoM fixed, right gripper
+(gripper_right_base_link) to its start position + U([-0.1,-0.2,-0.2], [0.3,0.2,0.3]) m with
+its start orientation, posture to half_sitting; joint position + velocity limits;
+dt = 0.01 s, up to 400 steps, success = hand position error < 1 mm.
+
+- Pink (weighted): costs soles 100, CoM 10, hand 1 / 0.1, posture 1e-2, daqp.
+- ik_toolkit strict: soles at priority 0, CoM 1, hand 2 (position 1, orientation 0.01 =
+  Pink's 0.1²), posture 3; daqp (and proxsuite / osqp with --all-backends).
+- ik_toolkit weighted: Pink's costs squared (our weights are on the squared error).
+
+Libraries run interleaved target by target, so that load on the machine hits them alike.
+Prints the median step time (build + solve + integration, and for strict the top-level
+projection), its ratio to Pink, hand success, the largest foot drift (m) over all steps,
+and per priority level the median time and how it was solved.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+import warnings
+from collections import defaultdict
+
+import numpy as np
+import pinocchio as pin
+
+import ik_toolkit as ikt
+
+DT, HAND_TOL = 0.01, 1e-3
+FEET = ("left_sole_link", "right_sole_link")
+HAND = "gripper_right_base_link"
+OFFSET_LOW, OFFSET_HIGH = np.array([-0.1, -0.2, -0.2]), np.array([0.3, 0.2, 0.3])
+
+
+def scenario(robot, n: int, seed: int):
+    q0 = robot.home
+    feet = {f: robot.frame_pose(q0, f) for f in FEET}
+    robot.update(q0)
+    com = robot.com().copy()
+    hand = robot.frame_pose(q0, HAND)
+    rng = np.random.default_rng(seed)
+    targets = [pin.SE3(hand.rotation, hand.translation + rng.uniform(OFFSET_LOW, OFFSET_HIGH)) for _ in range(n)]
+    return q0, feet, com, targets
+
+
+def foot_drift(robot, q, feet) -> float:
+    robot.update(q)
+    return max(float(np.linalg.norm(robot.frame_placement(f).translation - feet[f].translation)) for f in FEET)
+
+
+class Ours:
+    def __init__(self, robot, feet, com, strict: bool, backend: str):
+        self.robot = robot
+        if strict:
+            self.hand = ikt.FrameTask(HAND, position_weight=1.0, orientation_weight=0.01, priority=2)
+            tasks = [ikt.FrameTask(f, feet[f], priority=0, name=f) for f in FEET]
+            tasks += [ikt.CoMTask(com, priority=1), self.hand, ikt.PostureTask(robot.home, priority=3)]
+        else:
+            self.hand = ikt.FrameTask(HAND, position_weight=1.0, orientation_weight=0.01)
+            tasks = [ikt.FrameTask(f, feet[f], weight=1e4, name=f) for f in FEET]
+            tasks += [ikt.CoMTask(com, weight=100.0), self.hand, ikt.PostureTask(robot.home, weight=1e-4)]
+        self.ik = ikt.DifferentialIK(robot, tasks, [ikt.JointLimits(), ikt.VelocityLimits()], backend=backend,
+                                     hierarchy="strict" if strict else "weighted")
+        self.levels = defaultdict(list)
+
+    def start(self, target):
+        self.hand.set_target(target)
+        self.ik.reset()
+
+    def step(self, q):
+        result = self.ik.step(q, DT)
+        for level in getattr(result, "levels", ()):
+            self.levels[level.priority].append((level.seconds, level.method))
+        return result.q
+
+
+class Pink:
+    def __init__(self, robot, feet, com, solver: str = "daqp"):
+        import pink
+        from pink.limits import ConfigurationLimit, VelocityLimit
+        from pink.tasks import ComTask, FrameTask, PostureTask
+
+        self.pink, self.model, self.solver = pink, robot.model, solver
+        self.feet = [FrameTask(f, position_cost=100.0, orientation_cost=100.0) for f in FEET]
+        for task, f in zip(self.feet, FEET):
+            task.set_target(feet[f])
+        self.com = ComTask(cost=10.0)
+        self.com.set_target(com)
+        self.hand = FrameTask(HAND, position_cost=1.0, orientation_cost=0.1)
+        self.posture = PostureTask(cost=1e-2)
+        self.posture.set_target(robot.home)
+        self.limits = [ConfigurationLimit(robot.model), VelocityLimit(robot.model)]
+        self.levels = {}
+
+    def start(self, target):
+        self.hand.set_target(target)
+        self.configuration = None
+
+    def step(self, q):
+        if self.configuration is None or not np.array_equal(self.configuration.q, q):
+            self.configuration = self.pink.Configuration(self.model, self.model.createData(), q.copy())
+        v = self.pink.solve_ik(self.configuration, [*self.feet, self.com, self.hand, self.posture], DT,
+                               solver=self.solver, limits=self.limits, safety_break=False)
+        self.configuration.integrate_inplace(v, DT)
+        return self.configuration.q
+
+
+def run(libraries: dict, robot, q0, feet, targets, steps: int):
+    stats = {name: {"times": [], "success": 0, "drift": 0.0, "failures": 0, "limits": 0.0} for name in libraries}
+    lim = robot.limits
+    hand_id = robot.frame_id(HAND)
+    for target in targets:
+        for name, lib in libraries.items():
+            lib.start(target)
+            q, s = q0.copy(), stats[name]
+            for _ in range(steps):
+                t0 = time.perf_counter()
+                try:
+                    q = lib.step(q)
+                except Exception:  # Pink raises when its backend finds no solution
+                    s["failures"] += 1
+                    break
+                s["times"].append(time.perf_counter() - t0)
+                s["drift"] = max(s["drift"], foot_drift(robot, q, feet))
+                x = q[lim.q_index]
+                s["limits"] = max(s["limits"], float(np.max(x - lim.upper)), float(np.max(lim.lower - x)))
+                if np.linalg.norm(robot.frame_placement(hand_id).translation - target.translation) < HAND_TOL:
+                    s["success"] += 1
+                    break
+    return stats
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--targets", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--steps", type=int, default=400)
+    parser.add_argument("--all-backends", action="store_true", help="also run the strict stack on proxsuite and osqp")
+    args = parser.parse_args()
+    logging.disable(logging.WARNING)
+    warnings.filterwarnings("ignore")
+    robot = ikt.load_robot("talos")
+    q0, feet, com, targets = scenario(robot, args.targets, args.seed)
+    libraries = {}
+    try:
+        import pink  # noqa: F401
+        libraries["Pink weighted + daqp"] = Pink(robot, feet, com)
+    except ImportError:
+        print("pin-pink is not installed (pip install pin-pink): Pink column omitted")
+    libraries["ik_toolkit strict + daqp"] = Ours(robot, feet, com, True, "daqp")
+    libraries["ik_toolkit weighted + daqp"] = Ours(robot, feet, com, False, "daqp")
+    if args.all_backends:
+        libraries["ik_toolkit strict + proxsuite"] = Ours(robot, feet, com, True, "proxsuite")
+        libraries["ik_toolkit strict + osqp"] = Ours(robot, feet, com, True, "osqp")
+    stats = run(libraries, robot, q0, feet, targets, args.steps)
+    ref = np.median(stats["Pink weighted + daqp"]["times"]) if "Pink weighted + daqp" in stats else None
+    print(f"Talos whole body, {len(targets)} hand targets, up to {args.steps} steps, dt = {DT} s\n")
+    print("| library | median step [µs] | ratio to Pink | hand reached (1 mm) | max foot drift [m] | max limit excess | solver failures |")
+    print("|---|---|---|---|---|---|---|")
+    for name, s in stats.items():
+        med = np.median(s["times"]) if s["times"] else float("nan")
+        ratio = f"{med / ref:.2f}" if ref else "–"
+        print(f"| {name} | {med * 1e6:.0f} | {ratio} | {s['success']}/{len(targets)} | {s['drift']:.1e} | "
+              f"{max(s['limits'], 0.0):.1e} | {s['failures']} |")
+    for name, lib in libraries.items():
+        if not getattr(lib, "levels", None):
+            continue
+        print(f"\n{name}: cost per level (median over steps)")
+        print("| priority | median time [µs] | closed form | QP |")
+        print("|---|---|---|---|")
+        for priority, rows in sorted(lib.levels.items()):
+            secs = [r[0] for r in rows]
+            methods = [r[1] for r in rows]
+            print(f"| {priority} | {np.median(secs) * 1e6:.0f} | {methods.count('closed_form')} | {methods.count('qp')} |")
+
+
+if __name__ == "__main__":
+    main()
