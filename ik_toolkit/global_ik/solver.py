@@ -8,8 +8,9 @@ by damped Gauss-Newton steps on the stacked weighted goal residual ``e = W^½ r`
 
 A step is kept only if the error index ``G = ‖e‖²`` decreases (seed 002's rule for the
 step size h); otherwise μ grows, which shortens and turns the step towards the gradient.
-Joint limits hold at every iterate: revolute joints with a full-turn range wrap by ±2π,
-other coordinates that a step pushes past a limit are fixed at it, the step is
+Joint limits hold at every iterate: a revolute coordinate that leaves its range is
+turned by 2π back inside where possible (same pose; always for a full-turn range);
+coordinates that a step still pushes past a limit are fixed at it, the step is
 re-solved for the others on the linearised residual, and they stay held there while
 the gradient keeps pushing them outwards (their bound multiplier). A descent that stalls (a local
 minimum, often against a limit) restarts from a uniform random configuration; the best
