@@ -51,7 +51,7 @@ class QProblem:
         if bounds and self.lower is not None:
             worst = max(worst, float(np.max(self.lower - v, initial=0.0)), float(np.max(v - self.upper, initial=0.0)))
         if self.G is not None and self.G.shape[0]:
-            worst = max(worst, float(np.max(self.G @ v - self.h, initial=0.0)))
+            worst = max(worst, float((self.G @ v - self.h).max()))
         if self.A is not None and self.A.shape[0]:
             worst = max(worst, float(np.max(np.abs(self.A @ v - self.b), initial=0.0)))
         return worst
@@ -239,33 +239,29 @@ class DaqpBackend(Backend):
 
     def _solve(self, qp, warm_start):
         n = qp.n
-        if (qp.G is None or not qp.G.shape[0]) and (qp.A is None or not qp.A.shape[0]):  # bounds only: the hot path
-            empty = self._cache.get(n)
-            if empty is None:
-                empty = self._cache[n] = (np.zeros(n, dtype=np.int32), np.zeros((0, n)))
-            lb = qp.lower if qp.lower is not None else np.full(n, -np.inf)  # DAQP takes ±inf bounds
-            ub = qp.upper if qp.upper is not None else np.full(n, np.inf)
-            x, _, exitflag, _ = self._daqp.solve(qp.H, qp.c, empty[1], ub, lb, empty[0], primal_tol=self.tolerance)
-            finite = math.isfinite(x @ x)
-            return QPSolution(x if finite else None, exitflag >= 1 and finite, _daqp_status(exitflag))
-        lb, ub = _finite_bounds(qp)
-        rows, lo, up, sense = [], [lb], [ub], [np.zeros(n, dtype=np.int32)]
-        if qp.G is not None and qp.G.shape[0]:
-            rows.append(qp.G)
-            lo.append(np.full(qp.G.shape[0], -_BIG))
-            up.append(qp.h)
-            sense.append(np.zeros(qp.G.shape[0], dtype=np.int32))
-        if qp.A is not None and qp.A.shape[0]:
-            rows.append(qp.A)
-            lo.append(qp.b)
-            up.append(qp.b)
-            sense.append(np.full(qp.A.shape[0], 5, dtype=np.int32))  # 1 active + 4 immutable: equality
-        A = np.vstack(rows) if rows else np.zeros((0, n))
-        x, _, exitflag, info = self._daqp.solve(qp.H, qp.c, A, np.concatenate(up), np.concatenate(lo),
-                                                np.concatenate(sense), primal_tol=self.tolerance)
-        finite = bool(np.isfinite(x).all())
-        return QPSolution(x if finite else None, exitflag >= 1 and finite, _daqp_status(exitflag),
-                          int(info.get("iterations", 0)) if isinstance(info, dict) else 0)
+        m_in = 0 if qp.G is None else qp.G.shape[0]
+        m_eq = 0 if qp.A is None else qp.A.shape[0]
+        key = (n, m_in, m_eq)
+        fixed = self._cache.get(key)
+        if fixed is None:  # per shape: sense flags, the -inf lower side of G v <= h, an empty A
+            sense = np.zeros(n + m_in + m_eq, dtype=np.int32)
+            sense[n + m_in:] = 5  # 1 active + 4 immutable: equality rows
+            fixed = self._cache[key] = (sense, np.full(m_in, -np.inf), np.zeros((0, n)))
+        sense, no_lower, empty = fixed
+        lb = qp.lower if qp.lower is not None else np.full(n, -np.inf)  # DAQP takes ±inf bounds
+        ub = qp.upper if qp.upper is not None else np.full(n, np.inf)
+        if m_in == 0 and m_eq == 0:  # bounds only: the hot path
+            A, upper, lower = empty, ub, lb
+        elif m_eq == 0:
+            A, upper, lower = qp.G, np.concatenate((ub, qp.h)), np.concatenate((lb, no_lower))
+        elif m_in == 0:
+            A, upper, lower = qp.A, np.concatenate((ub, qp.b)), np.concatenate((lb, qp.b))
+        else:
+            A = np.concatenate((qp.G, qp.A))
+            upper, lower = np.concatenate((ub, qp.h, qp.b)), np.concatenate((lb, no_lower, qp.b))
+        x, _, exitflag, _ = self._daqp.solve(qp.H, qp.c, A, upper, lower, sense, primal_tol=self.tolerance)
+        finite = math.isfinite(x @ x)
+        return QPSolution(x if finite else None, exitflag >= 1 and finite, _daqp_status(exitflag))
 
 
 class QpsolversBackend(Backend):
