@@ -12,7 +12,7 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
-from .constraints import JointLimits, VelocityLimits
+from .constraints import JointLimits, SupportPolygon, VelocityLimits, sole_rectangle
 from .catalog import catalog_names, get_spec
 from .errors import InvalidSettingError, unknown_name
 from .robot import load_robot
@@ -106,30 +106,31 @@ def circle(robot_name: str = "panda", radius: float = 0.1, period: float = 4.0, 
     return {"position_error": float(position.max()), "orientation_error": float(orientation.max()), "trajectory": traj}
 
 
-def whole_body(n_targets: int = 3, dt: float = 0.01, steps: int = 400, seed: int = 0,
+def whole_body(n_targets: int = 3, dt: float = 0.01, steps: int = 400, seed: int = 0, hierarchy: str = "strict",
                record: str | None = None, out=print) -> dict:
     """Talos reaches with its right hand while both soles and the centre of mass hold still.
 
-    Weighted stack of BENCHMARKS.md §2 (Pink's costs soles 100, CoM 10, hand 1 / 0.1, posture 1e-2,
-    squared into our weights); targets are
-    offsets of U([-0.1, -0.2, -0.2], [0.3, 0.2, 0.3]) m from the hand's home position.
-    Prints, per target, the hand error and how far the soles and the CoM drifted. Returns
-    ``{"targets": one dict per target, "frames": (N, nq) configurations, "dt": dt}``.
+    The stack of BENCHMARKS.md §2: soles (priority 0), CoM (1), hand (2; position 1,
+    orientation 0.01), posture (3); with ``hierarchy="weighted"`` the same tasks are
+    weighted instead (Pink's costs squared: soles 1e4, CoM 100, hand 1 / 0.01, posture
+    1e-4). Targets are offsets of U([-0.1, -0.2, -0.2], [0.3, 0.2, 0.3]) m from the hand's
+    home position. Prints, per target, the hand error and how far the soles and the CoM
+    drifted. Returns ``{"targets": one dict per target, "frames": (N, nq), "dt": dt}``.
     """
     robot = load_robot("talos")
     q = robot.home
     feet = [robot.end_effectors["left_foot"], robot.end_effectors["right_foot"]]
     hand = robot.end_effectors["right_hand"]
-    soles = [FrameTask(f, robot.frame_pose(q, f), weight=1e4) for f in feet]
+    soles = [FrameTask(f, robot.frame_pose(q, f), weight=1e4, priority=0) for f in feet]
     robot.update(q)
     com0 = robot.com().copy()
-    hand_task = FrameTask(hand, robot.frame_pose(q, hand), orientation_weight=0.01)
-    ik = DifferentialIK(robot, [*soles, CoMTask(com0, weight=100.0), hand_task, PostureTask(q, weight=1e-4)],
-                        [JointLimits(), VelocityLimits()])
+    hand_task = FrameTask(hand, robot.frame_pose(q, hand), orientation_weight=0.01, priority=2)
+    tasks = [*soles, CoMTask(com0, weight=100.0, priority=1), hand_task, PostureTask(q, weight=1e-4, priority=3)]
+    ik = DifferentialIK(robot, tasks, [JointLimits(), VelocityLimits()], hierarchy=hierarchy)
     rng = np.random.default_rng(seed)
     home_hand = robot.frame_pose(q, hand)
     frames, report = [q], []
-    out(f"talos: right hand to {n_targets} targets, soles and CoM held (up to {steps} steps of {dt} s each)")
+    out(f"talos ({hierarchy}): right hand to {n_targets} targets, soles and CoM held (up to {steps} steps of {dt} s)")
     out(f"{'target':>6} {'hand err [mm]':>14} {'sole drift [mm]':>16} {'CoM drift [mm]':>15}")
     for k in range(n_targets):
         target = pin.SE3(home_hand.rotation, home_hand.translation + rng.uniform([-0.1, -0.2, -0.2], [0.3, 0.2, 0.3]))
@@ -142,31 +143,24 @@ def whole_body(n_targets: int = 3, dt: float = 0.01, steps: int = 400, seed: int
                 break
         robot.update(q)
         hand_err = float(np.linalg.norm(robot.frame_placement(hand).translation - target.translation))
-        drift = max(float(np.linalg.norm(robot.frame_pose(q, f).translation - t.target.translation)) for f, t in zip(feet, soles))
-        robot.update(q)
+        drift = max(float(np.linalg.norm(robot.frame_placement(t.frame).translation - t.target.translation)) for t in soles)
         com_drift = float(np.linalg.norm(robot.com() - com0))
         report.append({"target": k, "hand_error": hand_err, "sole_drift": drift, "com_drift": com_drift, "target_pose": target})
         out(f"{k:>6} {hand_err * 1e3:>14.2f} {drift * 1e3:>16.3f} {com_drift * 1e3:>15.3f}")
 
-    _record(robot, np.array(frames), record, out, viewer_options={"com": True, "support": sole_corners(robot)}, dt=dt,
+    _record(robot, np.array(frames), record, out, viewer_options={"com": True, "support": sole_support(robot)}, dt=dt,
             targets=[r["target_pose"] for r in report])
     return {"targets": report, "frames": np.array(frames), "dt": dt}
 
 
-def sole_corners(robot) -> Callable[[np.ndarray], np.ndarray]:
-    """q -> world corners (8, 3) of Talos's two soles, for ``Viewer(support=...)``.
+#: Talos's soles: 0.1 m to the front, 0.11 m back, 0.069 m to each side of the sole frames (TSID's contact surfaces).
+TALOS_SOLE = sole_rectangle(0.10, 0.11, 0.069, 0.069)
 
-    Soles reach 0.1 m to the front, 0.11 m back and 0.069 m to each side of the sole frames
-    (the contact surfaces TSID uses for Talos).
-    """
-    corners = np.array([[0.1, 0.069, 0.0], [-0.11, 0.069, 0.0], [-0.11, -0.069, 0.0], [0.1, -0.069, 0.0]])
+
+def sole_support(robot) -> Callable[[np.ndarray], SupportPolygon]:
+    """q -> the support polygon of Talos's two soles, for ``Viewer(support=...)``."""
     feet = [robot.end_effectors["left_foot"], robot.end_effectors["right_foot"]]
-
-    def points(q: np.ndarray) -> np.ndarray:
-        poses = [robot.frame_pose(q, f) for f in feet]
-        return np.vstack([corners @ M.rotation.T + M.translation for M in poses])
-
-    return points
+    return lambda q: SupportPolygon.from_frames(robot, q, feet, TALOS_SOLE)
 
 
 DEMOS: dict[str, Callable] = {"reach": reach, "circle": circle, "whole_body": whole_body}

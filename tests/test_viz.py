@@ -152,6 +152,11 @@ def test_collisions_com_and_support_polygon():
     corners = support[[0, 1, 3, 4], :2]
     assert len(hull) == 4 and all(np.abs(hull[:, :2] - c).sum(axis=1).min() < 1e-6 for c in corners)
     assert np.allclose(hull[:, 2], 0.002)
+    # the same polygon given as an ik_toolkit.SupportPolygon (2-D vertices, at z = 0)
+    other = commands_of(Viewer(arm, com=True, support=ikt.SupportPolygon(support[:, :2])).html(qs[0]))
+    fill2 = {c["path"]: c["object"] for c in by_type(other, "set_object")}["/meshcat/robot/support/fill"]
+    array = fill2["geometries"][0]["data"]["attributes"]["position"]["array"]
+    assert np.array_equal(np.frombuffer(array.data if hasattr(array, "data") else array, dtype=np.float32).reshape(-1, 3), hull)
     (animation,) = by_type(commands, "set_animation")
     clips = {a["path"]: a["clip"] for a in animation["animations"]}
     com_track = {t["name"]: t for t in clips["/meshcat/robot/com"]["tracks"]}[".position"]["keys"]

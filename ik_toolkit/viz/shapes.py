@@ -15,6 +15,7 @@ import numpy as np
 import pinocchio as pin
 from pinocchio.visualize import MeshcatVisualizer
 
+from ..constraints.support import convex_hull
 from . import collada
 
 AXIS_COLORS = (0xE8412C, 0x3CB44B, 0x2D6FE0)  # x red, y green, z blue
@@ -100,7 +101,7 @@ def disc(vis: meshcat.Visualizer, radius: float, color: int, thickness: float = 
 def support_polygon(vis: meshcat.Visualizer, points: np.ndarray, color: int, lift: float = 0.002) -> None:
     """The convex hull in x-y of `points` (k x 3, world m), filled translucent, at their lowest z."""
     pts = np.asarray(points, dtype=float)
-    hull = pts[convex_hull_2d(pts[:, :2]), :2]
+    hull = convex_hull(pts[:, :2])
     z = float(pts[:, 2].min()) + lift
     vertices = np.column_stack([hull, np.full(len(hull), z)]).astype(np.float32)
     faces = np.array([[0, k, k + 1] for k in range(1, len(hull) - 1)], dtype=np.uint32)  # a fan: the hull is convex
@@ -113,23 +114,3 @@ def support_polygon(vis: meshcat.Visualizer, points: np.ndarray, color: int, lif
 def path(vis: meshcat.Visualizer, points: np.ndarray, color: int) -> None:
     """A polyline through `points` (k x 3, world m)."""
     vis.set_object(mg.Line(mg.PointsGeometry(np.asarray(points, dtype=np.float32).T), mg.LineBasicMaterial(color=color)))
-
-
-def convex_hull_2d(points: np.ndarray) -> np.ndarray:
-    """Indices of the convex hull of 2-D `points`, counter-clockwise (monotone chain)."""
-    pts = np.asarray(points, dtype=float)
-    order = sorted(range(len(pts)), key=lambda i: (pts[i, 0], pts[i, 1]))
-
-    def half(indices):
-        chain: list[int] = []
-        for i in indices:
-            while len(chain) >= 2:
-                a, b = pts[chain[-2]], pts[chain[-1]]
-                if (b[0] - a[0]) * (pts[i, 1] - a[1]) - (b[1] - a[1]) * (pts[i, 0] - a[0]) > 1e-12:
-                    break
-                chain.pop()
-            chain.append(i)
-        return chain
-
-    lower, upper = half(order), half(order[::-1])
-    return np.array(lower[:-1] + upper[:-1], dtype=int)
