@@ -305,9 +305,9 @@ def test_ur5_has_eight_branches_matching_the_analytic_solution(ur5):
         for q in found:
             assert_solution(ur5, q, "tool0", target)
         for q in analytic:
-            assert sum(same_modulo_2pi(q, f, 1e-4) for f in found) == 1
+            assert sum(same_modulo_2pi(q, f, 1e-6) for f in found) == 1
         # Sorted by distance to the reference; the first is the sampled configuration itself.
-        assert same_modulo_2pi(found[0], q_true, 1e-4)
+        assert same_modulo_2pi(found[0], q_true, 1e-6)
         dist = [np.linalg.norm((f - q_true + np.pi) % (2 * np.pi) - np.pi) for f in found]
         assert dist == sorted(dist)
         # Representatives: each coordinate within π of the reference, unless its other turn is

@@ -10,6 +10,8 @@ instead of points: its "branches" are then distinct samples of those manifolds.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pinocchio as pin
 
@@ -17,6 +19,9 @@ from ..errors import InvalidSettingError, check_positive
 from .joints import TWO_PI
 from .problem import IKProblem
 from .solver import Budget, LMSettings, as_generator, descend, scratch_robot
+
+
+POLISH_TOL = 1e-10  # m, rad
 
 
 def wrap_angle(x: np.ndarray) -> np.ndarray:
@@ -84,6 +89,13 @@ def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeou
     start = problem.joints.into_limits(reference.copy())
     _drop_free_joints(problem, generator, start)
 
+    # Solutions met to tol can still sit 1e-3 rad from their branch's exact point near a
+    # singularity; a few more Gauss-Newton steps to a far tighter tolerance make copies of
+    # one branch coincide before they are compared.
+    exact = IKProblem(robot, targets, POLISH_TOL, scratch=problem.scratch, length_scale=settings.length_scale)
+    exact.restrict(problem.joints.active)
+    polish = replace(settings, attempt_iterations=10)
+
     budget = Budget(timeout, None)
     found: list[np.ndarray] = []
     since_new = 0
@@ -91,7 +103,9 @@ def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeou
         q = start if k == 0 else problem.joints.sample(generator, start)
         result = descend(problem, q, budget, settings)
         if result.converged and problem.joints.within_limits(result.q):
-            q = nearest_turn(problem, result.q, reference)
+            polished = descend(exact, result.q, budget, polish)
+            q = polished.q if polished.G < result.G else result.q
+            q = nearest_turn(problem, q, reference)
             if all(np.max(np.abs(branch_difference(problem, q, other))) > min_distance for other in found):
                 found.append(q)
                 since_new = 0

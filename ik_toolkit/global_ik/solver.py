@@ -55,7 +55,7 @@ class LMSettings:
             10-15 % fewer iterations than 1 m on UR5 and Panda.
     """
 
-    damping: float = 1.0
+    damping: float = 0.01
     increase: float = 10.0
     decrease: float = 0.5
     min_damping: float = 1e-6
