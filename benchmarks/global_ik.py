@@ -94,6 +94,17 @@ def run_ours(robot, frame, mid, targets) -> dict:
                    f"iterations mean {it[good].mean():.1f}, restarts mean {rs[good].mean():.2f}{failed}")
 
 
+def iteration_curve(robot, frame, mid, targets, budgets=(50, 100, 150, 200, 300, 400)) -> None:
+    """Success within a number of iterations: the machine-independent side of the 5 ms figure."""
+    needed = np.full(len(targets), np.inf)
+    for i, target in enumerate(targets):
+        result = ikt.solve_ik(robot, {frame: target}, seed=mid, timeout=None, tol=TOL, max_iterations=max(budgets), rng=i)
+        if result.success:
+            needed[i] = result.iterations
+    print("  solved within N iterations (no timeout): " + ", ".join(f"{b}: {100 * np.mean(needed <= b):.2f} %" for b in budgets),
+          flush=True)
+
+
 def run_rtb(name, robot, frame, mid, targets) -> dict | None:
     try:
         with warnings.catch_warnings():
@@ -196,6 +207,7 @@ def main() -> None:
         if runs["rtb"]:
             ratios = [a["mean_ms"] / b["mean_ms"] for a, b in zip(runs["ours"], runs["rtb"])]
             print(f"  mean-time ratio ik_toolkit / roboticstoolbox (median over runs): {np.median(ratios):.2f}")
+        iteration_curve(robot, frame, mid, targets)
     if args.throughput:
         throughput(args.throughput, args.workers)
 
