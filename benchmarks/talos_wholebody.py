@@ -171,12 +171,13 @@ def main() -> None:
         if not getattr(lib, "levels", None):
             continue
         print(f"\n{name}: cost per level (median over steps)")
-        print("| priority | median time [µs] | closed form | QP |")
-        print("|---|---|---|---|")
+        print("| priority | median time [µs] | closed form | active set | QP | no freedom left |")
+        print("|---|---|---|---|---|---|")
         for priority, rows in sorted(lib.levels.items()):
             secs = [r[0] for r in rows]
             methods = [r[1] for r in rows]
-            print(f"| {priority} | {np.median(secs) * 1e6:.0f} | {methods.count('closed_form')} | {methods.count('qp')} |")
+            counts = " | ".join(str(methods.count(m)) for m in ("closed_form", "active_set", "qp", "no_freedom"))
+            print(f"| {priority} | {np.median(secs) * 1e6:.0f} | {counts} |")
 
 
 if __name__ == "__main__":

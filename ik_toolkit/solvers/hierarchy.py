@@ -14,15 +14,29 @@ inequality rows that hold keep holding, ``lo_j ≤ C_j v ≤ hi_j``. The achieve
 eliminated with the projector N onto their common null space, ``v = v* + N u``, so every
 lower level sees only the freedom left, in a QP of fixed size nv.
 
-Each level first tries the closed form, the minimum-norm least-squares step in that null
-space (the recursive task priority of Siciliano & Slotine 1991); only when this step
-breaks a hard constraint or a kept inequality is the level's QP handed to the backend.
-Without active inequalities the cascade is that closed form, exactly.
+Each level is solved by the first of these that applies:
+
+1. the closed form: the minimum-norm least-squares step in that null space (the recursive
+   task priority of Siciliano & Slotine 1991), when it meets every hard constraint and kept
+   inequality — without active inequalities the cascade is that closed form, exactly;
+2. a primal–dual active set on the bounds, warm-started with the bounds active at the
+   previous control step: fix them, take the least-squares step in what is left, check the
+   KKT conditions (levels with inequality rows skip it);
+3. the level's QP on the backend (the rows fixed above eliminated), then polished into the
+   exact optimum by active-set iterations on its KKT system, or by proximal iterations
+   when that does not settle.
+
+Bounds that a level needs (active with a positive multiplier) hold at every optimum of it
+and are fixed for the levels below, which keeps those small and away from degenerate
+vertices (more active bounds than freedom, as when a level saturates the velocity limits).
 
 Regularisation: the last level adds ``damping · vᵀ M v`` (M the joint metric, identity by
 default), as the weighted QP does, so that one level *is* the weighted QP. The levels above
-are exact; their QPs add μ‖u‖² with μ = 1e-10 relative to their Hessian, only to make it
-positive definite.
+are exact: their semi-definite QPs get a proximal term only, μ‖x − x_c‖² with the centre
+moved to each solution (μ = 1e-6 relative), which converges to the exact optimum.
+
+After integration, Gauss–Newton iterations within the limits bring the contacts and the
+top level back to their predicted position-level outcome (see ``projection_iterations``).
 
 Metric: with M = diag(m), the cascade runs in ṽ = M^{1/2} v (Jacobian columns scaled by
 m^{-1/2}), where least norm is least M-norm (seed 003, eq. 74).
@@ -47,6 +61,8 @@ _FEASIBILITY_TOL = 1e-7   # accepted constraint violation of a closed-form step 
 _SLACK_TOL = 1e-8         # an inequality row with a larger slack is violated at its optimum
 _RANK_RCOND = 1e-9        # singular values below this fraction of the largest are null
 _DAMPED_RCOND = 1e-10     # damping below this fraction of ‖B‖²: the SVD, not the damped Cholesky
+_EIG_KEEP = 1e-8          # eigenvalues of B Bᵀ above this fraction of the largest are B's (σ ratio 1e-4)
+_EIG_ROUNDOFF = 1e-14     # and below this one round-off; in between, the SVD decides
 _GRAM_RCOND = 1e-6        # Cholesky pivots² below this fraction of the largest: ill-conditioned, use the SVD
 _MU = 1e-6                # relative proximal weight of the level QPs (their Hessians are semi-definite)
 _PROX_ITERATIONS = 20     # proximal iterations of a level QP, at most (they stop once x settles)
@@ -65,7 +81,8 @@ class LevelReport:
         tasks: names of its tasks.
         residual: ‖√W (J v − ẋ*)‖ of its equality tasks at the returned v.
         violation: ‖√W dist(C v, [lo, hi])‖ of its inequality rows at the returned v.
-        method: ``closed_form``, ``qp``, ``no_freedom`` (nothing left to move) or ``failed``.
+        method: ``closed_form``, ``active_set``, ``qp``, ``no_freedom`` (nothing left to move) or
+            ``failed`` (the backend failed at this level or above; the levels above stand).
         free_dims: dimension of the null space left to it by the levels above.
         seconds: wall time spent on the level.
     """
@@ -134,6 +151,17 @@ def min_norm_step(B: np.ndarray, r: np.ndarray, damping: float = 0.0, scale: flo
             Linv = lapack.dtrtri(L, lower=1)[0]
             K = Linv @ B
             return K.T @ (Linv @ r), K
+    # Rank-deficient (a saturated level has more rows than freedom left): the eigenvalues of
+    # B Bᵀ when they split cleanly into B's and round-off; the SVD of B when some lie between
+    lam, U = lapack.dsyevd(B @ B.T, compute_v=1, lower=1)[:2]
+    ref = max(lam[-1], scale * scale)
+    keep = lam > _EIG_KEEP * ref
+    if not ((lam > _EIG_ROUNDOFF * ref) & ~keep).any():
+        U, S = U[:, keep], np.sqrt(lam[keep])
+        if damping > 0:
+            return B.T @ (U @ ((U.T @ r) / (lam[keep] + damping))), None
+        K = (U / S).T @ B  # orthonormal rows (to ε / the kept σ_min²)
+        return K.T @ ((U.T @ r) / S), K
     U, S, Vt = np.linalg.svd(B, full_matrices=False)
     keep = S > rcond * max(S[0], scale)  # directions of round-off are not directions of B
     U, S, Vt = U[:, keep], S[keep], Vt[keep]
@@ -169,6 +197,10 @@ class TaskHierarchy:
             predicted for them (their residual r + J v·dt), removing the O((v·dt)²) error of
             integrating v that otherwise shows as foot drift; 0 disables. Each iteration stays
             within the velocity and position limits.
+
+    Attributes:
+        active_set_iterations: guesses allowed to the active-set step of a level (8); 0 sends
+            every level with an active constraint to the backend's QP.
     """
 
     def __init__(self, ik, strict: bool = True, projection_iterations: int = 2):
@@ -197,7 +229,7 @@ class TaskHierarchy:
             self.backend = make_backend(ik.backend.name, _QP_TOLERANCE)
         self._warm: dict[int, np.ndarray] = {}
         self._active: dict[int, np.ndarray] = {}  # per level: bounds active at the previous step (+1/−1)
-        self.active_set_iterations = 4
+        self.active_set_iterations = 8
 
     # ------------------------------------------------------------------ one step
     def step(self, q: np.ndarray, dt: float) -> HierarchicalStepResult:
@@ -285,8 +317,11 @@ class TaskHierarchy:
                     v, N_next, removed = found
                 else:
                     self._active.pop(k, None)
+                    # One solve, then the exact optimum by polishing its active set; proximal
+                    # iterations only when that does not settle (or for inequality levels)
                     qp_last, backend_status, v_qp, slack = self._level_qp(
-                        k, Jh, eh, v0, N, free, damping, lower, upper, G, h, kept, level_ineq)
+                        k, Jh, eh, v0, N, free, damping, lower, upper, G, h, kept, level_ineq,
+                        1 if level_ineq is None else _PROX_ITERATIONS)
                     if v_qp is None:
                         status = StepStatus.INFEASIBLE if slack is not None else StepStatus.SOLVER_FAILED
                         failed = True
@@ -297,7 +332,22 @@ class TaskHierarchy:
                     v = v_qp
                     polished = None
                     if level_ineq is None:  # the exact optimum and its multipliers, from the QP's active set
-                        polished = self._polish(Jh, eh, v0, N, damping, lower, upper, G, h, kept, v, last, row_scale)
+                        if G is None and not kept[0]:  # bounds only: the active-set step, seeded by the QP
+                            self._active[k] = ((v >= upper - _FEASIBILITY_TOL).astype(np.int8)
+                                               - (v <= lower + _FEASIBILITY_TOL).astype(np.int8))
+                            polished = self._active_set(k, Jh, eh, v0, N, damping, lower, upper, G, h, kept, v,
+                                                        fixed, last, row_scale)
+                        if polished is None:
+                            polished = self._polish(Jh, eh, v0, N, damping, lower, upper, G, h, kept, v, last,
+                                                    row_scale)
+                        if polished is None:
+                            _, _, v_prox, _ = self._level_qp(k, Jh, eh, v0, N, free, damping, lower, upper, G, h,
+                                                             kept, None, _PROX_ITERATIONS)
+                            v = v if v_prox is None else v_prox
+                    # the bounds active at the answer are the next step's guess for the active set
+                    answer = v if polished is None else polished[0]
+                    self._active[k] = ((answer >= upper - _FEASIBILITY_TOL).astype(np.int8)
+                                       - (answer <= lower + _FEASIBILITY_TOL).astype(np.int8))
                     if polished is not None:
                         v, N_next, removed = polished
                     elif not last:  # fix what the level achieved: its equality rows, its violated inequality rows
@@ -369,22 +419,41 @@ class TaskHierarchy:
         previous = self._active.get(k)
         state = np.zeros(n, np.int8) if previous is None else previous.copy()  # +1 upper, −1 lower, 0 free
         tol = _FEASIBILITY_TOL
-        state[v_free > upper + tol] = 1
-        state[v_free < lower - tol] = -1
+        if previous is None:  # no guess from the previous step: the bounds the free step crosses
+            state[v_free > upper + tol] = 1
+            state[v_free < lower - tol] = -1
         for _ in range(self.active_set_iterations):
             idx = state.nonzero()[0]
             if idx.size == 0:
                 return None
-            side = state[idx].astype(float)
-            L, info = lapack.dpotrf(Nm[idx][:, idx], lower=1, clean=1)
+            NAA = Nm[idx][:, idx]
+            L, info = lapack.dpotrf(NAA, lower=1, clean=1)
+            dependent = idx[:0]
             if info != 0 or L.diagonal().min() ** 2 < _DEGENERATE:
-                return None  # more active bounds than freedom: a degenerate vertex
+                # A degenerate vertex (more active bounds than freedom): fix an independent subset,
+                # chosen by pivoted Cholesky; the others must then hold by themselves
+                Lp, piv, rank, _ = lapack.dpstrf(NAA, lower=1, tol=1e-9)
+                if rank == 0:
+                    return None
+                chosen = np.zeros(idx.size, bool)
+                chosen[piv[:rank] - 1] = True
+                idx, dependent = idx[chosen], idx[~chosen]
+                L, info = lapack.dpotrf(Nm[idx][:, idx], lower=1, clean=1)
+                if info != 0:
+                    return None
+            side = state[idx].astype(float)
             Linv = lapack.dtrtri(L, lower=1)[0]
             Ka = Linv @ Nm[idx]  # KaᵀKa = N[:, A] N[A, A]⁻¹ N[A, :]
             target = np.where(side > 0, upper[idx], lower[idx])
             va = v0 + (Linv @ (target - v0[idx])) @ Ka  # nearest point of the affine set on the bounds
             Na = Nm - Ka.T @ Ka
             v, K, g = _step_in(Jh, eh, va, Na, damping, scale)
+            if dependent.size:
+                dep_target = np.where(state[dependent] > 0, upper[dependent], lower[dependent])
+                off = abs(v[dependent] - dep_target) > tol
+                if off.any():  # the guess does not hold together: free those, they return if crossed
+                    state[dependent[off]] = 0
+                    continue
             mu = -side * (Linv.T @ (Linv @ (Nm @ g)[idx]))
             mu_tol = 1e-9 * (1.0 + abs(g).max())
             wrong = mu < -mu_tol
@@ -518,7 +587,7 @@ class TaskHierarchy:
                 return v, Nm - K.T @ K, K.shape[0]
         return None
 
-    def _level_qp(self, k, Jh, eh, v0, N, free, damping, lower, upper, G, h, kept, ineq):
+    def _level_qp(self, k, Jh, eh, v0, N, free, damping, lower, upper, G, h, kept, ineq, iterations):
         """The QP of one level in x = (z, s): v = v0 + Z z with Z a basis of range(N), s the
         slack of the level's inequality rows.
 
@@ -603,7 +672,7 @@ class TaskHierarchy:
         centre = np.zeros(r + p)
         warm = self._warm.get(k)
         x = warm if warm is not None and warm.shape == c0.shape else None
-        for _ in range(_PROX_ITERATIONS):
+        for _ in range(iterations):
             qp.c = c0 - prox @ centre
             sol = self.backend.solve(qp, x)
             if sol.x is None:
