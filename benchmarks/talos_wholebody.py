@@ -14,8 +14,9 @@ dt = 0.01 s, up to 400 steps, success = hand position error < 1 mm.
 
 Libraries run interleaved target by target, so that load on the machine hits them alike.
 Prints the median step time (build + solve + integration, and for strict the top-level
-projection), its ratio to Pink, hand success, the largest foot drift (m) over all steps,
-and per priority level the median time and how it was solved.
+projection), its ratio to Pink, hand success, the median steps and compute time to reach
+a target, the largest foot drift (m) over all steps, and per priority level (strict) the
+median time and how it was solved.
 """
 
 from __future__ import annotations
@@ -111,14 +112,16 @@ class Pink:
 
 
 def run(libraries: dict, robot, q0, feet, targets, steps: int):
-    stats = {name: {"times": [], "success": 0, "drift": 0.0, "failures": 0, "limits": 0.0} for name in libraries}
+    stats = {name: {"times": [], "success": 0, "drift": 0.0, "failures": 0, "limits": 0.0, "steps": [], "seconds": []}
+             for name in libraries}
     lim = robot.limits
     hand_id = robot.frame_id(HAND)
     for target in targets:
         for name, lib in libraries.items():
             lib.start(target)
             q, s = q0.copy(), stats[name]
-            for _ in range(steps):
+            spent = 0.0
+            for i in range(steps):
                 t0 = time.perf_counter()
                 try:
                     q = lib.step(q)
@@ -126,11 +129,14 @@ def run(libraries: dict, robot, q0, feet, targets, steps: int):
                     s["failures"] += 1
                     break
                 s["times"].append(time.perf_counter() - t0)
+                spent += s["times"][-1]
                 s["drift"] = max(s["drift"], foot_drift(robot, q, feet))
                 x = q[lim.q_index]
                 s["limits"] = max(s["limits"], float(np.max(x - lim.upper)), float(np.max(lim.lower - x)))
                 if np.linalg.norm(robot.frame_placement(hand_id).translation - target.translation) < HAND_TOL:
                     s["success"] += 1
+                    s["steps"].append(i + 1)
+                    s["seconds"].append(spent)
                     break
     return stats
 
@@ -160,12 +166,14 @@ def main() -> None:
     stats = run(libraries, robot, q0, feet, targets, args.steps)
     ref = np.median(stats["Pink weighted + daqp"]["times"]) if "Pink weighted + daqp" in stats else None
     print(f"Talos whole body, {len(targets)} hand targets, up to {args.steps} steps, dt = {DT} s\n")
-    print("| library | median step [µs] | ratio to Pink | hand reached (1 mm) | max foot drift [m] | max limit excess | solver failures |")
-    print("|---|---|---|---|---|---|---|")
+    print("| library | median step [µs] | ratio to Pink | hand reached (1 mm) | median steps to reach | "
+          "median time to reach [ms] | max foot drift [m] | max limit excess | solver failures |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name, s in stats.items():
         med = np.median(s["times"]) if s["times"] else float("nan")
         ratio = f"{med / ref:.2f}" if ref else "–"
-        print(f"| {name} | {med * 1e6:.0f} | {ratio} | {s['success']}/{len(targets)} | {s['drift']:.1e} | "
+        reach = f"{np.median(s['steps']):.0f} | {np.median(s['seconds']) * 1e3:.1f}" if s["steps"] else "– | –"
+        print(f"| {name} | {med * 1e6:.0f} | {ratio} | {s['success']}/{len(targets)} | {reach} | {s['drift']:.1e} | "
               f"{max(s['limits'], 0.0):.1e} | {s['failures']} |")
     for name, lib in libraries.items():
         if not getattr(lib, "levels", None):
