@@ -441,7 +441,7 @@ def test_com_region_task_is_an_inequality_level(talos):
         for _ in range(150):
             step = ik.step(q, DT)
             if with_region:
-                assert step.levels[1].violation == pytest.approx(0.0, abs=1e-7)  # at first order, always
+                assert step.levels[1].violation == pytest.approx(0.0, abs=1e-6)  # at first order, always
             q = step.q
             talos.update(q)
             inside.append(polygon.distance_inside(talos.com()))

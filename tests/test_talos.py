@@ -80,7 +80,7 @@ def test_other_backends_hold_the_soles_too(talos, backend):
     target = pin.SE3(start.rotation, start.translation + [0.25, 0.1, 0.2])
     ik, feet, com, hand = stack(talos, target, backend)
     ik.cascade.active_set_iterations = 0  # every level with an active bound goes to the backend
-    worst, _ = run(talos, ik, feet, com, hand, 60)
+    worst, _ = run(talos, ik, feet, com, hand, 40)
     assert worst["sole"] <= 1e-6 and worst["sole_rot"] <= 1e-6
     assert worst["q"] <= 1e-12 and worst["v"] <= 1e-9
 

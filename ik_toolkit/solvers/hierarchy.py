@@ -68,6 +68,7 @@ _MU = 1e-6                # relative proximal weight of the level QPs (their Hes
 _PROX_ITERATIONS = 20     # proximal iterations of a level QP, at most (they stop once x settles)
 _QP_TOLERANCE = 1e-8      # primal tolerance of the level QPs, at the finest
 _POLISH_ITERATIONS = 40   # active-set changes allowed when polishing a QP's answer
+_POLISH_DRIFT = 1e-6      # how far a polished answer may leave its active rows (then clipped)
 _PROJECTION_TOL = 1e-10   # position-level error (m, rad) left by the top-level projection
 _DEGENERATE = 1e-10       # pivot² of N[A, A] below which the active bounds are dependent
 
@@ -228,6 +229,7 @@ class TaskHierarchy:
         if ik.backend.tolerance < _QP_TOLERANCE and type(ik.backend).__module__ == qp_module.__name__:
             self.backend = make_backend(ik.backend.name, _QP_TOLERANCE)
         self._warm: dict[int, np.ndarray] = {}
+        self._daqp = None
         self._active: dict[int, np.ndarray] = {}  # per level: bounds active at the previous step (+1/−1)
         self.active_set_iterations = 8
 
@@ -322,6 +324,19 @@ class TaskHierarchy:
                     qp_last, backend_status, v_qp, slack = self._level_qp(
                         k, Jh, eh, v0, N, free, damping, lower, upper, G, h, kept, level_ineq,
                         1 if level_ineq is None else _PROX_ITERATIONS)
+                    if v_qp is None and slack is None and level_ineq is None:
+                        # The backend failed although v0 meets every constraint (ProxQP and OSQP
+                        # misreport some degenerate levels infeasible): the KKT active-set
+                        # iterations from v0 solve the level exactly instead
+                        rescued = self._polish(Jh, eh, v0, N, damping, lower, upper, G, h, kept, v0, last, row_scale)
+                        if rescued is not None:
+                            v, N_next, removed = rescued
+                            methods.append("active_set")
+                            if not last:
+                                N, free = N_next, free - removed
+                            v0 = v
+                            times.append(time.perf_counter() - t0)
+                            continue
                     if v_qp is None:
                         status = StepStatus.INFEASIBLE if slack is not None else StepStatus.SOLVER_FAILED
                         failed = True
@@ -571,7 +586,7 @@ class TaskHierarchy:
             if active.any() and abs(AN.T @ y + Ng).max() > 1e3 * scale:
                 return None
             excess = R @ v - b
-            if active.any() and excess[active].max() > tol:
+            if active.any() and excess[active].max() > _POLISH_DRIFT:
                 return None  # near-dependent active rows: the least squares drifted off them
             excess[active] = -np.inf
             if excess.max(initial=-np.inf) > tol:
@@ -705,6 +720,17 @@ class TaskHierarchy:
         return reports
 
     # ------------------------------------------------------------------ top-level projection
+    def _projection_backend(self):
+        """DAQP for the projection's small bounded least squares, whatever the levels' backend.
+
+        Its answer is a position correction of 1e-3 m that must land within 1e-9: an active-set
+        solver gets that exactly, where ADMM (osqp) and augmented Lagrangian (proxsuite) stop
+        at their tolerance, which then shows as micrometre drift.
+        """
+        if self._daqp is None:
+            self._daqp = make_backend("daqp", _QP_TOLERANCE)
+        return self._daqp
+
     def _project(self, q_next, v, dt, lower, upper, values, G=None):
         """Gauss–Newton on the contacts, then on the top level's equality tasks, within the limits.
 
@@ -756,17 +782,19 @@ class TaskHierarchy:
             delta = np.zeros_like(v)
             delta[room] = step
             exact = abs(Jr @ step + err).max() < _PROJECTION_TOL
-            if not exact or not ((lo <= delta).all() and (delta <= hi).all()):
+            within = bool((lo <= delta).all() and (delta <= hi).all())
+            if not (exact and within):
                 # Within the box: the first group (contacts, else the top level) as equalities,
-                # the rest in least squares
+                # the rest in least squares; if that fails, the partial step if it fits
                 Jc, Jt = Jn[:split], Jn[split:]
                 H = Jt.T @ Jt
                 H.flat[:: H.shape[0] + 1] += _MU * max(1.0, float(H.diagonal().max(initial=0.0)))
                 qp = QProblem(H, err[split:] @ Jt, np.minimum(lo, 0.0), np.maximum(hi, 0.0), A=Jc, b=-err[:split])
-                sol = self.backend.solve(qp)
-                if sol.x is None or not sol.success:
+                sol = self._projection_backend().solve(qp)
+                if sol.x is not None and sol.success:
+                    delta = np.minimum(np.maximum(sol.x, lo), hi)
+                elif not within:
                     break
-                delta = np.minimum(np.maximum(sol.x, lo), hi)
             if scale is not None:
                 delta = delta * scale
             q_next = ik._integrate(q_next, delta, 1.0)
