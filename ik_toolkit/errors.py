@@ -46,9 +46,13 @@ def unknown_name(kind: str, name: str, candidates: Iterable[str]) -> UnknownName
 
 
 def as_vector(value, size: int | None, what: str) -> np.ndarray:
-    """Return `value` as a finite float vector of length `size` (any length if None)."""
+    """A finite float vector of length `size` (any length if None), always a copy.
+
+    Copying matters: Pinocchio returns live views (``oMf.translation``) that would otherwise
+    keep moving after being stored as a target.
+    """
     try:
-        arr = np.asarray(value, dtype=float)
+        arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
         raise DimensionError(f"{what} must be a numeric vector, got {type(value).__name__}") from exc
     if arr.ndim == 0 and size == 1:

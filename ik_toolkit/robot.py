@@ -248,7 +248,7 @@ class Robot:
 
     def check_v(self, v, what: str = "v") -> np.ndarray:
         """Validated float copy of a tangent vector (size nv, finite)."""
-        return as_vector(v, self.nv, what).copy()
+        return as_vector(v, self.nv, what)
 
     def neutral(self) -> np.ndarray:
         return pin.neutral(self.model)

@@ -104,3 +104,15 @@ def test_euler_error_warns_near_gimbal_lock(ur5):
     from ik_toolkit.tasks._geometry import orientation_error
     with pytest.warns(RuntimeWarning, match="singular"):
         orientation_error(R, np.eye(3), "euler")
+
+
+def test_targets_are_copied_not_views(panda):
+    """A target taken from the robot's live placement must not follow the robot."""
+    panda.update(panda.home)
+    live = panda.frame_placement(panda.frame_id("panda_hand_tcp")).translation
+    task = ikt.PositionTask("panda_hand_tcp", live)
+    before = task.target.copy()
+    q = panda.home.copy()
+    q[0] += 0.5
+    panda.update(q)
+    assert np.array_equal(task.target, before)
