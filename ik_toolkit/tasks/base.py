@@ -78,7 +78,8 @@ class Task:
 
     def compute(self, robot) -> TaskValue:
         """Residual and Jacobian at the robot's last ``update(q)``."""
-        self.bind(robot)
+        if self._bound_model is not robot.model:
+            self.bind(robot)
         return self._compute(robot)
 
     def residual(self, robot) -> np.ndarray:

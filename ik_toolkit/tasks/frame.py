@@ -106,7 +106,8 @@ class FrameTask(_FrameBased):
         self.set_target(self._kinematics(robot)[0])
 
     def _compute(self, robot) -> TaskValue:
-        self._require_target()
+        if self._target is None:
+            self._require_target()
         pose, J6 = self._kinematics(robot)
         e_o, E = orientation_error(pose.rotation, self._R_target, self.orientation_error_kind)
         J6[3:] = E @ J6[3:]  # J6 is a fresh array from getFrameJacobian / relative_kinematics
