@@ -1,6 +1,6 @@
 """BENCHMARKS.md §1: one differential-IK step (QP build + solve + integration), side by side with Pink.
 
-    python benchmarks/diff_ik.py [--targets 20] [--seed 0]
+    python benchmarks/diff_ik.py [--targets 50] [--seed 0]
 
 UR5 (tool0) and Panda (panda_hand_tcp) from the bent home posture; targets are the frame
 poses of configurations drawn uniformly inside the joint limits (clipped to ±π, 5 % margin);
@@ -110,7 +110,7 @@ def pink_runner(robot, frame, solver):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--targets", type=int, default=20)
+    parser.add_argument("--targets", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     logging.disable(logging.WARNING)  # Pink logs every 1e-6 rad limit crossing

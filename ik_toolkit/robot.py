@@ -292,11 +292,11 @@ class Robot:
 
     def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """q ⊕ dq on the configuration manifold (dq in the tangent space, rad or m)."""
-        return pin.integrate(self.model, q, dq)
+        return pin.integrate(self.model, np.asarray(q, dtype=float), np.asarray(dq, dtype=float))
 
     def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
         """q1 ⊖ q0: the tangent vector taking q0 to q1."""
-        return pin.difference(self.model, q0, q1)
+        return pin.difference(self.model, np.asarray(q0, dtype=float), np.asarray(q1, dtype=float))
 
     # ------------------------------------------------------------------ kinematics
     def update(self, q: np.ndarray) -> "Robot":

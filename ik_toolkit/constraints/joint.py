@@ -12,7 +12,8 @@ class JointLimits(Constraint):
     """Position limits: the integrated step q ⊕ v·dt never leaves [q_low, q_high].
 
     Bounded coordinates get ``(q_low − q)·g/dt ≤ v ≤ (q_high − q)·g/dt`` with the gain g in
-    (0, 1] (the fraction of the remaining distance one step may cover). A coordinate that
+    (0, 1] (the fraction of the remaining distance one step may cover; the default 0.5, as in
+    Pink, approaches a limit geometrically instead of reaching it in one step). A coordinate that
     starts outside its limits may move back but not further out: its bound towards the
     violated side becomes 0, so the box always contains v = 0 and the QP stays feasible.
     """
@@ -20,7 +21,7 @@ class JointLimits(Constraint):
     rank = 0
     admits_zero = True
 
-    def __init__(self, gain: float = 1.0):
+    def __init__(self, gain: float = 0.5):
         self.gain = check_positive(gain, "JointLimits gain")
         if self.gain > 1:
             raise InvalidSettingError(f"JointLimits gain must lie in (0, 1], got {gain}")
