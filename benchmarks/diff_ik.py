@@ -6,6 +6,7 @@ UR5 (tool0) and Panda (panda_hand_tcp) from the bent home posture; targets are t
 poses of configurations drawn uniformly inside the joint limits (clipped to ±π, 5 % margin);
 full-pose task (weights 1, 1) + posture to home; joint position + velocity limits; dt = 0.01 s;
 up to 600 steps; success = position error < 1 mm and orientation error < 0.01 rad.
+Ours runs with its default (decoupled) pose error and, in one more row, with Pink's SE(3) log error.
 Posture: our weight 1e-6 on ‖J v − ẋ*‖² equals Pink's cost 1e-3 (Pink squares its costs).
 Prints medians of the step time, success rates, median steps and the ratio to Pink + daqp.
 """
@@ -50,9 +51,9 @@ class Run:
             self.steps.append(steps)
 
 
-def ours(robot, frame, backend):
+def ours(robot, frame, backend, pose_error="decoupled"):
     """A reach runner for ik_toolkit: target -> (step times, steps to success or None)."""
-    task = ikt.FrameTask(frame, pin.SE3.Identity(), position_weight=1.0, orientation_weight=1.0)
+    task = ikt.FrameTask(frame, pin.SE3.Identity(), position_weight=1.0, orientation_weight=1.0, pose_error=pose_error)
     ik = ikt.DifferentialIK(robot, [task, ikt.PostureTask(robot.home, weight=1e-6)],
                             [ikt.JointLimits(), ikt.VelocityLimits()], backend=backend)
     fid = robot.frame_id(frame)
@@ -131,6 +132,8 @@ def main() -> None:
         runners = [(Run(f"Pink + {solver}"), pink_runner(robot, frame, solver))
                    for solver in pink_solvers if solver in qpsolvers.available_solvers]
         runners += [(Run(f"ik_toolkit + {backend}"), ours(robot, frame, backend)) for backend in ("daqp", "proxsuite", "osqp")]
+        # Pink's pose error (SE(3) log): the same algorithm as Pink's, for a like-for-like success rate
+        runners.append((Run("ik_toolkit + daqp, se3 error"), ours(robot, frame, "daqp", pose_error="se3")))
         for target in targets:  # interleaved, so that machine noise hits every library alike
             for acc, run in runners:
                 acc.record(*run(target))

@@ -72,6 +72,10 @@ def test_negative_weights_and_bad_settings():
         ikt.CoMTask(priority=-1)
     with pytest.raises(ikt.InvalidSettingError, match="orientation error"):
         ikt.OrientationTask("tool0", orientation_error="rodrigues")
+    with pytest.raises(ikt.InvalidSettingError, match="pose error 'screw'"):
+        ikt.FrameTask("tool0", pose_error="screw")
+    with pytest.raises(ikt.InvalidSettingError, match="orientation_error must be 'log'"):
+        ikt.FrameTask("tool0", pose_error="se3", orientation_error="euler")
     with pytest.raises(ikt.InvalidSettingError, match="JointLimits gain"):
         ikt.JointLimits(gain=2.0)
 

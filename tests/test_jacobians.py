@@ -33,6 +33,8 @@ def make_tasks(robot, frame, other, rng):
         ikt.JointLimitPenetrationTask(margin=0.4),
         ikt.DualArmAbsoluteTask(frame, other, random_pose(rng)),
         ikt.DualArmRelativeTask(frame, other, random_pose(rng)),
+        ikt.FrameTask(frame, random_pose(rng), pose_error="se3"),
+        ikt.RelativeFrameTask(frame, other, random_pose(rng), pose_error="se3"),
     ]
     for kind in ("log", "quaternion", "angle_axis", "euler"):
         tasks.append(ikt.FrameTask(frame, random_pose(rng), orientation_error=kind))
@@ -64,6 +66,19 @@ def test_residual_vanishes_at_target(panda, rng):
         task = ikt.FrameTask("panda_hand_tcp", T, orientation_error=kind)
         panda.update(q)
         assert np.abs(task.compute(panda).residual).max() < 1e-12
+    task = ikt.FrameTask("panda_hand_tcp", T, pose_error="se3")
+    assert np.abs(task.compute(panda).residual).max() < 1e-12
+
+
+def test_se3_error_summary_matches_the_pose_difference(panda, rng):
+    q = panda.random_configuration(rng)
+    T = random_pose(rng)
+    panda.update(q)
+    M = panda.frame_placement(panda.frame_id("panda_hand_tcp"))
+    task = ikt.FrameTask("panda_hand_tcp", T, pose_error="se3")
+    err = task.errors(panda, task.compute(panda))
+    assert err["position"] == pytest.approx(np.linalg.norm(M.translation - T.translation), rel=1e-9)
+    assert err["orientation"] == pytest.approx(np.linalg.norm(pin.log3(M.rotation @ T.rotation.T)), rel=1e-9)
 
 
 def test_continuous_joints_nq_differs_from_nv(tmp_path, rng):

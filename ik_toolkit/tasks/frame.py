@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ..errors import as_vector
+from ..errors import InvalidSettingError, as_vector
 from ._geometry import (
     as_rotation,
     as_se3,
@@ -59,8 +59,17 @@ class _FrameBased(Task):
             raise ValueError(f"{self.name} has no target: call set_target(...) first")
 
 
+POSE_ERRORS = ("decoupled", "se3")
+
+
 class FrameTask(_FrameBased):
-    """Full pose of a frame: 6 rows ``[p − p_t (m); e_R (rad)]`` in reference axes.
+    """Full pose of a frame: 6 rows [position (m); orientation (rad)].
+
+    ``pose_error="decoupled"`` (default): r = [p − p_t; e_R] in reference axes (world-aligned,
+    or the reference frame's), e_R chosen by `orientation_error`; the origin heads for its
+    target along a straight line (seed 003's position + orientation error).
+    ``pose_error="se3"``: r = log6(T_t⁻¹ T), the twist from the target to the frame in the
+    frame's own axes, J = Jlog6 · J^LOCAL (Pink's error); the frame moves along a screw.
 
     Args:
         frame: frame name.
@@ -68,13 +77,19 @@ class FrameTask(_FrameBased):
         position_weight: weight of the 3 position rows, 1/m² · s².
         orientation_weight: weight of the 3 orientation rows, 1/rad² · s².
         orientation_error: ``log`` (default), ``quaternion``, ``angle_axis`` or ``euler``.
+        pose_error: ``decoupled`` (default) or ``se3``.
         reference: optional reference frame (then this is a relative pose task).
     """
 
     dim = 6
 
     def __init__(self, frame: str, target: pin.SE3 | None = None, position_weight=1.0, orientation_weight=1.0,
-                 orientation_error: str = "log", reference: str | None = None, **kwargs):
+                 orientation_error: str = "log", reference: str | None = None, pose_error: str = "decoupled", **kwargs):
+        if pose_error not in POSE_ERRORS:
+            raise InvalidSettingError(f"unknown pose error '{pose_error}'; choose one of {', '.join(POSE_ERRORS)}")
+        if pose_error == "se3" and orientation_error != "log":
+            raise InvalidSettingError("the se3 pose error is the SE(3) log map: orientation_error must be 'log'")
+        self.pose_error = pose_error
         self.orientation_error_kind = check_orientation_error(orientation_error)
         self._target: pin.SE3 | None = None
         pw = np.broadcast_to(np.asarray(position_weight, float), (3,))
@@ -109,6 +124,11 @@ class FrameTask(_FrameBased):
         if self._target is None:
             self._require_target()
         pose, J6 = self._kinematics(robot)
+        if self.pose_error == "se3":
+            tMf = self._target.actInv(pose)
+            Rt = pose.rotation.T  # reference axes -> the frame's own axes (Pinocchio's LOCAL)
+            J_local = np.vstack((Rt @ J6[:3], Rt @ J6[3:]))
+            return TaskValue(pin.log6(tMf).vector, pin.Jlog6(tMf) @ J_local)
         e_o, E = orientation_error(pose.rotation, self._R_target, self.orientation_error_kind)
         J6[3:] = E @ J6[3:]  # J6 is a fresh array from getFrameJacobian / relative_kinematics
         return TaskValue(np.concatenate((pose.translation - self._p_target, e_o)), J6)
@@ -116,6 +136,9 @@ class FrameTask(_FrameBased):
     def errors(self, robot, value: TaskValue) -> dict[str, float]:
         """Position error (m) and rotation angle to the target (rad)."""
         r = value.residual
+        if self.pose_error == "se3":  # r = log6(T_t⁻¹ T): ‖translation of exp6(r)‖ = ‖p − p_t‖
+            dp = pin.exp6(r).translation
+            return {"position": float(np.sqrt(dp @ dp)), "orientation": float(np.sqrt(r[3:] @ r[3:]))}
         return {"position": float(np.sqrt(r[:3] @ r[:3])), "orientation": _rotation_angle(self, robot, r[3:], self._R_target)}
 
 
