@@ -299,18 +299,20 @@ class Robot:
         return pin.difference(self.model, np.asarray(q0, dtype=float), np.asarray(q1, dtype=float))
 
     # ------------------------------------------------------------------ kinematics
-    def update(self, q: np.ndarray) -> "Robot":
+    def update(self, q: np.ndarray, copy: bool = True) -> "Robot":
         """Forward kinematics, joint Jacobians and frame placements at `q` (cached).
 
         The centre of mass and its Jacobian are computed on first request after an update.
         `q` is assumed valid here (hot path); public entry points validate with check_q.
+        ``copy=False`` keeps `q` itself as ``robot.q`` (for callers that own it and never
+        modify it, like the solvers after check_q).
         """
         key = q.tobytes()
         if key == self._q_key:
             return self
         pin.computeJointJacobians(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
-        self._q = np.array(q, dtype=float)
+        self._q = np.array(q, dtype=float) if copy else q
         self._q_key = key
         self._com_valid = False
         return self

@@ -206,7 +206,7 @@ class DifferentialIK:
         return self._build(q, dt)
 
     def _build(self, q: np.ndarray, dt: float):
-        self.robot.update(q)
+        self.robot.update(q, copy=False)  # q is check_q's private copy
         values, J, e, w = self._stack_tasks(dt)
         WJ = J * w[:, None]
         H = J.T @ WJ  # one product over all tasks, never an nv x nv matrix per task

@@ -129,8 +129,13 @@ class FrameTask(_FrameBased):
             Rt = pose.rotation.T  # reference axes -> the frame's own axes (Pinocchio's LOCAL)
             J_local = np.vstack((Rt @ J6[:3], Rt @ J6[3:]))
             return TaskValue(pin.log6(tMf).vector, pin.Jlog6(tMf) @ J_local)
-        e_o, E = orientation_error(pose.rotation, self._R_target, self.orientation_error_kind)
-        J6[3:] = E @ J6[3:]  # J6 is a fresh array from getFrameJacobian / relative_kinematics
+        if self.orientation_error_kind == "log":  # the common case, inlined: e = log3(R_e), ė = Jlog3(R_e) R_eᵀ ω
+            R_e = pose.rotation @ self._R_target.T
+            e_o = pin.log3(R_e)
+            J6[3:] = pin.Jlog3(R_e) @ (R_e.T @ J6[3:])  # J6 is a fresh array from getFrameJacobian
+        else:
+            e_o, E = orientation_error(pose.rotation, self._R_target, self.orientation_error_kind)
+            J6[3:] = E @ J6[3:]
         return TaskValue(np.concatenate((pose.translation - self._p_target, e_o)), J6)
 
     def errors(self, robot, value: TaskValue) -> dict[str, float]:
