@@ -11,29 +11,30 @@ Levels are the tasks' priorities (0 is the highest). Level k solves, in v (size 
 task space, so "kept at its optimum" is linear: the rows it achieved stay achieved,
 ``F_j v = F_j v*_j`` (its equality rows and its violated inequality rows), and its
 inequality rows that hold keep holding, ``lo_j ≤ C_j v ≤ hi_j``. The achieved rows are
-eliminated with the projector N onto their common null space, ``v = v* + N u``, so every
-lower level sees only the freedom left, in a QP of fixed size nv.
+eliminated: ``v = v* + Z z`` with Z an orthonormal basis of their common null space (QR
+factors, appended to level by level), so each level is a least-squares problem in the
+r = dim z freedom left to it, with the hard rows as ``lo ≤ D z ≤ hi`` (D = Z's rows for
+the bounds).
 
 Each level is solved by the first of these that applies:
 
-1. the closed form: the minimum-norm least-squares step in that null space (the recursive
-   task priority of Siciliano & Slotine 1991), when it meets every hard constraint and kept
-   inequality — without active inequalities the cascade is that closed form, exactly;
-2. a primal–dual active set on the bounds, warm-started with the bounds active at the
-   previous control step: fix them, take the least-squares step in what is left, check the
-   KKT conditions (levels with inequality rows skip it);
-3. the level's QP on the backend (the rows fixed above eliminated), then polished into the
-   exact optimum by active-set iterations on its KKT system, or by proximal iterations
-   when that does not settle.
+1. the closed form: the least-norm least-squares step in that freedom (the recursive task
+   priority of Siciliano & Slotine 1991), when it meets every hard row — without active
+   inequalities the cascade is that closed form, exactly;
+2. a primal–dual active set (Hintermüller, Ito & Kunisch 2002), warm-started with the
+   rows active at the previous control step: hold them as equalities, take the least-squares
+   step in what is left, check the KKT conditions (levels with inequality rows skip it);
+3. the level's QP in z on the backend (DAQP in C: its working set, with proximal
+   iterations for the semi-definite Hessian), whose active set is then made exact by the
+   same KKT iterations.
 
-Bounds that a level needs (active with a positive multiplier) hold at every optimum of it
+Rows that a level needs (active with a positive multiplier) hold at every optimum of it
 and are fixed for the levels below, which keeps those small and away from degenerate
 vertices (more active bounds than freedom, as when a level saturates the velocity limits).
 
 Regularisation: the last level adds ``damping · vᵀ M v`` (M the joint metric, identity by
 default), as the weighted QP does, so that one level *is* the weighted QP. The levels above
-are exact: their semi-definite QPs get a proximal term only, μ‖x − x_c‖² with the centre
-moved to each solution (μ = 1e-6 relative), which converges to the exact optimum.
+are exact.
 
 After integration, Gauss–Newton iterations within the limits bring the contacts and the
 top level back to their predicted position-level outcome (see ``projection_iterations``).
@@ -57,20 +58,19 @@ from .differential import StepResult, StepStatus
 from . import qp as qp_module
 from .qp import QProblem, make_backend
 
-_FEASIBILITY_TOL = 1e-7   # accepted constraint violation of a closed-form step (units of v), clipped after
+_FEASIBILITY_TOL = 1e-7   # accepted constraint violation of a level's step (units of v), clipped after
 _SLACK_TOL = 1e-8         # an inequality row with a larger slack is violated at its optimum
-_RANK_RCOND = 1e-9        # singular values below this fraction of the largest are null
-_DAMPED_RCOND = 1e-10     # damping below this fraction of ‖B‖²: the SVD, not the damped Cholesky
-_EIG_KEEP = 1e-8          # eigenvalues of B Bᵀ above this fraction of the largest are B's (σ ratio 1e-4)
-_EIG_ROUNDOFF = 1e-14     # and below this one round-off; in between, the SVD decides
-_GRAM_RCOND = 1e-6        # Cholesky pivots² below this fraction of the largest: ill-conditioned, use the SVD
+_RANK_RCOND = 1e-9        # singular values (QR pivots) below this fraction of the largest are null
+_DAMPED_RCOND = 1e-10     # damping below this fraction of ‖B‖²: the undamped least-norm step instead
+_GRAM_RCOND = 1e-6        # Cholesky pivots² below this fraction of the largest: ill-conditioned, use QR or SVD
 _MU = 1e-6                # relative proximal weight of the level QPs (their Hessians are semi-definite)
-_PROX_ITERATIONS = 20     # proximal iterations of a level QP, at most (they stop once x settles)
+_PROX_ETA = 1e-12         # DAQP's proximal iterations stop when a step moves x by less than this / ε
+_PROX_ITERATIONS = 20     # proximal iterations of a level QP on a generic backend, at most
 _QP_TOLERANCE = 1e-8      # primal tolerance of the level QPs, at the finest
-_POLISH_ITERATIONS = 40   # active-set changes allowed when polishing a QP's answer
-_POLISH_DRIFT = 1e-6      # how far a polished answer may leave its active rows (then clipped)
+_POLISH_ITERATIONS = 40   # active-set changes allowed when making a QP's answer exact
+_NEAR_ACTIVE = 1e-7       # a row this close to its bound at a generic backend's answer is active
+_MOVING = 1e-12           # a row of D = (row) Z below this was fixed above: it constrains nothing
 _PROJECTION_TOL = 1e-10   # position-level error (m, rad) left by the top-level projection
-_DEGENERATE = 1e-10       # pivot² of N[A, A] below which the active bounds are dependent
 
 
 @dataclass(frozen=True)
@@ -124,63 +124,208 @@ def _rows(index: list[int]) -> slice | np.ndarray:
     return np.array(index, dtype=int)
 
 
-def min_norm_step(B: np.ndarray, r: np.ndarray, damping: float = 0.0, scale: float = 0.0, rcond: float = _RANK_RCOND):
-    """x = argmin ‖B x − r‖² + damping ‖x‖² of least norm, and K with KᵀK the projector on B's rows.
 
-    Well-conditioned full row rank (the usual case): Cholesky of B Bᵀ (m x m),
-    x = Bᵀ (B Bᵀ + damping I)⁻¹ r. Otherwise the SVD, with singular values below
-    ``rcond · max(σ_max, scale)`` treated as zero: `scale` is the size of the rows before
-    they were projected on a null space, so that rows the levels above already fixed
-    (left as round-off) count for nothing. K is returned only without damping (None
-    otherwise); it has rank(B) orthonormal rows.
+def _split(M: np.ndarray, scale: float = 0.0, full: bool = True):
+    """QR of M (r x k): (Q1, Q2, R) with M = Q1 R and [Q1 Q2] orthogonal (r x r), so Q2 is an
+    orthonormal basis of the complement of range(M) (None unless `full`); None when M is not
+    of full column rank (k > r, or a pivot |R_ii| ≤ _RANK_RCOND · max(max_j |R_jj|, scale)).
+    R is returned with LAPACK's reflectors below its diagonal: triangular solves read only
+    its upper triangle."""
+    r, k = M.shape
+    if k > r:
+        return None
+    if k == 0:
+        return np.zeros((r, 0)), np.eye(r), np.zeros((0, 0))
+    qr, tau, _, info = lapack.dgeqrf(M)
+    pivots = np.abs(qr.diagonal())
+    if info or pivots.min() <= _RANK_RCOND * max(pivots.max(), scale):
+        return None
+    if not full:
+        return lapack.dorgqr(qr[:, :k], tau)[0], None, qr[:k]
+    Q = np.zeros((r, r), order="F")
+    Q[:, :k] = qr
+    Q = lapack.dorgqr(Q, tau, overwrite_a=1)[0]
+    return Q[:, :k], Q[:, k:], qr[:k]
+
+
+def _least_squares(B: np.ndarray, c: np.ndarray, yd=None, damping: float = 0.0, need_null: bool = False,
+                   scale: float = 0.0):
+    """y = argmin ‖B y − c‖² + damping ‖y − yd‖², the minimiser nearest yd when undamped, and an
+    orthonormal basis of null(B) (columns) when need_null.
+
+    c may be a matrix (one right-hand side per column; yd is then None = 0). Cholesky of the
+    Gram matrix (B Bᵀ for a wide B, BᵀB for a tall one, which then has no null space) when it
+    is well conditioned or damped; for the null space of a wide B, QR of Bᵀ,
+    y = yd + Q1 R⁻ᵀ (c − B yd). Otherwise the SVD,
+    with singular values below ``_RANK_RCOND · max(σ_max, scale)`` null: `scale` is the size of
+    the rows before they were restricted to the freedom left, so that rows the levels above
+    already fixed count for nothing. Damping below ``_DAMPED_RCOND · ‖B‖²`` would only amplify
+    round-off: the undamped step is taken instead.
     """
-    m, n = B.shape
-    if m == 0:
-        return np.zeros(n), np.zeros((0, n))
-    gram = B @ B.T
-    if damping > 0:
-        # (B Bᵀ + λI)⁻¹ amplifies the round-off left in B (rows projected on a null space) by
-        # 1/λ: with a tiny λ, the SVD, which drops round-off directions, instead
-        if damping >= _DAMPED_RCOND * max(gram.diagonal().max(), scale * scale):
-            gram.flat[:: m + 1] += damping
-            L, info = lapack.dpotrf(gram, lower=1, clean=1)
-            if info == 0:
-                return B.T @ lapack.dpotrs(L, r, lower=1)[0], None
+    m, d = B.shape
+    if d == 0:
+        return np.zeros((0,) + np.shape(c)[1:]), (np.zeros((0, 0)) if need_null else None)
+    if yd is not None:
+        c = c - B @ yd
+    wide = m <= d
+    if m and not (need_null and wide):  # (a tall B of full column rank has no null space)
+        gram = B @ B.T if wide else B.T @ B
+        top = max(gram.diagonal().max(), scale * scale)
+        lam = damping if damping >= _DAMPED_RCOND * top else 0.0
+        if lam:
+            gram.flat[:: gram.shape[0] + 1] += lam
+        L, info = lapack.dpotrf(gram, lower=1)
+        if info == 0 and (lam or L.diagonal().min() ** 2 > _GRAM_RCOND * top):
+            x = B.T @ lapack.dpotrs(L, c, lower=1)[0] if wide else lapack.dpotrs(L, B.T @ c, lower=1)[0]
+            return (x if yd is None else yd + x), (np.zeros((d, 0)) if need_null else None)
+    split = _split(B.T, scale) if wide else None
+    if split is not None:
+        Q1, Q2, R = split
+        x = Q1 @ lapack.dtrtrs(R, c, trans=1)[0] if m else np.zeros((d,) + np.shape(c)[1:])
+        null = Q2
     else:
-        L, info = lapack.dpotrf(gram, lower=1, clean=1)
-        if info == 0 and L.diagonal().min() ** 2 > _GRAM_RCOND * max(gram.diagonal().max(), scale * scale):
-            Linv = lapack.dtrtri(L, lower=1)[0]
-            K = Linv @ B
-            return K.T @ (Linv @ r), K
-    # Rank-deficient (a saturated level has more rows than freedom left): the eigenvalues of
-    # B Bᵀ when they split cleanly into B's and round-off; the SVD of B when some lie between
-    lam, U = lapack.dsyevd(B @ B.T, compute_v=1, lower=1)[:2]
-    ref = max(lam[-1], scale * scale)
-    keep = lam > _EIG_KEEP * ref
-    if not ((lam > _EIG_ROUNDOFF * ref) & ~keep).any():
-        U, S = U[:, keep], np.sqrt(lam[keep])
-        if damping > 0:
-            return B.T @ (U @ ((U.T @ r) / (lam[keep] + damping))), None
-        K = (U / S).T @ B  # orthonormal rows (to ε / the kept σ_min²)
-        return K.T @ ((U.T @ r) / S), K
-    U, S, Vt = np.linalg.svd(B, full_matrices=False)
-    keep = S > rcond * max(S[0], scale)  # directions of round-off are not directions of B
-    U, S, Vt = U[:, keep], S[keep], Vt[keep]
-    if damping > 0:
-        return Vt.T @ (S / (S * S + damping) * (U.T @ r)), None
-    return Vt.T @ ((U.T @ r) / S), Vt
+        U, S, Vt = np.linalg.svd(B)
+        rank = int((S > _RANK_RCOND * max(S[0] if S.size else 0.0, scale)).sum())
+        x = Vt[:rank].T @ ((U[:, :rank] / S[:rank]).T @ c)
+        null = Vt[rank:].T
+    return (x if yd is None else yd + x), (null if need_null else None)
 
 
-def _step_in(Jh, eh, va, Na, damping, scale):
-    """A level's least-norm least-squares step in the affine set va + range(Na): (v, K, gradient).
+class _HardRows:
+    """The hard inequality rows of a step, in v: the bounds and the general rows lo ≤ C v ≤ hi
+    (G v ≤ h, then the inequality rows kept by the levels solved so far)."""
 
-    v = va − Na va + B⁺(eh − Jh (va − Na va)) with B = Jh Na; K as in min_norm_step; the
-    gradient g = Jhᵀ(Jh v − eh) + damping v of the level at v.
-    """
-    Nva = Na @ va
-    x, K = min_norm_step(Jh @ Na, eh - Jh @ (va - Nva), damping, scale)
-    v = va - Nva + x
-    return v, K, (Jh @ v - eh) @ Jh + damping * v
+    def __init__(self, lower, upper, G, h):
+        self.lower, self.upper = lower, upper
+        self.n = lower.shape[0]
+        self.bounded = np.isfinite(lower) | np.isfinite(upper)
+        self.blocks = [] if G is None else [(G, np.full(h.shape, -np.inf), h)]
+        self._stack()
+
+    def keep(self, C, lo, hi):
+        """Inequality rows that the levels below must keep holding."""
+        if C.shape[0]:
+            self.blocks.append((C, lo, hi))
+            self._stack()
+
+    def _stack(self):
+        self.C = np.concatenate([b[0] for b in self.blocks]) if self.blocks else None
+        if self.C is not None:
+            self.lo, self.hi = np.concatenate([b[1] for b in self.blocks]), np.concatenate([b[2] for b in self.blocks])
+
+    def seen_from(self, v0, Z) -> "_Rows":
+        """The rows as ``lo ≤ D z ≤ hi`` for v = v0 + Z z (Z None: z = v − v0, every coordinate a
+        row, ±inf bounds kept). Rows that no longer move (fixed above) are left out; bounds that
+        v0 crosses by a tolerance-level amount are widened to v0."""
+        n = self.n
+        lo, hi = self.lower - v0, self.upper - v0
+        if Z is None:
+            D, ids, simple = np.eye(n), np.arange(n), n
+        else:
+            rows = self.bounded & (np.abs(Z).max(axis=1, initial=0.0) > _MOVING)
+            D, ids, simple = Z[rows], np.flatnonzero(rows), 0
+            lo, hi = lo[rows], hi[rows]
+        if self.C is not None:
+            y0 = self.C @ v0
+            CZ = self.C if Z is None else self.C @ Z
+            rows = np.abs(CZ).max(axis=1, initial=0.0) > _MOVING
+            D = np.concatenate((D, CZ[rows]))
+            ids = np.concatenate((ids, n + np.flatnonzero(rows)))
+            lo, hi = np.concatenate((lo, (self.lo - y0)[rows])), np.concatenate((hi, (self.hi - y0)[rows]))
+        lo = np.minimum(lo, np.maximum(lo - 1e-7, 0.0))
+        hi = np.maximum(hi, np.minimum(hi + 1e-7, 0.0))
+        return _Rows(D, lo, hi, ids, simple)
+
+    def worst(self, v) -> float:
+        """Largest violation of the rows at v."""
+        worst = max(float((self.lower - v).max(initial=0.0)), float((v - self.upper).max(initial=0.0)))
+        if self.C is not None:
+            y = self.C @ v
+            worst = max(worst, float((self.lo - y).max(initial=0.0)), float((y - self.hi).max(initial=0.0)))
+        return worst
+
+
+@dataclass
+class _Rows:
+    """Hard rows seen from a level's freedom: lo ≤ D z ≤ hi; `ids` names them across levels and
+    steps (coordinate i for a bound, n + j for general row j); the first `simple` rows are the
+    identity (bounds of z itself)."""
+
+    D: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    ids: np.ndarray
+    simple: int
+
+    def excess(self, z):
+        """(y − hi, lo − y) at y = D z."""
+        y = self.D @ z
+        return y - self.hi, self.lo - y
+
+    def feasible(self, z) -> bool:
+        over, under = self.excess(z)
+        return bool(over.max(initial=-np.inf) <= _FEASIBILITY_TOL and under.max(initial=-np.inf) <= _FEASIBILITY_TOL)
+
+    def active(self, W, sides):
+        """The rows W held at their bound (side +1 upper, −1 lower) as Aw z ≤ bw, with equality."""
+        return self.D[W] * sides[:, None], np.where(sides > 0, self.hi[W], -self.lo[W])
+
+    def near_active(self, z, tol=_NEAR_ACTIVE):
+        """Independent rows within tol of a bound at z (pivoted QR picks them): (W, sides)."""
+        over, under = self.excess(z)
+        up, down = np.flatnonzero(over >= -tol), np.flatnonzero((under >= -tol) & (over < -tol))
+        W, sides = np.concatenate((up, down)), np.concatenate((np.ones(up.size), -np.ones(down.size)))
+        if W.size:
+            Aw = self.D[W] * sides[:, None]
+            qr, jpvt, _, _, _ = lapack.dgeqp3(Aw.T)
+            pivots = np.abs(qr.diagonal())
+            rank = int((pivots > _RANK_RCOND * max(pivots.max(initial=0.0), 1.0)).sum())
+            chosen = np.sort(jpvt[:rank] - 1)
+            W, sides = W[chosen], sides[chosen]
+        return W, sides
+
+
+class _LevelLS:
+    """A level's least squares in its freedom z:  ‖B z − c‖² + damping ‖z − zd‖²  (B = Jh Z,
+    c = ẋ* − Jh v0, zd = −Zᵀ v0: least ‖z − zd‖ is least ‖v‖)."""
+
+    def __init__(self, B, c, zd, damping, below: bool, scale: float):
+        self.B, self.c, self.zd, self.damping, self.below, self.scale = B, c, zd, damping, below, scale
+
+    def closed_form(self):
+        """(z, freedom left below or None for the last level) with no hard row held."""
+        return _least_squares(self.B, self.c, self.zd, self.damping, self.below, self.scale)
+
+    def solve(self, Aw, bw, free: bool = False):
+        """Optimum with the rows Aw z = bw held: (z, μ, |gradient|max, freedom), with μ the
+        multipliers of Aw z ≤ bw (all ≥ 0 at an optimum of the inequality-constrained level) and,
+        when `free`, an orthonormal basis of what the level and those rows leave below; None when
+        the rows are dependent."""
+        B, c, zd = self.B, self.c, self.zd
+        if not Aw.shape[0]:
+            z, null = _least_squares(B, c, zd, self.damping, free, self.scale)
+            return z, np.zeros(0), 0.0, null
+        split = _split(Aw.T)
+        if split is None:
+            return None
+        Q1, Q2, R = split
+        zp = Q1 @ lapack.dtrtrs(R, bw, trans=1)[0]
+        y, null = _least_squares(B @ Q2, c - B @ zp, (zd - zp) @ Q2, self.damping, free, self.scale)
+        z = zp + Q2 @ y
+        g = (B @ z - c) @ B + self.damping * (z - zd)
+        mu = -lapack.dtrtrs(R, Q1.T @ g)[0]
+        return z, mu, float(np.abs(g).max(initial=0.0)), (None if null is None else Q2 @ null)
+
+
+def _as_qproblem(H, f, rows: _Rows) -> QProblem:
+    """½ xᵀH x + fᵀx  s.t. rows.lo ≤ D x ≤ rows.hi as a QProblem: the first rows.simple rows as the bounds
+    of x, the others as one-sided rows G x ≤ h (those with a finite side)."""
+    s = rows.simple
+    D, lo, hi = rows.D[s:], rows.lo[s:], rows.hi[s:]
+    up, down = np.isfinite(hi), np.isfinite(lo)
+    G = np.concatenate((D[up], -D[down])) if up.any() or down.any() else None
+    h = None if G is None else np.concatenate((hi[up], -lo[down]))
+    return QProblem(H, f, rows.lo[:s] if s else None, rows.hi[:s] if s else None, G, h)
 
 
 class TaskHierarchy:
@@ -200,8 +345,8 @@ class TaskHierarchy:
             within the velocity and position limits.
 
     Attributes:
-        active_set_iterations: guesses allowed to the active-set step of a level (8); 0 sends
-            every level with an active constraint to the backend's QP.
+        active_set_iterations: active-set changes allowed to a level from the previous step's
+            active set (8); 0 sends every level with an active constraint to the backend's QP.
     """
 
     def __init__(self, ik, strict: bool = True, projection_iterations: int = 2):
@@ -228,9 +373,11 @@ class TaskHierarchy:
         self.backend = ik.backend
         if ik.backend.tolerance < _QP_TOLERANCE and type(ik.backend).__module__ == qp_module.__name__:
             self.backend = make_backend(ik.backend.name, _QP_TOLERANCE)
+        self._daqp_native = isinstance(self.backend, qp_module.DaqpBackend)
         self._warm: dict[int, np.ndarray] = {}
         self._daqp = None
-        self._active: dict[int, np.ndarray] = {}  # per level: bounds active at the previous step (+1/−1)
+        self._active: dict[int, tuple] = {}  # per level: rows active at the previous step (ids, sides)
+        self._qp_info = (None, "")  # the last level QP handed to a backend, and its status text
         self.active_set_iterations = 8
 
     # ------------------------------------------------------------------ one step
@@ -268,22 +415,23 @@ class TaskHierarchy:
             lower, upper = lower / scale, upper / scale
             G = None if G is None else G * scale
             A = None if A is None else A * scale
-        status, qp_last, backend_status = StepStatus.OK, None, ""
-        # v = v0 + N u: N projects on the null space of the rows fixed so far (None: N = I)
-        v0, N, free = np.zeros(n), None, n
+        status = StepStatus.OK
+        self._qp_info = (None, "")
+        # v = v + Z z: Z an orthonormal basis of the freedom the rows fixed so far leave (None: all)
+        v, Z = np.zeros(n), None
         if A is not None and A.shape[0]:  # hard equalities (contacts) come first
-            v0, K = min_norm_step(A, b)
-            N, free = np.eye(n) - K.T @ K, n - K.shape[0]
-            if np.abs(A @ v0 - b).max() > 1e-6:
+            v, Z = _least_squares(A, b, need_null=True)
+            if np.abs(A @ v - b).max() > 1e-6:
                 status = StepStatus.INFEASIBLE
+        hard = _HardRows(lower, upper, G, h)
         sw = np.sqrt(w)
         Jw, ew = J * sw[:, None], sw * e  # weighted rows: level k minimises ‖Jw v − ew‖² over its rows
-        kept = ([], [], [])  # inequality rows that hold at their level's optimum: C, lo, hi
         ineq, methods, times, frees = {}, [], [], []
         failed = False
         last_k = len(self.levels) - 1
         for k, lvl in enumerate(self.levels):
             t0 = time.perf_counter()
+            free = n if Z is None else Z.shape[1]
             frees.append(free)
             if lvl.inequality:
                 bounds = [t.rate_bounds(values[t.name], dt) for t in lvl.inequality]
@@ -294,406 +442,200 @@ class TaskHierarchy:
                 times.append(time.perf_counter() - t0)
                 continue
             last = k == last_k
-            Jh, eh = Jw[lvl.eq_rows], ew[lvl.eq_rows]
-            B = Jh if N is None else Jh @ N
-            damping = ik.damping if last else 0.0
-            # Least-norm v among the least-squares steps: v = v0 − N v0 + B⁺(eh − Jh v0 + B v0)
-            Nv0 = v0 if N is None else N @ v0
-            row_scale = abs(Jh).max(initial=0.0)
-            x, fixed = min_norm_step(B, eh - Jh @ (v0 - Nv0), damping, row_scale)
-            v = v0 - Nv0 + x
-            level_ineq = ineq.get(k)
-            keep = None  # rows of this level's inequalities kept below (None: all)
-            N_next, removed = None, 0  # projector left to the levels below, and the dimensions it removed
-            if self._feasible(v, lower, upper, G, h, kept, level_ineq):
-                methods.append("closed_form")
-                self._active.pop(k, None)
-                if not last and fixed.shape[0]:
-                    N_next, removed = (np.eye(n) if N is None else N) - fixed.T @ fixed, fixed.shape[0]
+            Jh = Jw[lvl.eq_rows]
+            ls = _LevelLS(Jh if Z is None else Jh @ Z, ew[lvl.eq_rows] - Jh @ v, -v if Z is None else -(v @ Z),
+                          ik.damping if last else 0.0, not last, abs(Jh).max(initial=0.0))
+            rows = hard.seen_from(v, Z)
+            if k in ineq:
+                method, z, kept, failure = self._inequality_level(k, ls, rows, v, Z, ineq[k], hard)
             else:
-                found = None
-                if self.active_set_iterations and level_ineq is None:
-                    found = self._active_set(k, Jh, eh, v0, N, damping, lower, upper, G, h, kept, v, fixed, last, row_scale)
-                if found is not None:
-                    methods.append("active_set")
-                    v, N_next, removed = found
-                else:
-                    self._active.pop(k, None)
-                    # One solve, then the exact optimum by polishing its active set; proximal
-                    # iterations only when that does not settle (or for inequality levels)
-                    qp_last, backend_status, v_qp, slack = self._level_qp(
-                        k, Jh, eh, v0, N, free, damping, lower, upper, G, h, kept, level_ineq,
-                        1 if level_ineq is None else _PROX_ITERATIONS)
-                    if v_qp is None and slack is None and level_ineq is None:
-                        # The backend failed although v0 meets every constraint (ProxQP and OSQP
-                        # misreport some degenerate levels infeasible): the KKT active-set
-                        # iterations from v0 solve the level exactly instead
-                        rescued = self._polish(Jh, eh, v0, N, damping, lower, upper, G, h, kept, v0, last, row_scale)
-                        if rescued is not None:
-                            v, N_next, removed = rescued
-                            methods.append("active_set")
-                            if not last:
-                                N, free = N_next, free - removed
-                            v0 = v
-                            times.append(time.perf_counter() - t0)
-                            continue
-                    if v_qp is None:
-                        status = StepStatus.INFEASIBLE if slack is not None else StepStatus.SOLVER_FAILED
-                        failed = True
-                        methods.append("failed")
-                        times.append(time.perf_counter() - t0)
-                        continue
-                    methods.append("qp")
-                    v = v_qp
-                    polished = None
-                    if level_ineq is None:  # the exact optimum and its multipliers, from the QP's active set
-                        if G is None and not kept[0]:  # bounds only: the active-set step, seeded by the QP
-                            self._active[k] = ((v >= upper - _FEASIBILITY_TOL).astype(np.int8)
-                                               - (v <= lower + _FEASIBILITY_TOL).astype(np.int8))
-                            polished = self._active_set(k, Jh, eh, v0, N, damping, lower, upper, G, h, kept, v,
-                                                        fixed, last, row_scale)
-                        if polished is None:
-                            polished = self._polish(Jh, eh, v0, N, damping, lower, upper, G, h, kept, v, last,
-                                                    row_scale)
-                        if polished is None:
-                            _, _, v_prox, _ = self._level_qp(k, Jh, eh, v0, N, free, damping, lower, upper, G, h,
-                                                             kept, None, _PROX_ITERATIONS)
-                            v = v if v_prox is None else v_prox
-                    # the bounds active at the answer are the next step's guess for the active set
-                    answer = v if polished is None else polished[0]
-                    self._active[k] = ((answer >= upper - _FEASIBILITY_TOL).astype(np.int8)
-                                       - (answer <= lower + _FEASIBILITY_TOL).astype(np.int8))
-                    if polished is not None:
-                        v, N_next, removed = polished
-                    elif not last:  # fix what the level achieved: its equality rows, its violated inequality rows
-                        rows = [B]  # and the bounds it needs (positive multipliers)
-                        C_fix = None
-                        if level_ineq is not None:
-                            keep = np.abs(slack) <= _SLACK_TOL
-                            C_fix = level_ineq[0][~keep]
-                            rows.append(C_fix if N is None else C_fix @ N)
-                            row_scale = max(row_scale, abs(C_fix).max(initial=0.0))
-                        needed = self._needed_bounds(Jh, eh, v, N, lower, upper, G, h, kept, level_ineq, keep, slack)
-                        if needed.size:
-                            rows.append(np.eye(n)[needed] if N is None else N[needed])
-                            row_scale = max(row_scale, 1.0)
-                        F = np.vstack(rows) if len(rows) > 1 else B
-                        fixed = min_norm_step(F, np.zeros(F.shape[0]), 0.0, row_scale)[1]
-                        if fixed.shape[0]:
-                            N_next, removed = (np.eye(n) if N is None else N) - fixed.T @ fixed, fixed.shape[0]
-            if not last:
-                if N_next is not None:
-                    N, free = N_next, free - removed
-                if level_ineq is not None:
-                    for store, part in zip(kept, level_ineq[:3]):
-                        store.append(part if keep is None else part[keep])
-            v0 = v
+                method, z, kept, failure = self._equality_level(k, ls, rows)
+            if z is None:
+                status, failed = failure, True
+            else:
+                v = v + (z if Z is None else Z @ z)
+                if not last:
+                    if kept is not None:
+                        Z = kept if Z is None else Z @ kept
+            methods.append(method)
             times.append(time.perf_counter() - t0)
         if status == StepStatus.OK:  # the hard constraints hold at the answer, or they cannot be met
-            worst = max(float((lower - v0).max(initial=0.0)), float((v0 - upper).max(initial=0.0)))
+            worst = max(float((lower - v).max(initial=0.0)), float((v - upper).max(initial=0.0)))
             if G is not None:
-                worst = max(worst, float((G @ v0 - h).max(initial=0.0)))
+                worst = max(worst, float((G @ v - h).max(initial=0.0)))
             if A is not None and A.shape[0]:
-                worst = max(worst, float(abs(A @ v0 - b).max()))
+                worst = max(worst, float(abs(A @ v - b).max()))
             if worst > 1e-6:
                 status = StepStatus.INFEASIBLE
-        reports = self._reports(v0, J, e, w, ineq, methods, frees, times)
-        return (v0 if scale is None else v0 * scale), status, reports, qp_last, backend_status
+        reports = self._reports(v, J, e, w, ineq, methods, frees, times)
+        qp_last, backend_status = self._qp_info
+        if isinstance(qp_last, tuple):
+            qp_last = _as_qproblem(*qp_last)
+        return (v if scale is None else v * scale), status, reports, qp_last, backend_status
 
-    @staticmethod
-    def _feasible(v, lower, upper, G, h, kept, level_ineq) -> bool:
-        """Does v meet the bounds, G v ≤ h, the kept inequality rows and the level's own?"""
-        tol = _FEASIBILITY_TOL
-        if not ((lower - tol <= v).all() and (v <= upper + tol).all()):
-            return False
-        if G is not None and not (G @ v <= h + tol).all():
-            return False
-        checks = list(zip(*kept)) + ([level_ineq[:3]] if level_ineq is not None else [])
-        for C, lo, hi in checks:
-            y = C @ v
-            if not ((lo - tol <= y).all() and (y <= hi + tol).all()):
-                return False
-        return True
-
-    def _active_set(self, k, Jh, eh, v0, N, damping, lower, upper, G, h, kept, v_free, K_free, last, scale):
-        """Primal–dual active set on the bounds (Hintermüller, Ito & Kunisch 2002).
-
-        Guess which bounds hold with equality (those of this level at the previous step,
-        plus those the unconstrained step crosses), fix them, take the least-squares step in
-        what is left, then check the KKT conditions: every other bound holds and every fixed
-        one has a multiplier of the right sign, σ μ = −N[A, A]⁻¹ (N g)[A] with g the
-        gradient of the level. A few guesses settle it when the active set moves slowly
-        from one control step to the next; otherwise (or at a degenerate vertex) the caller
-        falls back to the QP. Bounds with positive multipliers stay active in every optimum
-        of the level, so they are frozen for the levels below, which keeps them small.
-
-        Returns (v, projector for the levels below or None, dimensions removed), or None.
-        """
-        n = v0.shape[0]
-        Nm = np.eye(n) if N is None else N
-        previous = self._active.get(k)
-        state = np.zeros(n, np.int8) if previous is None else previous.copy()  # +1 upper, −1 lower, 0 free
-        tol = _FEASIBILITY_TOL
-        if previous is None:  # no guess from the previous step: the bounds the free step crosses
-            state[v_free > upper + tol] = 1
-            state[v_free < lower - tol] = -1
-        for _ in range(self.active_set_iterations):
-            idx = state.nonzero()[0]
-            if idx.size == 0:
-                return None
-            NAA = Nm[idx][:, idx]
-            L, info = lapack.dpotrf(NAA, lower=1, clean=1)
-            dependent = idx[:0]
-            if info != 0 or L.diagonal().min() ** 2 < _DEGENERATE:
-                # A degenerate vertex (more active bounds than freedom): fix an independent subset,
-                # chosen by pivoted Cholesky; the others must then hold by themselves
-                Lp, piv, rank, _ = lapack.dpstrf(NAA, lower=1, tol=1e-9)
-                if rank == 0:
-                    return None
-                chosen = np.zeros(idx.size, bool)
-                chosen[piv[:rank] - 1] = True
-                idx, dependent = idx[chosen], idx[~chosen]
-                L, info = lapack.dpotrf(Nm[idx][:, idx], lower=1, clean=1)
-                if info != 0:
-                    return None
-            side = state[idx].astype(float)
-            Linv = lapack.dtrtri(L, lower=1)[0]
-            Ka = Linv @ Nm[idx]  # KaᵀKa = N[:, A] N[A, A]⁻¹ N[A, :]
-            target = np.where(side > 0, upper[idx], lower[idx])
-            va = v0 + (Linv @ (target - v0[idx])) @ Ka  # nearest point of the affine set on the bounds
-            Na = Nm - Ka.T @ Ka
-            v, K, g = _step_in(Jh, eh, va, Na, damping, scale)
-            if dependent.size:
-                dep_target = np.where(state[dependent] > 0, upper[dependent], lower[dependent])
-                off = abs(v[dependent] - dep_target) > tol
-                if off.any():  # the guess does not hold together: free those, they return if crossed
-                    state[dependent[off]] = 0
-                    continue
-            mu = -side * (Linv.T @ (Linv @ (Nm @ g)[idx]))
-            mu_tol = 1e-9 * (1.0 + abs(g).max())
-            wrong = mu < -mu_tol
-            up, down = v > upper + tol, v < lower - tol
-            crossing = (up | down) & (state == 0)
-            if not wrong.any() and not crossing.any():
-                if not self._feasible(v, lower, upper, G, h, kept, None):
-                    return None
-                self._active[k] = state
-                if last:
-                    return v, None, 0
-                frozen = mu > mu_tol
-                if not frozen.all():  # weakly active bounds stay free below: fix only the others
-                    if frozen.any():
-                        f_idx = idx[frozen]
-                        Lf = lapack.dpotrf(Nm[f_idx][:, f_idx], lower=1, clean=1)[0]
-                        Kf = lapack.dtrtri(Lf, lower=1)[0] @ Nm[f_idx]
-                        Na = Nm - Kf.T @ Kf
-                        K = min_norm_step(Jh @ Na, np.zeros(Jh.shape[0]), 0.0, scale)[1]
-                    else:
-                        Na, K = Nm, K_free
-                return v, Na - K.T @ K, int(frozen.sum()) + K.shape[0]
-            state[idx[wrong]] = 0
-            state[up & (state == 0)] = 1
-            state[down & (state == 0)] = -1
-        return None
-
-    @staticmethod
-    def _needed_bounds(Jh, eh, v, N, lower, upper, G, h, kept, level_ineq, keep, slack) -> np.ndarray:
-        """Bounds active at a level's optimum v with a positive multiplier (indices).
-
-        Such a bound holds with equality at every optimum of the level (complementary
-        slackness holds between any optimal primal and dual pair), so the levels below may
-        treat it as fixed: at a saturated level this removes the degenerate vertex (more
-        active bounds than free dimensions) that the backends of the levels below choke on.
-        Multipliers: the least-squares solution of N (g + Σ σ_i μ_i e_i + Σ λ_j c_j) = 0 over
-        the active bounds and inequality rows, with g the gradient of the level (its violated
-        inequality rows pull with w s); it is used only when it is exact and of the right
-        signs, i.e. a KKT certificate.
-        """
-        tol = _FEASIBILITY_TOL
-        n = v.shape[0]
-        side = np.where(v >= upper - tol, 1.0, 0.0) - np.where(v <= lower + tol, 1.0, 0.0)
-        idx = side.nonzero()[0]
-        if N is not None:
-            idx = idx[N.diagonal()[idx] > 1e-9]  # coordinates not fixed already
-        if idx.size == 0:
-            return idx
-        cols, signs = [np.eye(n)[idx] * side[idx][:, None]], [np.ones(idx.size)]
-        inequalities = list(zip(*kept))
-        if G is not None:
-            inequalities.append((G, np.full(h.shape, -np.inf), h))
-        if level_ineq is not None:
-            held = keep if keep is not None else slice(None)
-            inequalities.append((level_ineq[0][held], level_ineq[1][held], level_ineq[2][held]))
-        for C, lo, hi in inequalities:
-            y = C @ v
-            for sign, at in ((1.0, y >= hi - tol), (-1.0, y <= lo + tol)):
-                if at.any():
-                    cols.append(sign * C[at])
-                    signs.append(np.ones(int(at.sum())))
-        M = np.vstack(cols).T
-        if N is not None:
-            M = N @ M
-        g = (Jh @ v - eh) @ Jh
-        if level_ineq is not None:
-            g = g + (level_ineq[3] * slack) @ level_ineq[0]
-        Ng = g if N is None else N @ g
-        y, *_ = np.linalg.lstsq(M, -Ng, rcond=1e-10)
-        scale = 1e-9 * (1.0 + abs(g).max())
-        signed = np.concatenate(signs) > 0
-        if abs(M @ y + Ng).max() > 1e3 * scale or (y[signed] < -1e3 * scale).any():
-            return idx[:0]  # not a KKT certificate (degenerate or inexact): fix nothing
-        return idx[y[: idx.size] > 1e3 * scale * max(1.0, abs(y).max())]
-
-    def _polish(self, Jh, eh, v0, N, damping, lower, upper, G, h, kept, v_qp, last, row_scale):
-        """The exact optimum of a level solved by a QP, and what it fixes for the levels below.
-
-        The backend's answer is exact only to its tolerance and proximal iterations; a level
-        whose objective is flat in some direction can then be off by more than 1e-6. From the
-        constraints active at its answer, primal–dual active-set iterations on the KKT system
-        (all rows one-sided, aᵀv ≤ b: the bounds, G, the kept inequalities) find the exact
-        optimum: least squares in the null space of the active rows, then add the most
-        violated row or drop the most negative multiplier. The active rows with positive
-        multipliers hold at every optimum of the level and are fixed below it.
-
-        Returns (v, projector for the levels below or None, dimensions removed), or None.
-        """
-        n = v0.shape[0]
-        tol = _FEASIBILITY_TOL
-        blocks, rhs = [np.eye(n), -np.eye(n)], [upper, -lower]
-        if G is not None:
-            blocks.append(G)
-            rhs.append(h)
-        for C, lo, hi in zip(*kept):
-            blocks += [C, -C]
-            rhs += [hi, -lo]
-        R, b = np.vstack(blocks), np.concatenate(rhs)
-        finite = np.isfinite(b)
-        R, b = R[finite], b[finite]
-        Nm = np.eye(n) if N is None else N
-        active = R @ v_qp >= b - tol
-        for _ in range(_POLISH_ITERATIONS):
-            A = R[active]
-            AN = A @ Nm
-            x_a, K_a = min_norm_step(AN, b[active] - A @ v0, 0.0, 1.0)
-            va = v0 + x_a
-            if active.any() and abs(A @ va - b[active]).max() > tol:
-                return None  # the active rows cannot all hold: give up (keep the QP's answer)
-            Na = Nm - K_a.T @ K_a
-            v, K, g = _step_in(Jh, eh, va, Na, damping, row_scale)
-            Ng = Nm @ g
-            y = -np.linalg.lstsq(AN.T, Ng, rcond=1e-12)[0] if active.any() else np.zeros(0)
-            scale = 1e-9 * (1.0 + abs(g).max())
-            if active.any() and abs(AN.T @ y + Ng).max() > 1e3 * scale:
-                return None
-            excess = R @ v - b
-            if active.any() and excess[active].max() > _POLISH_DRIFT:
-                return None  # near-dependent active rows: the least squares drifted off them
-            excess[active] = -np.inf
-            if excess.max(initial=-np.inf) > tol:
-                active[int(np.argmax(excess))] = True
-            elif y.size and y.min() < -1e3 * scale:
-                active[np.flatnonzero(active)[int(np.argmin(y))]] = False
+    def _equality_level(self, k, ls: _LevelLS, rows: _Rows):
+        """A level of equality tasks: (method, z or None, freedom left below or None, failure status)."""
+        z, free = ls.closed_form()
+        if rows.feasible(z):
+            self._active.pop(k, None)
+            return "closed_form", z, free, None
+        alone = free  # what the level's rows alone leave free
+        settled = None
+        if self.active_set_iterations and not self._daqp_native:  # (DAQP is warm-started with that guess)
+            settled = self._settle(ls, rows, *self._guess(k, rows, z), self.active_set_iterations)
+        method = "active_set"
+        if settled is None:
+            z, W, sides, failure = self._level_backend(k, ls, rows)
+            if z is None:
+                # The backend failed although the previous level's point meets every hard row (ProxQP
+                # and OSQP misreport some degenerate levels infeasible): active-set iterations from there
+                origin = np.zeros(ls.B.shape[1])
+                if not rows.feasible(origin):
+                    self._active.pop(k, None)
+                    return "failed", None, None, failure
+                z, W, sides = origin, *rows.near_active(origin)
             else:
-                if last:
-                    return v, None, 0
-                needed = A[y > 1e3 * scale * max(1.0, abs(y).max(initial=0.0))]
-                F = np.vstack((needed @ Nm, Jh @ Nm)) if needed.shape[0] else Jh @ Nm
-                K = min_norm_step(F, np.zeros(F.shape[0]), 0.0, max(row_scale, 1.0))[1]
-                return v, Nm - K.T @ K, K.shape[0]
+                method = "qp"
+            settled = self._settle(ls, rows, W, sides, _POLISH_ITERATIONS)
+            if settled is None:  # the QP's answer as it is: its rows fixed, the bounds left to hold below
+                self._active.pop(k, None)
+                if method == "qp":
+                    return method, z, alone, None
+                return "failed", None, None, failure
+        z, W, sides, mu, gmax, free = settled
+        self._active[k] = (rows.ids[W], sides)
+        needed = mu > 1e-9 * (1.0 + gmax)
+        if ls.below and not needed.all():  # weakly active rows stay free below: fix only the others
+            free = ls.solve(*rows.active(W[needed], sides[needed]), free=True)[3]
+        return method, z, free, None
+
+    def _previous(self, k, rows: _Rows):
+        """The rows active at level k at the previous step that are rows now: (W, sides), or None."""
+        previous = self._active.get(k)
+        if previous is None or not rows.ids.size:
+            return None
+        ids, sides = previous
+        pos = np.minimum(np.searchsorted(rows.ids, ids), rows.ids.size - 1)
+        found = rows.ids[pos] == ids
+        return pos[found], sides[found]
+
+    def _guess(self, k, rows: _Rows, z):
+        """Rows to hold first: those active at the previous step, else those the closed form crosses."""
+        previous = self._previous(k, rows)
+        if previous is not None:
+            return previous
+        over, under = rows.excess(z)
+        up, down = np.flatnonzero(over > _FEASIBILITY_TOL), np.flatnonzero(under > _FEASIBILITY_TOL)
+        return np.concatenate((up, down)), np.concatenate((np.ones(up.size), -np.ones(down.size)))
+
+    @staticmethod
+    def _settle(ls: _LevelLS, rows: _Rows, W, sides, iterations: int):
+        """Primal–dual active set from the guess (W, sides): hold the rows W at their bounds, take the
+        level's least squares, then hold the most crossed row, or else free the held row of most
+        negative multiplier, until neither is left (the KKT conditions: the exact optimum).
+
+        Returns (z, W, sides, μ, |gradient|max, freedom left below), or None when it does not settle
+        within `iterations` changes or the held rows are dependent (a degenerate vertex)."""
+        tol = _FEASIBILITY_TOL
+        for _ in range(iterations + 1):
+            solved = ls.solve(*rows.active(W, sides), free=ls.below)
+            if solved is None:
+                return None
+            z, mu, gmax, free = solved
+            over, under = rows.excess(z)
+            over[W] = under[W] = -np.inf
+            i, j = int(np.argmax(over)), int(np.argmax(under))
+            worst = max(over[i], under[j])
+            if worst > tol:  # hold the most crossed row
+                W, sides = np.append(W, i if over[i] >= under[j] else j), np.append(sides, 1.0 if over[i] >= under[j] else -1.0)
+            elif mu.size and mu.min() < -1e-9 * (1.0 + gmax):  # free the held row that pulls the wrong way most
+                keep = np.arange(W.size) != int(np.argmin(mu))
+                W, sides = W[keep], sides[keep]
+            else:
+                return z, W, sides, mu, gmax, free
         return None
 
-    def _level_qp(self, k, Jh, eh, v0, N, free, damping, lower, upper, G, h, kept, ineq, iterations):
-        """The QP of one level in x = (z, s): v = v0 + Z z with Z a basis of range(N), s the
-        slack of the level's inequality rows.
+    def _level_backend(self, k, ls: _LevelLS, rows: _Rows):
+        """The level's QP in z on the backend: (z, active rows W, sides, failure status); z is None on failure.
 
-        minimise ‖Jh v − eh‖² + λ‖v‖² + ‖s‖²_W  s.t.  bounds, G v ≤ h, the kept inequality
-        rows, lo ≤ C v − s ≤ hi, with λ the damping (last level) or 0. The rows fixed above
-        are eliminated, so the backend sees no equality: at a degenerate vertex (more active
-        bounds than free dimensions, as when a level saturates the velocity limits) the
-        solvers stay reliable. Bounds that v0 crosses by a tolerance-level amount are widened
-        to v0. The Hessian is only semi-definite: proximal iterations (+ μ‖x − x_c‖², the
-        centre x_c moved to each solution) keep it well conditioned for the backend and
-        converge to the exact optimum, which a fixed μ‖x‖² would bias.
+        DAQP is called natively: its working set is the active set, and its proximal iterations
+        handle the semi-definite Hessian. Other backends get the QP with a proximal term; their
+        active set is read off the answer (rows within _NEAR_ACTIVE of a bound)."""
+        if not self._daqp_native:
+            qp, text, z, s = self._level_qp(k, ls, rows, None, 1)
+            self._qp_info = (qp, text)
+            if z is None:
+                return None, None, None, StepStatus.INFEASIBLE if s is not None else StepStatus.SOLVER_FAILED
+            return (z, *rows.near_active(z), None)
+        import daqp
 
-        Returns (QProblem, backend status, v, slack); v is None on failure, and then slack
-        is None when the backend gave no answer, an empty array when it found no feasible x.
+        B = ls.B
+        H = B.T @ B
+        f = -(ls.c @ B) - ls.damping * ls.zd
+        prox = _MU * max(1.0, float(H.diagonal().max(initial=0.0)))
+        H.flat[:: H.shape[0] + 1] += ls.damping
+        prox = 0.0 if ls.damping >= prox else prox  # definite enough: no proximal iterations
+        sense = np.zeros(rows.lo.shape[0], dtype=np.int32)
+        previous = self._previous(k, rows)
+        if previous is not None:  # warm start: the previous step's active rows (1 active, +2 at the lower bound)
+            sense[previous[0]] = np.where(previous[1] > 0, 1, 3)
+        try:
+            x, _, exitflag, info = daqp.solve(H, f, rows.D[rows.simple:], rows.hi, rows.lo, sense,
+                                              primal_tol=self.backend.tolerance, eps_prox=prox, eta_prox=_PROX_ETA)
+            if exitflag == -6 and previous is not None:  # the warm start was dependent: start cold
+                x, _, exitflag, info = daqp.solve(H, f, rows.D[rows.simple:], rows.hi, rows.lo, sense * 0,
+                                                  primal_tol=self.backend.tolerance, eps_prox=prox, eta_prox=_PROX_ETA)
+        except Exception as exc:  # a backend error is a status, never a crash of the step
+            self._qp_info = (None, f"daqp raised {type(exc).__name__}: {exc}")
+            return None, None, None, StepStatus.SOLVER_FAILED
+        self._qp_info = ((H, f, rows), qp_module._daqp_status(exitflag))  # its QProblem is built once, at the end
+        if exitflag < 1 or not np.isfinite(x).all():
+            return None, None, None, StepStatus.INFEASIBLE if exitflag == -1 else StepStatus.SOLVER_FAILED
+        lam = info["lam"]
+        W = np.flatnonzero(lam)
+        return x, W, np.sign(lam[W]), None
+
+    def _level_qp(self, k, ls: _LevelLS, rows: _Rows, ineq, iterations: int):
+        """The QP of one level on the backend, in x = (z, s) with s the slack of its inequality rows.
+
+        minimise ‖B z − c‖² + damping ‖z − zd‖² + ‖s‖²_W  s.t.  lo ≤ D z ≤ hi (the hard rows),
+        lo_k ≤ C z − s ≤ hi_k (its inequality rows, `ineq` = (C Z, lo_k, hi_k, W) relative to v0,
+        or None). The Hessian is only semi-definite: proximal iterations (+ μ‖x − x_c‖², the
+        centre x_c moved to each solution) keep it well conditioned for the backend and converge
+        to the exact optimum, which a fixed μ‖x‖² would bias.
+
+        Returns (QProblem, backend status, z, slack); z is None on failure, and then slack is None
+        when the backend gave no answer, an empty array when it found no feasible x.
         """
-        n = Jh.shape[1]
-        if N is None:  # nothing fixed yet: z = v − v0, and the bounds stay simple bounds
-            Z = None
-            r = n
-        else:  # N = Z Zᵀ by pivoted Cholesky (N is a projector: its rank is clear-cut)
-            L, piv, r, _ = lapack.dpstrf(N, lower=1, tol=1e-9)
-            Z = np.empty((n, r))
-            Z[piv - 1] = np.tril(L)[:, :r]
+        B = ls.B
+        r = B.shape[1]
         p = 0 if ineq is None else ineq[0].shape[0]
-        JZ = Jh if Z is None else Jh @ Z
-        Hzz = JZ.T @ JZ
+        Hzz = B.T @ B
         mu = _MU * max(1.0, float(Hzz.diagonal().max(initial=0.0)))
-        metric = np.eye(r) if Z is None else Z.T @ Z  # ‖Δv‖² = zᵀ (ZᵀZ) z
         H = np.zeros((r + p, r + p))
+        H[:r, :r] = Hzz
+        H.flat[:: r + p + 1] += mu
+        H.flat[: r * (r + p + 1): r + p + 1] += ls.damping
         c0 = np.zeros(r + p)
-        H[:r, :r] = Hzz + (damping + mu) * metric
-        c0[:r] = (Jh @ v0 - eh) @ JZ + damping * (v0 if Z is None else v0 @ Z)
-        lo_v = np.minimum(lower, np.maximum(v0, lower - 1e-7)) - v0  # bounds on Δv = Z z
-        hi_v = np.maximum(upper, np.minimum(v0, upper + 1e-7)) - v0
-        rows, rhs = [], []
-
-        def add(M, bound, sign, slack_rows=None):
-            """sign · (M z − slack) ≤ sign · bound, on the rows where the bound is finite.
-
-            Rows with nothing left to move (M z ≡ 0 and no slack: coordinates fixed above) are
-            left out; they hold at v0 and would only confuse the backends' scaling."""
-            finite = np.isfinite(bound)
-            if slack_rows is None:
-                finite &= abs(M).max(axis=1) > 1e-12
-            if not finite.any():
-                return
-            block = np.zeros((int(finite.sum()), r + p))
-            block[:, :r] = sign * M[finite]
-            if slack_rows is not None:
-                block[:, r:] = -sign * slack_rows[finite]
-            rows.append(block)
-            rhs.append(sign * bound[finite])
-
-        lo_x = hi_x = None
-        if Z is None:
-            lo_x, hi_x = np.full(r + p, -np.inf), np.full(r + p, np.inf)
-            lo_x[:r], hi_x[:r] = lo_v, hi_v
-        else:
-            add(Z, hi_v, 1.0)
-            add(Z, lo_v, -1.0)
-        if G is not None:
-            Gv0 = G @ v0
-            add(G if Z is None else G @ Z, np.maximum(h, np.minimum(Gv0, h + 1e-7)) - Gv0, 1.0)
-        for C, lo, hi in zip(*kept):
-            y0 = C @ v0
-            CZ = C if Z is None else C @ Z
-            add(CZ, np.maximum(hi, np.minimum(y0, hi + 1e-7)) - y0, 1.0)
-            add(CZ, np.minimum(lo, np.maximum(y0, lo - 1e-7)) - y0, -1.0)
-        if ineq is not None:
-            C, lo, hi, wi = ineq
-            H[r:, r:] = np.diag(wi + mu)  # weighted slack
-            y0 = C @ v0
-            CZ = C if Z is None else C @ Z
-            add(CZ, hi - y0, 1.0, np.eye(p))
-            add(CZ, lo - y0, -1.0, np.eye(p))
-        Gq = np.vstack(rows) if rows else None
-        hq = np.concatenate(rhs) if rhs else None
-        qp = QProblem(H, c0.copy(), lo_x, hi_x, Gq, hq)
-        prox = np.zeros((r + p, r + p))
-        prox[:r, :r] = mu * metric
-        prox[r:, r:] = mu * np.eye(p)
-        centre = np.zeros(r + p)
+        c0[:r] = -(ls.c @ B) - ls.damping * ls.zd
+        if p:
+            CZ, lo, hi, wi = ineq
+            H[r:, r:] += np.diag(wi)
+            D = np.zeros((rows.D.shape[0] + p, r + p))
+            D[: rows.D.shape[0], :r] = rows.D
+            D[rows.D.shape[0]:, :r], D[rows.D.shape[0]:, r:] = CZ, -np.eye(p)
+            rows = _Rows(D, np.concatenate((rows.lo, lo)), np.concatenate((rows.hi, hi)), rows.ids, 0)
+        qp = _as_qproblem(H, c0.copy(), rows)
         warm = self._warm.get(k)
         x = warm if warm is not None and warm.shape == c0.shape else None
+        centre = np.zeros(r + p)
         for _ in range(iterations):
-            qp.c = c0 - prox @ centre
+            qp.c = c0 - mu * centre
             sol = self.backend.solve(qp, x)
             if sol.x is None:
                 return qp, sol.status, None, None
             if not sol.success or qp.violation(sol.x) > 1e-6:
-                # v0 (z = 0) meets every constraint unless the hard ones cannot be met at all
+                # v0 (x = 0) meets every constraint unless the hard ones cannot be met at all
                 feasible = qp.violation(np.zeros(r + p)) <= 1e-9 and p == 0
                 return qp, sol.status, None, None if feasible else np.zeros(0)
             x = sol.x
@@ -702,8 +644,66 @@ class TaskHierarchy:
             if step <= 1e-12 * (1.0 + abs(x).max()):
                 break
         self._warm[k] = x
-        z = x[:r]
-        return qp, sol.status, v0 + (z if Z is None else Z @ z), x[r:]
+        return qp, sol.status, x[:r], x[r:]
+
+    def _inequality_level(self, k, ls: _LevelLS, rows: _Rows, v0, Z, ineq, hard: _HardRows):
+        """A level with inequality rows (C, lo, hi, W in v): (method, z, freedom left below, failure).
+
+        Its rows that hold at its optimum are kept as hard rows below; those it cannot meet are
+        fixed where they ended, with its equality rows and the hard rows it needs."""
+        C, lo, hi, wi = ineq
+        y0 = C @ v0
+        CZ = C if Z is None else C @ Z
+        own = (CZ, lo - y0, hi - y0, wi)
+        z, free = ls.closed_form()
+        y = CZ @ z
+        tol = _FEASIBILITY_TOL
+        if rows.feasible(z) and (own[1] - tol <= y).all() and (y <= own[2] + tol).all():
+            if ls.below:
+                hard.keep(C, lo, hi)
+            return "closed_form", z, free, None
+        qp, text, z, s = self._level_qp(k, ls, rows, own, _PROX_ITERATIONS)
+        self._qp_info = (qp, text)
+        if z is None:
+            return "failed", None, None, StepStatus.INFEASIBLE if s is not None else StepStatus.SOLVER_FAILED
+        if not ls.below:
+            return "qp", z, None, None
+        hold = np.abs(s) <= _SLACK_TOL
+        needed = self._needed_rows(ls, rows, z, own, hold, s)
+        F = np.concatenate((ls.B, CZ[~hold], rows.D[needed]))
+        scale = max(ls.scale, float(abs(CZ[~hold]).max(initial=0.0)), 1.0 if needed.size else 0.0)
+        free = _least_squares(F, np.zeros(F.shape[0]), need_null=True, scale=scale)[1]
+        hard.keep(C[hold], lo[hold], hi[hold])
+        return "qp", z, free, None
+
+    @staticmethod
+    def _needed_rows(ls: _LevelLS, rows: _Rows, z, own, hold, slack) -> np.ndarray:
+        """Hard rows active at a level's optimum z with a positive multiplier (positions in rows).
+
+        Such a row holds with equality at every optimum of the level (complementary slackness
+        holds between any optimal primal and dual pair), so the levels below may treat it as
+        fixed: at a saturated level this removes the degenerate vertex (more active bounds than
+        free dimensions) that the backends of the levels below choke on. Multipliers: the
+        least-squares solution of g + Σ σ_i μ_i d_i + Σ λ_j c_j = 0 over the active hard rows and
+        the level's held rows at a bound, with g the gradient of the level in z (its violated
+        inequality rows pull with w s); used only when it is exact and of the right signs, i.e.
+        a KKT certificate."""
+        tol = _FEASIBILITY_TOL
+        over, under = rows.excess(z)
+        side = np.where(over >= -tol, 1.0, 0.0) - np.where(under >= -tol, 1.0, 0.0)
+        idx = np.flatnonzero(side)
+        if idx.size == 0:
+            return idx
+        CZ, lo, hi, wi = own
+        y = CZ[hold] @ z
+        at_hi, at_lo = y >= hi[hold] - tol, y <= lo[hold] + tol
+        M = np.concatenate((rows.D[idx] * side[idx][:, None], CZ[hold][at_hi], -CZ[hold][at_lo])).T
+        g = (ls.B @ z - ls.c) @ ls.B + (wi * slack) @ CZ
+        y, *_ = np.linalg.lstsq(M, -g, rcond=1e-10)
+        scale = 1e-9 * (1.0 + abs(g).max())
+        if abs(M @ y + g).max() > 1e3 * scale or (y < -1e3 * scale).any():
+            return idx[:0]  # not a KKT certificate (degenerate or inexact): fix nothing
+        return idx[y[: idx.size] > 1e3 * scale * max(1.0, abs(y).max())]
 
     def _reports(self, v, J, e, w, ineq, methods, frees, times) -> list[LevelReport]:
         reports = []
@@ -731,15 +731,36 @@ class TaskHierarchy:
             self._daqp = make_backend("daqp", _QP_TOLERANCE)
         return self._daqp
 
-    def _project(self, q_next, v, dt, lower, upper, values, G=None):
-        """Gauss–Newton on the contacts, then on the top level's equality tasks, within the limits.
+    @staticmethod
+    def _correction(Jr, split: int, Kr, err):
+        """One Gauss–Newton step δ on the rows Jr (errors err), and whether it zeroes them.
 
-        Target: the residual each of them was predicted to reach, r + J v·dt. Each iteration
-        takes the least (M-)norm correction δ of the contact residuals, then that of the
-        top level's in what the contacts leave free, then, in what is left, the δ that
-        changes least the rows of the next level and the hard inequalities (a CoM region
-        must not be pushed out by correcting the feet); it moves only the coordinates with
-        room on both sides: dt·(lower − v) ≤ δ ≤ dt·(upper − v) (else a bounded QP).
+        δ is the least (M-)norm correction of the first `split` rows (the contacts), then that
+        of the others (the top level) in what the contacts leave free, then, in what is left,
+        the δ that changes least the rows Kr (the next level and the hard inequalities: a CoM
+        region must not be pushed out by correcting the feet). When [Jr; Kr] has full row rank
+        that nesting is one QR, [Jr; Kr]ᵀ = Q R: δ = Q w with Rᵀ w = [−err; 0]."""
+        M = Jr if Kr is None else np.concatenate((Jr, Kr))
+        split_all = _split(M.T, full=False)
+        if split_all is not None:
+            Q, _, R = split_all
+            rhs = -err if Kr is None else np.concatenate((-err, np.zeros(Kr.shape[0])))
+            return Q @ lapack.dtrtrs(R, rhs, trans=1)[0], True
+        step, N = _least_squares(Jr[:split], -err[:split], need_null=True)
+        if split < Jr.shape[0]:
+            Jt = Jr[split:]
+            y, Nt = _least_squares(Jt @ N, -err[split:] - Jt @ step, need_null=True, scale=abs(Jt).max(initial=0.0))
+            step, N = step + N @ y, N @ Nt
+        if Kr is not None and N.shape[1]:
+            step = step + N @ _least_squares(Kr @ N, -(Kr @ step), scale=abs(Kr).max(initial=0.0))[0]
+        return step, abs(Jr @ step + err).max() < _PROJECTION_TOL
+
+    def _project(self, q_next, v, dt, lower, upper, values, G=None):
+        """Gauss–Newton on the contacts and the top level's equality tasks, within the limits.
+
+        Target: the residual each of them was predicted to reach, r + J v·dt (see
+        ``_correction`` for the step); it moves only the coordinates with room on both sides:
+        dt·(lower − v) ≤ δ ≤ dt·(upper − v) (else a bounded QP).
         """
         ik, robot = self.ik, self.ik.robot
         groups = [g for g in ([c.task for c in self._contacts], list(self.levels[0].equality)) if g]
@@ -756,6 +777,8 @@ class TaskHierarchy:
             keep.append(G)
         keep = np.concatenate(keep) if keep else None  # rows to leave unchanged, at first order
         scale = ik._metric_scale
+        if scale is not None and keep is not None:
+            keep = keep * scale
         v_eff = v
         for _ in range(self.projection_iterations):
             robot.update(q_next)
@@ -770,18 +793,9 @@ class TaskHierarchy:
             # Coordinates at a limit (no room on one side, e.g. saturated velocities) stay put
             room = (lo < -1e-12) & (hi > 1e-12)
             Jr = Jn[:, room]
-            step, K = min_norm_step(Jr[:split], -err[:split])
-            if len(groups) > 1:
-                Jt = Jr[split:] - (Jr[split:] @ K.T) @ K  # top level in the null space of the contacts
-                x, Kt = min_norm_step(Jt, -err[split:] - Jr[split:] @ step, 0.0, abs(Jr[split:]).max(initial=0.0))
-                step, K = step + x, np.vstack((K, Kt))
-            if keep is not None:
-                Kr = keep[:, room] if scale is None else (keep * scale)[:, room]
-                Kn = Kr - (Kr @ K.T) @ K
-                step = step + min_norm_step(Kn, -(Kr @ step), 0.0, abs(Kr).max(initial=0.0))[0]
-            delta = np.zeros_like(v)
+            step, exact = self._correction(Jr, split, None if keep is None else keep[:, room], err)
+            delta = np.zeros(v.shape[0])
             delta[room] = step
-            exact = abs(Jr @ step + err).max() < _PROJECTION_TOL
             within = bool((lo <= delta).all() and (delta <= hi).all())
             if not (exact and within):
                 # Within the box: the first group (contacts, else the top level) as equalities,
