@@ -195,10 +195,14 @@ class _HardRows:
     """The hard inequality rows of a step, in v: the bounds and the general rows lo ≤ C v ≤ hi
     (G v ≤ h, then the inequality rows kept by the levels solved so far)."""
 
+    _identity: dict = {}  # n -> (I_n, arange(n)): the rows of the bounds when nothing is fixed yet
+
     def __init__(self, lower, upper, G, h):
         self.lower, self.upper = lower, upper
-        self.n = lower.shape[0]
+        self.n = n = lower.shape[0]
         self.bounded = np.isfinite(lower) | np.isfinite(upper)
+        if n not in self._identity:
+            self._identity[n] = (np.eye(n), np.arange(n))
         self.blocks = [] if G is None else [(G, np.full(h.shape, -np.inf), h)]
         self._stack()
 
@@ -220,11 +224,11 @@ class _HardRows:
         n = self.n
         lo, hi = self.lower - v0, self.upper - v0
         if Z is None:
-            D, ids, simple = np.eye(n), np.arange(n), n
+            (D, ids), simple = self._identity[n], n
         else:
-            rows = self.bounded & (np.abs(Z).max(axis=1, initial=0.0) > _MOVING)
-            D, ids, simple = Z[rows], np.flatnonzero(rows), 0
-            lo, hi = lo[rows], hi[rows]
+            ids = np.flatnonzero(self.bounded & (np.einsum("ij,ij->i", Z, Z) > _MOVING * _MOVING))
+            D, simple = Z[ids], 0
+            lo, hi = lo[ids], hi[ids]
         if self.C is not None:
             y0 = self.C @ v0
             CZ = self.C if Z is None else self.C @ Z
@@ -232,17 +236,19 @@ class _HardRows:
             D = np.concatenate((D, CZ[rows]))
             ids = np.concatenate((ids, n + np.flatnonzero(rows)))
             lo, hi = np.concatenate((lo, (self.lo - y0)[rows])), np.concatenate((hi, (self.hi - y0)[rows]))
-        lo = np.minimum(lo, np.maximum(lo - 1e-7, 0.0))
-        hi = np.maximum(hi, np.minimum(hi + 1e-7, 0.0))
+        lo = lo - np.minimum(np.maximum(lo, 0.0), 1e-7)
+        hi = hi - np.maximum(np.minimum(hi, 0.0), -1e-7)
         return _Rows(D, lo, hi, ids, simple)
 
-    def worst(self, v) -> float:
-        """Largest violation of the rows at v."""
-        worst = max(float((self.lower - v).max(initial=0.0)), float((v - self.upper).max(initial=0.0)))
-        if self.C is not None:
-            y = self.C @ v
-            worst = max(worst, float((self.lo - y).max(initial=0.0)), float((y - self.hi).max(initial=0.0)))
-        return worst
+    def hold(self, v) -> bool:
+        """Do the rows hold at v (to _FEASIBILITY_TOL)?"""
+        tol = _FEASIBILITY_TOL
+        if not ((self.lower - tol <= v).all() and (v <= self.upper + tol).all()):
+            return False
+        if self.C is None:
+            return True
+        y = self.C @ v
+        return bool((self.lo - tol <= y).all() and (y <= self.hi + tol).all())
 
 
 @dataclass
@@ -316,6 +322,22 @@ class _LevelLS:
         mu = -lapack.dtrtrs(R, Q1.T @ g)[0]
         return z, mu, float(np.abs(g).max(initial=0.0)), (None if null is None else Q2 @ null)
 
+    def freedom(self, Aw):
+        """Orthonormal basis (r x ·) of what the level and the rows Aw held leave to the levels below:
+        empty when [Aw; B] has full column rank (Cholesky of its Gram matrix tells), else from QR."""
+        M = np.concatenate((Aw, self.B))
+        r = M.shape[1]
+        if M.shape[0] >= r:
+            gram = M.T @ M
+            L, info = lapack.dpotrf(gram, lower=1)
+            if info == 0 and L.diagonal().min() ** 2 > _GRAM_RCOND * max(gram.diagonal().max(), self.scale ** 2):
+                return np.zeros((r, 0))
+        split = _split(Aw.T)
+        if split is None:  # (dependent held rows: those of a degenerate vertex)
+            return _least_squares(M, np.zeros(M.shape[0]), need_null=True, scale=max(self.scale, 1.0))[1]
+        Q2 = split[1]
+        return Q2 @ _least_squares(self.B @ Q2, np.zeros(self.B.shape[0]), need_null=True, scale=self.scale)[1]
+
 
 def _as_qproblem(H, f, rows: _Rows) -> QProblem:
     """½ xᵀH x + fᵀx  s.t. rows.lo ≤ D x ≤ rows.hi as a QProblem: the first rows.simple rows as the bounds
@@ -367,6 +389,10 @@ class TaskHierarchy:
         if not self.levels:  # no task: still find the least-norm v that meets the constraints
             self.levels.append(_Level(0, [], [], slice(0, 0), slice(0, 0)))
         self._contacts: list[Constraint] = [c for c in ik.constraints if hasattr(c, "task") and hasattr(c, "residual")]
+        # What the projection corrects: the contacts' tasks, then the top level's equality tasks (split
+        # after the first group: the contacts, else the top level)
+        groups = [g for g in ([c.task for c in self._contacts], list(self.levels[0].equality)) if g]
+        self._projected = ([t for group in groups for t in group], sum(t.dim for t in groups[0]) if groups else 0)
         # Level QPs stop at a primal tolerance of 1e-8 at the finest: at the degenerate vertex of a
         # saturated level (more active bounds than free dimensions) DAQP reports feasible problems
         # infeasible below that.
@@ -405,7 +431,8 @@ class TaskHierarchy:
     def solve(self, J, e, w, values, dt, lower, upper, G=None, h=None, A=None, b=None):
         """The cascade on stacked task rows (J, ẋ* = e, W = w) and hard constraints.
 
-        Returns (v, status, level reports, last QP or None, backend status text).
+        Returns (v, status, level reports, the last QP handed to a generic backend or None, backend
+        status text).
         """
         ik = self.ik
         n = J.shape[1]
@@ -445,11 +472,10 @@ class TaskHierarchy:
             Jh = Jw[lvl.eq_rows]
             ls = _LevelLS(Jh if Z is None else Jh @ Z, ew[lvl.eq_rows] - Jh @ v, -v if Z is None else -(v @ Z),
                           ik.damping if last else 0.0, not last, abs(Jh).max(initial=0.0))
-            rows = hard.seen_from(v, Z)
             if k in ineq:
-                method, z, kept, failure = self._inequality_level(k, ls, rows, v, Z, ineq[k], hard)
+                method, z, kept, failure = self._inequality_level(k, ls, hard.seen_from(v, Z), v, Z, ineq[k], hard)
             else:
-                method, z, kept, failure = self._equality_level(k, ls, rows)
+                method, z, kept, failure = self._equality_level(k, ls, hard, v, Z)
             if z is None:
                 status, failed = failure, True
             else:
@@ -467,46 +493,61 @@ class TaskHierarchy:
                 worst = max(worst, float(abs(A @ v - b).max()))
             if worst > 1e-6:
                 status = StepStatus.INFEASIBLE
-        reports = self._reports(v, J, e, w, ineq, methods, frees, times)
+        reports = self._reports(v, Jw, ew, ineq, methods, frees, times)
         qp_last, backend_status = self._qp_info
-        if isinstance(qp_last, tuple):
-            qp_last = _as_qproblem(*qp_last)
         return (v if scale is None else v * scale), status, reports, qp_last, backend_status
 
-    def _equality_level(self, k, ls: _LevelLS, rows: _Rows):
-        """A level of equality tasks: (method, z or None, freedom left below or None, failure status)."""
-        z, free = ls.closed_form()
-        if rows.feasible(z):
-            self._active.pop(k, None)
-            return "closed_form", z, free, None
-        alone = free  # what the level's rows alone leave free
-        settled = None
-        if self.active_set_iterations and not self._daqp_native:  # (DAQP is warm-started with that guess)
-            settled = self._settle(ls, rows, *self._guess(k, rows, z), self.active_set_iterations)
-        method = "active_set"
-        if settled is None:
-            z, W, sides, failure = self._level_backend(k, ls, rows)
-            if z is None:
-                # The backend failed although the previous level's point meets every hard row (ProxQP
-                # and OSQP misreport some degenerate levels infeasible): active-set iterations from there
-                origin = np.zeros(ls.B.shape[1])
-                if not rows.feasible(origin):
-                    self._active.pop(k, None)
-                    return "failed", None, None, failure
-                z, W, sides = origin, *rows.near_active(origin)
-            else:
-                method = "qp"
-            settled = self._settle(ls, rows, W, sides, _POLISH_ITERATIONS)
-            if settled is None:  # the QP's answer as it is: its rows fixed, the bounds left to hold below
+    def _equality_level(self, k, ls: _LevelLS, hard: _HardRows, v0, Z):
+        """A level of equality tasks at v = v0 + Z z: (method, z or None, freedom left below or None,
+        failure status).
+
+        The closed form first, unless the level had active rows at the previous step and DAQP
+        solves its QP: warm-started with them, that costs no more than the closed form's check."""
+        native = self._daqp_native
+        skip = native and k in self._active
+        if not skip:
+            z, free = ls.closed_form()
+            if hard.hold(v0 + (z if Z is None else Z @ z)):
                 self._active.pop(k, None)
-                if method == "qp":
-                    return method, z, alone, None
+                return "closed_form", z, free, None
+        rows = hard.seen_from(v0, Z)
+        if not skip and self.active_set_iterations and not native:  # the backend's QP is costly: guess first
+            settled = self._settle(ls, rows, *self._guess(k, rows, z), self.active_set_iterations)
+            if settled is not None:
+                return self._settled(k, "active_set", ls, rows, settled)
+        z, W, sides, failure = self._level_backend(k, ls, rows)
+        if z is not None and native:  # DAQP's optimum is exact, its multipliers tell the needed rows
+            if not W.size:
+                self._active.pop(k, None)
+                return "qp", z, ls.freedom(rows.D[:0]) if ls.below else None, None
+            lam, sides = sides, np.sign(sides)
+            self._active[k] = (rows.ids[W], sides)
+            needed = W[np.abs(lam) > 1e-9 * (1.0 + float(np.abs(lam).max()))]
+            return "qp", z, ls.freedom(rows.D[needed]) if ls.below else None, None
+        method = "qp"
+        if z is None:
+            # The backend failed although the previous level's point meets every hard row (ProxQP
+            # and OSQP misreport some degenerate levels infeasible): active-set iterations from there
+            origin = np.zeros(ls.B.shape[1])
+            if not rows.feasible(origin):
+                self._active.pop(k, None)
                 return "failed", None, None, failure
+            method, z, (W, sides) = "active_set", origin, rows.near_active(origin)
+        settled = self._settle(ls, rows, W, sides, _POLISH_ITERATIONS)
+        if settled is not None:
+            return self._settled(k, method, ls, rows, settled)
+        self._active.pop(k, None)
+        if method == "qp":  # the QP's answer as it is: its rows fixed, the bounds left to hold below
+            return method, z, ls.freedom(rows.D[:0]) if ls.below else None, None
+        return "failed", None, None, failure
+
+    def _settled(self, k, method, ls: _LevelLS, rows: _Rows, settled):
+        """(method, z, freedom left below, None) of a level settled by the active set."""
         z, W, sides, mu, gmax, free = settled
         self._active[k] = (rows.ids[W], sides)
         needed = mu > 1e-9 * (1.0 + gmax)
         if ls.below and not needed.all():  # weakly active rows stay free below: fix only the others
-            free = ls.solve(*rows.active(W[needed], sides[needed]), free=True)[3]
+            free = ls.freedom(rows.D[W[needed]])
         return method, z, free, None
 
     def _previous(self, k, rows: _Rows):
@@ -556,11 +597,14 @@ class TaskHierarchy:
         return None
 
     def _level_backend(self, k, ls: _LevelLS, rows: _Rows):
-        """The level's QP in z on the backend: (z, active rows W, sides, failure status); z is None on failure.
+        """The level's QP in z on the backend: (z, active rows W, their sides, failure status); z is None
+        on failure.
 
-        DAQP is called natively: its working set is the active set, and its proximal iterations
-        handle the semi-definite Hessian. Other backends get the QP with a proximal term; their
-        active set is read off the answer (rows within _NEAR_ACTIVE of a bound)."""
+        DAQP is called natively, warm-started with the previous step's active rows: its working
+        set is the active set and, instead of the sides, its multipliers are returned (their signs
+        are the sides); its proximal iterations (to _PROX_ETA) handle the semi-definite Hessian and
+        make its answer exact. Other backends get the QP with a proximal term; their active set is
+        read off the answer (rows within _NEAR_ACTIVE of a bound)."""
         if not self._daqp_native:
             qp, text, z, s = self._level_qp(k, ls, rows, None, 1)
             self._qp_info = (qp, text)
@@ -588,12 +632,12 @@ class TaskHierarchy:
         except Exception as exc:  # a backend error is a status, never a crash of the step
             self._qp_info = (None, f"daqp raised {type(exc).__name__}: {exc}")
             return None, None, None, StepStatus.SOLVER_FAILED
-        self._qp_info = ((H, f, rows), qp_module._daqp_status(exitflag))  # its QProblem is built once, at the end
+        self._qp_info = (None, qp_module._daqp_status(exitflag))  # (no QProblem: DAQP took the rows two-sided)
         if exitflag < 1 or not np.isfinite(x).all():
             return None, None, None, StepStatus.INFEASIBLE if exitflag == -1 else StepStatus.SOLVER_FAILED
         lam = info["lam"]
         W = np.flatnonzero(lam)
-        return x, W, np.sign(lam[W]), None
+        return x, W, lam[W], None
 
     def _level_qp(self, k, ls: _LevelLS, rows: _Rows, ineq, iterations: int):
         """The QP of one level on the backend, in x = (z, s) with s the slack of its inequality rows.
@@ -705,18 +749,18 @@ class TaskHierarchy:
             return idx[:0]  # not a KKT certificate (degenerate or inexact): fix nothing
         return idx[y[: idx.size] > 1e3 * scale * max(1.0, abs(y).max())]
 
-    def _reports(self, v, J, e, w, ineq, methods, frees, times) -> list[LevelReport]:
+    def _reports(self, v, Jw, ew, ineq, methods, frees, times) -> list[LevelReport]:
+        res = Jw @ v - ew  # √W (J v − ẋ*), every row at once
         reports = []
         for k, lvl in enumerate(self.levels):
-            rows = lvl.eq_rows
-            res = np.sqrt(w[rows]) * (J[rows] @ v - e[rows])
+            r = res[lvl.eq_rows]
             viol = 0.0
             if k in ineq:
                 C, lo, hi, wi = ineq[k]
                 y = C @ v
                 d = np.sqrt(wi) * (y - np.minimum(np.maximum(y, lo), hi))
                 viol = float(np.sqrt(d @ d))
-            reports.append(LevelReport(lvl.priority, lvl.names, float(np.sqrt(res @ res)), viol, methods[k], frees[k], times[k]))
+            reports.append(LevelReport(lvl.priority, lvl.names, float(np.sqrt(r @ r)), viol, methods[k], frees[k], times[k]))
         return reports
 
     # ------------------------------------------------------------------ top-level projection
@@ -762,38 +806,36 @@ class TaskHierarchy:
         ``_correction`` for the step); it moves only the coordinates with room on both sides:
         dt·(lower − v) ≤ δ ≤ dt·(upper − v) (else a bounded QP).
         """
-        ik, robot = self.ik, self.ik.robot
-        groups = [g for g in ([c.task for c in self._contacts], list(self.levels[0].equality)) if g]
-        if not groups:
+        tasks, split = self._projected
+        if not tasks:
             return q_next
-        tasks = [t for group in groups for t in group]
-        at_q = dict(values)
-        at_q.update({c.task.name: c.task.compute(robot) for c in self._contacts})  # robot still at q
-        predicted = np.concatenate([at_q[t.name].residual + dt * (at_q[t.name].jacobian @ v) for t in tasks])
+        ik, robot = self.ik, self.ik.robot
+        at_q = [values[t.name] if t.name in values else t.compute(robot) for t in tasks]  # robot still at q
+        predicted = np.concatenate([val.residual for val in at_q]) + dt * (np.concatenate([val.jacobian for val in at_q]) @ v)
         weights = np.sqrt(np.concatenate([t.weights for t in tasks]))
-        split = sum(t.dim for t in groups[0])
         keep = [values[t.name].jacobian for lvl in self.levels[1:2] for t in lvl.equality + lvl.inequality]
         if G is not None:
             keep.append(G)
         keep = np.concatenate(keep) if keep else None  # rows to leave unchanged, at first order
         scale = ik._metric_scale
-        if scale is not None and keep is not None:
-            keep = keep * scale
-        v_eff = v
+        lo, hi = dt * (lower - v), dt * (upper - v)  # the room of δ, shrunk by each correction
+        if scale is not None:  # solve in δ̃ = δ / scale (least M-norm)
+            lo, hi = lo / scale, hi / scale
+            keep = None if keep is None else keep * scale
+        # Coordinates at a limit (no room on one side, e.g. saturated velocities) stay put
+        room = (lo < -1e-12) & (hi > 1e-12)
+        if keep is not None:
+            keep = keep[:, room]
         for _ in range(self.projection_iterations):
             robot.update(q_next)
             now = [t.compute(robot) for t in tasks]
             err = weights * (np.concatenate([val.residual for val in now]) - predicted)
-            if abs(err).max() < _PROJECTION_TOL:
+            if err @ err < _PROJECTION_TOL * _PROJECTION_TOL:
                 break
             Jn = np.concatenate([val.jacobian for val in now]) * weights[:, None]
-            lo, hi = dt * (lower - v_eff), dt * (upper - v_eff)
-            if scale is not None:  # solve in δ̃ = δ / scale (least M-norm)
-                Jn, lo, hi = Jn * scale, lo / scale, hi / scale
-            # Coordinates at a limit (no room on one side, e.g. saturated velocities) stay put
-            room = (lo < -1e-12) & (hi > 1e-12)
-            Jr = Jn[:, room]
-            step, exact = self._correction(Jr, split, None if keep is None else keep[:, room], err)
+            if scale is not None:
+                Jn = Jn * scale
+            step, exact = self._correction(Jn[:, room], split, keep, err)
             delta = np.zeros(v.shape[0])
             delta[room] = step
             within = bool((lo <= delta).all() and (delta <= hi).all())
@@ -809,8 +851,6 @@ class TaskHierarchy:
                     delta = np.minimum(np.maximum(sol.x, lo), hi)
                 elif not within:
                     break
-            if scale is not None:
-                delta = delta * scale
-            q_next = ik._integrate(q_next, delta, 1.0)
-            v_eff = v_eff + delta / dt
+            lo, hi = lo - delta, hi - delta
+            q_next = ik._integrate(q_next, delta if scale is None else delta * scale, 1.0)
         return q_next
