@@ -42,7 +42,8 @@ def xarm7():
 # ---------------------------------------------------------------------- TRAC-IK protocol
 @pytest.mark.parametrize("name, frame", [("ur5", "tool0"), ("panda", "panda_hand_tcp"), ("xarm7", "link_eef")])
 def test_trac_ik_protocol(name, frame):
-    """Uniform joint samples within the URDF limits, target = FK pose, start at mid-range: ≥ 99.5 %."""
+    """Uniform joint samples within the URDF limits, target = FK pose, start at mid-range: ≥ 99.9 %
+    within 250 iterations (about what 5 ms allow on a loaded 2-core machine)."""
     robot = xarm7() if name == "xarm7" else ikt.load_robot(name)
     lim = robot.limits
     mid = robot.neutral()
@@ -58,7 +59,57 @@ def test_trac_ik_protocol(name, frame):
             assert_solution(robot, result.q, frame, target)  # success is never claimed falsely
             assert result.errors[frame]["max"] <= TOL
             solved += 1
-    assert solved / n >= 0.995, f"{name}: {solved}/{n}"
+    assert solved / n >= 0.999, f"{name}: {solved}/{n}"
+
+
+def test_steps_stop_at_limits_or_turn_by_two_pi(panda):
+    """A step past a limit is clamped there and reported; a revolute coordinate far enough past
+    turns by 2π into its range instead (same angle); a step inside needs nothing."""
+    joints = IKProblem(panda, {"panda_hand_tcp": panda.frame_pose(panda.home, "panda_hand_tcp")}).joints
+    q = panda.home.copy()
+    q[3] = -0.1  # elbow 0.03 rad from its upper limit −0.0698
+    dq = np.zeros(7)
+    assert joints.move(q, dq + 0.01)[1] == ()
+    dq[3] = 0.2
+    q_new, blocked = joints.move(q, dq)
+    assert blocked == (3,) and q_new[3] == panda.model.upperPositionLimit[3]
+    dq[:] = 0.0
+    q[0] = 2.8
+    dq[0] = 1.0  # 0.9 rad past the upper limit 2.8973: 3.8 − 2π lies inside
+    q_new, blocked = joints.move(q, dq)
+    assert blocked == () and q_new[0] == pytest.approx(3.8 - 2 * np.pi)
+    assert joints.within_limits(q_new) and not joints.within_limits(q + np.r_[dq, 0.0, 0.0])
+
+
+def test_restarts_sample_the_middle_of_limited_ranges(panda, ur5):
+    rng = np.random.default_rng(0)
+    panda_joints = IKProblem(panda, {"panda_hand_tcp": panda.frame_pose(panda.home, "panda_hand_tcp")}).joints
+    q = np.array([panda_joints.sample(rng, panda.home, 0.5) for _ in range(500)])
+    quarter = 0.25 * (panda_joints.upper - panda_joints.lower)
+    assert np.all(np.abs(q[:, :7] - panda_joints.middle) <= quarter)
+    np.testing.assert_array_equal(q[:, 7:], np.tile(panda.home[7:], (500, 1)))  # fingers: inactive, at the seed
+    # UR5 ranges of ±2π hold every angle twice: restarts draw them over the whole range.
+    ur5_joints = IKProblem(ur5, {"tool0": ur5.frame_pose(ur5.home, "tool0")}).joints
+    assert ur5_joints.full_turn.all()
+    x = np.array([ur5_joints.sample(rng, ur5.home, 0.5) for _ in range(500)])
+    assert np.any(np.abs(x - ur5_joints.middle) > 0.3 * (ur5_joints.upper - ur5_joints.lower), axis=0).all()
+
+
+def test_a_stall_at_a_singularity_unfolds():
+    """A stretched planar arm with the target just inside its reach, along the arm: the residual
+    is radial, Jᵀe = 0, and no damped step helps; moving along the weakest singular direction
+    of J (bending the elbow) lets the descent converge."""
+    from ik_toolkit.global_ik.solver import Budget, LMSettings, descend
+
+    arm = ikt.Robot.from_dh([(1.0, 0.0, 0.0, 0.0), (0.8, 0.0, 0.0, 0.0)])
+    target = np.array([1.799, 0.0, 0.0])
+    problem = IKProblem(arm, {"ee": target})
+    stuck = descend(problem, np.zeros(2), Budget(None, 200), LMSettings(unfold_step=0.0))
+    assert not stuck.converged
+    np.testing.assert_array_equal(stuck.q, 0.0)
+    freed = descend(problem, np.zeros(2), Budget(None, 200), LMSettings())
+    assert freed.converged
+    assert_solution(arm, freed.q, "ee", target)
 
 
 def test_panda_fingers_stay_at_the_seed(panda):

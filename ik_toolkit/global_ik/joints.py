@@ -16,6 +16,11 @@ TWO_PI = 2.0 * np.pi
 _REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
 
 
+def _bitwise_equal(a: np.ndarray, b: np.ndarray) -> bool:
+    """a == b element for element (same dtype and shape): np.array_equal at a tenth of its cost on short vectors."""
+    return a.tobytes() == b.tobytes()
+
+
 def _as_slice(index: np.ndarray):
     """A contiguous index array as a slice (numpy indexes a slice several times faster)."""
     if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
@@ -39,6 +44,8 @@ class JointSpace:
             0.49 rad past a limit: fewer descents end against a limit (99.2 instead of
             98.7 % of the TRAC-IK samples solved within 100 iterations).
         middle: middle of each bounded range.
+        full_turn: revolute coordinates whose range spans 2π or more (every angle is in
+            range: restarts sample the whole range, see ``sample``).
     """
 
     def __init__(self, robot, active: np.ndarray):
@@ -56,6 +63,7 @@ class JointSpace:
         self.vector_space = bool(np.all(nqs[joints] == nvs[joints]))
         j = joint_of_v[self.active]
         self.active_q = _as_slice(idx_qs[j] + self.active - idx_vs[j]) if self.vector_space else None
+        self._all_of_q = isinstance(self.active_q, slice) and self.active_q == slice(0, model.nq)  # q ⊕ dq = q + dq
 
         lim = robot.limits
         position = {int(v): k for k, v in enumerate(self.active)}
@@ -66,7 +74,12 @@ class JointSpace:
         self.lower, self.upper = lim.lower[sel].copy(), lim.upper[sel].copy()
         self.revolute = np.array([model.joints[int(joint_of_v[lim.v_index[i]])].shortname() in _REVOLUTE for i in sel], dtype=bool)
         self.middle = 0.5 * (self.lower + self.upper)
-        self._any_revolute = bool(self.revolute.any())
+        # Revolute ranges of a full turn or more: every angle is in range (restarts sample them whole).
+        self.full_turn = self.revolute & (self.upper - self.lower >= TWO_PI - 1e-9)
+        # Per step index of a bounded coordinate: its index in q, limits, middle and whether
+        # it turns by 2π, as Python scalars for the few coordinates a step pushes past a limit.
+        self._limit_of_step = {int(i): (int(qi), float(lo), float(hi), float(mi), bool(rv)) for i, qi, lo, hi, mi, rv in
+                               zip(self.bounded, self.bounded_q_index, self.lower, self.upper, self.middle, self.revolute)}
         # Continuous joints (cos, sin): restarted at a uniform angle. Free flyers and
         # unbounded joints keep the seed's value.
         self.continuous_q = idx_qs[joints[(nqs[joints] == 2) & (nvs[joints] == 1)]]
@@ -108,33 +121,49 @@ class JointSpace:
         return space
 
     # ------------------------------------------------------------------ configurations
-    def _turned(self, x: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """x with the revolute coordinates flagged in `out` moved by the multiple of 2π that
-        brings them nearest the middle of their range (same pose), where that lands inside."""
-        turned = x + TWO_PI * np.round((self.middle - x) / TWO_PI)
-        inside = (turned >= self.lower) & (turned <= self.upper)
-        return np.where(out & self.revolute & inside, turned, x)
+    def _within(self, x: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
+        """Bounded coordinates x brought within their limits, and the step indices of those clamped.
+
+        A revolute coordinate out of range is turned by the multiple of 2π that brings it
+        nearest the middle of its range (same pose) when that lands inside, else clamped.
+        Returns x itself (not a copy) when it is within the limits.
+        """
+        clamped = np.minimum(np.maximum(x, self.lower), self.upper)
+        if _bitwise_equal(clamped, x):  # the common case: two ufuncs and no mask
+            return x, ()
+        blocked = []
+        for k in (clamped != x).nonzero()[0].tolist():  # usually one or two coordinates
+            i = int(self.bounded[k])
+            _, lo, hi, middle, revolute = self._limit_of_step[i]
+            if revolute:
+                v = float(x[k])
+                turned = v + TWO_PI * round((middle - v) / TWO_PI)
+                if lo <= turned <= hi:
+                    clamped[k] = turned
+                    continue
+            blocked.append(i)
+        return clamped, tuple(blocked)
 
     def into_limits(self, q: np.ndarray) -> np.ndarray:
         """Turn revolute coordinates by 2π into their range where possible, clamp the rest (in place, returned)."""
-        x = q[self.bounded_q]
-        if self._any_revolute:
-            x = self._turned(x, (x < self.lower) | (x > self.upper))
-        q[self.bounded_q] = np.minimum(np.maximum(x, self.lower), self.upper)
+        q[self.bounded_q] = self._within(q[self.bounded_q])[0]
         return q
 
     def within_limits(self, q: np.ndarray) -> bool:
         x = q[self.bounded_q]
-        return bool(np.all(x >= self.lower) and np.all(x <= self.upper))
+        return bool((x >= self.lower).all() and (x <= self.upper).all())
 
-    def move(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """q ⊕ dq (dq over the active coordinates), full-turn revolute joints wrapped.
+    def move(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
+        """q ⊕ dq (dq over the active coordinates), within the limits.
 
-        Returns ``(q_new, blocked)``: ``blocked`` is None if q_new is within the limits,
-        else the mask over the step of the coordinates that dq pushes past a limit (they
-        are clamped in q_new; the solver re-solves the step with them fixed).
+        Returns ``(q_new, blocked)``: ``blocked`` holds the step indices of the coordinates
+        that dq pushes past a limit, clamped there in q_new (the solver re-solves the step
+        with them fixed); empty when q ⊕ dq is within the limits. A revolute coordinate
+        past a limit is first turned by 2π back inside when that lands inside (same pose).
         """
-        if self.vector_space:
+        if self._all_of_q:
+            q_new = q + dq
+        elif self.vector_space:
             q_new = q.copy()
             q_new[self.active_q] += dq
         else:
@@ -142,21 +171,24 @@ class JointSpace:
             full[self.active] = dq
             q_new = pin.integrate(self.model, q, full)
         x = q_new[self.bounded_q]
-        out = (x < self.lower) | (x > self.upper)
-        if not out.any():
-            return q_new, None
-        if self._any_revolute:
-            x = self._turned(x, out)
-            out = (x < self.lower) | (x > self.upper)
-        q_new[self.bounded_q] = np.minimum(np.maximum(x, self.lower), self.upper)
-        if not out.any():
-            return q_new, None
-        blocked = np.zeros(self.n, dtype=bool)
-        blocked[self.bounded[out]] = True
+        clamped, blocked = self._within(x)
+        if clamped is not x:
+            q_new[self.bounded_q] = clamped
         return q_new, blocked
 
+    def q_index(self, steps: tuple[int, ...]) -> list[int]:
+        """Indices in q of the bounded coordinates at step indices `steps`."""
+        return [self._limit_of_step[i][0] for i in steps]
+
+    def pushed_outwards(self, q: np.ndarray, gradient: np.ndarray, held: tuple[int, ...]) -> tuple[int, ...]:
+        """The coordinates of `held` (step indices, each at a limit) that a descent along
+        −`gradient` still pushes out of their range: the sign of their bound multiplier."""
+        limits = self._limit_of_step
+        return tuple(i for i in held if gradient[i] * (q[limits[i][0]] - limits[i][3]) < 0.0)
+
     def sample(self, rng: np.random.Generator, seed: np.ndarray, spread: float = 1.0) -> np.ndarray:
-        """`seed` with the bounded coordinates uniform in the middle `spread` of their range and
+        """`seed` with the bounded coordinates uniform in the middle `spread` of their range
+        (the whole range for full-turn revolute ones, where every angle is in range) and
         continuous joints at a uniform angle.
 
         (Robot.random_configuration loops over joint types in Python: 175 µs for a Panda,
@@ -164,7 +196,9 @@ class JointSpace:
         """
         q = seed.copy()
         span = self.upper - self.lower
-        q[self.bounded_q] = self.lower + span * (0.5 + spread * (rng.random(len(span)) - 0.5))
+        if spread != 1.0:
+            span = np.where(self.full_turn, span, spread * span)
+        q[self.bounded_q] = self.middle + span * (rng.random(len(span)) - 0.5)
         if len(self.continuous_q):
             a = rng.uniform(-np.pi, np.pi, len(self.continuous_q))
             q[self.continuous_q] = np.cos(a)

@@ -14,6 +14,8 @@ the error rotation ``R R_tᵀ`` (about the world x, y, z axes, rad; KDL's ``diff
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
@@ -59,11 +61,11 @@ class FrameGoal:
 
     def errors(self, r: np.ndarray) -> dict[str, float]:
         """Position error (m), rotation angle (rad) and largest component of this goal's rows."""
-        rows = r[self.rows]
-        out = {"position": float(np.sqrt(rows[:3] @ rows[:3]))}
+        rows = r[self.rows].tolist()
+        out = {"position": math.hypot(*rows[:3])}
         if self.rotation is not None:
-            out["orientation"] = float(np.sqrt(rows[3:] @ rows[3:]))
-        out["max"] = float(np.max(np.abs(rows)))
+            out["orientation"] = math.hypot(*rows[3:])
+        out["max"] = max(abs(v) for v in rows)
         return out
 
 
@@ -87,16 +89,15 @@ def as_tasks(targets) -> list[Task]:
 
 
 def _is_pose(H: np.ndarray) -> bool:
-    """Finite, orthonormal, det +1: the checks of ``as_se3`` at a fifth of its cost (hot path)."""
-    if not np.isfinite(H).all():
+    """Finite, orthonormal, det +1 (to 1e-6): the checks of ``as_se3``, on Python floats at a
+    tenth of its cost (hot path; a NaN or an infinity fails a comparison)."""
+    (a, b, c, x), (d, e, f, y), (g, h, i, z) = H[:3].tolist()
+    if not math.isfinite(x + y + z):
         return False
-    R = H[:3, :3]
-    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
     det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-    return abs(det - 1.0) < 1e-6 and float(np.abs(R @ R.T - _I3).max()) < 1e-6
-
-
-_I3 = np.eye(3)
+    gram = (a * a + b * b + c * c - 1.0, d * d + e * e + f * f - 1.0, g * g + h * h + i * i - 1.0,  # R Rᵀ − I
+            a * d + b * e + c * f, a * g + b * h + c * i, d * g + e * h + f * i)
+    return abs(det - 1.0) < 1e-6 and max(abs(v) for v in gram) < 1e-6
 
 
 def frame_goals(robot, targets: dict) -> list[FrameGoal]:
@@ -141,6 +142,7 @@ class IKProblem:
         self.robot = robot
         self.scratch = scratch if scratch is not None else robot.copy()
         self.model, self.data = robot.model, self.scratch.data
+        self._placements = self.data.oMf  # frame placements, read after each computeFrameJacobian
         self.frames: list[FrameGoal] | None = None
         if isinstance(targets, dict):
             self.frames = frame_goals(robot, targets)
@@ -148,12 +150,12 @@ class IKProblem:
             self.dim = self.frames[-1].rows.stop
             # Metres compared with radians through a length L: position rows weighted 1/L².
             scale = 1.0 / check_positive(length_scale, "length_scale (m)")
-            self.sqrt_weights = np.concatenate([[scale] * 3 + [1.0] * (g.rows.stop - g.rows.start - 3) for g in self.frames])
+            self.sqrt_weights = np.array([w for g in self.frames for w in [scale] * 3 + [1.0] * (g.rows.stop - g.rows.start - 3)])
             self.checked_rows = None
         else:
             self._compile_tasks(as_tasks(targets))
-        self._single_pose = self.frames is not None and len(self.frames) == 1 and self.frames[0].rotation is not None \
-            and self.frames[0].offset is None
+        self._one_pose = self.frames is not None and len(self.frames) == 1 and self.frames[0].rotation is not None \
+            and self.frames[0].offset is None and self.sqrt_weights is not None  # the common case
         # Frame goals move the joints supporting their frame; other tasks may move any joint.
         if self.frames is not None:
             self.joints = JointSpace.of_frames(robot, [g.fid for g in self.frames])
@@ -163,7 +165,7 @@ class IKProblem:
         self._columns = self.joints.columns
         self._weight_column = None if self.sqrt_weights is None else self.sqrt_weights[:, None]
         # ‖r‖² ≥ G / max(W): a lower bound of the residual from the error index G = ‖W^½ r‖².
-        self._r2_per_G = 1.0 if self.sqrt_weights is None else 1.0 / float(np.max(self.sqrt_weights)) ** 2
+        self._r2_per_G = 1.0 if self.sqrt_weights is None else 1.0 / float(self.sqrt_weights.max()) ** 2
         self._tol2 = self.tol * self.tol
 
     def _compile_tasks(self, tasks: list[Task]) -> None:
@@ -204,6 +206,8 @@ class IKProblem:
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Goal residual r (dim,), weighted residual e = W^½ r and weighted Jacobian (dim x n)."""
+        if self._one_pose:
+            return self._evaluate_pose(q)
         if self.frames is not None:
             r, J = self._evaluate_frames(q)
         else:
@@ -219,13 +223,18 @@ class IKProblem:
         J *= self._weight_column  # J is a fresh array
         return r, r * self.sqrt_weights, J
 
+    def _evaluate_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``evaluate`` for one weighted pose goal, the hot path: one Pinocchio call, the
+        placement read as one 4x4 array, no stacking."""
+        g = self.frames[0]
+        J = pin.computeFrameJacobian(self.model, self.data, q, g.fid, LWA)[:, self._columns]
+        J *= self._weight_column
+        H = self._placements[g.fid].homogeneous
+        r = np.concatenate((H[:3, 3] - g.translation, pin.log3(H[:3, :3].dot(g.rotation_T))))
+        return r, r * self.sqrt_weights, J
+
     def _evaluate_frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         model, data, cols = self.model, self.data, self._columns
-        if self._single_pose:  # the common case, without the stacking copies
-            g = self.frames[0]
-            J = pin.computeFrameJacobian(model, data, q, g.fid, LWA)[:, cols]
-            M = data.oMf[g.fid]
-            return np.concatenate((M.translation - g.translation, pin.log3(M.rotation.dot(g.rotation_T)))), J
         r = np.empty(self.dim)
         J = np.empty((self.dim, self.n))
         for g in self.frames:

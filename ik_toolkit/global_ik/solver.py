@@ -13,8 +13,10 @@ turned by 2π back inside where possible (same pose; always for a full-turn rang
 coordinates that a step still pushes past a limit are fixed at it, the step is
 re-solved for the others on the linearised residual, and they stay held there while
 the gradient keeps pushing them outwards (their bound multiplier). A descent that stalls (a local
-minimum, often against a limit) restarts from a uniform random configuration; the best
-configuration found is returned when the budget runs out.
+minimum, often against a limit) restarts from a random configuration, uniform in the middle
+of the joint ranges; near a solution the stall test is relaxed (slow, linear convergence
+next to a singularity) and a stall there first tries a move off the singularity
+(``unfold``). The best configuration found is returned when the budget runs out.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dgesv
+from scipy.linalg.lapack import dposv
 
 from ..errors import InvalidSettingError, check_positive
 from .problem import IKProblem
@@ -49,6 +51,22 @@ class LMSettings:
         stall_window: a descent restarts when G has not dropped by `stall_ratio` over
             this many iterations.
         stall_ratio: see `stall_window`.
+        near_error: a descent whose G is below this is near a solution (G = 1e-3: about
+            8 mm or 0.03 rad): it goes on while G drops by `near_ratio` per window, up to
+            `near_iterations`. Targets close to a singularity (a stretched Panda elbow)
+            converge linearly there: the strict stall test would restart them, again and
+            again (the hardest of 10 000 TRAC-IK Panda targets: about 700 iterations per
+            solution, about 220 with this rule).
+        near_ratio: see `near_error`.
+        near_iterations: iteration cap of a descent near a solution.
+        unfold_step: a descent that stalls near a solution with no joint held at a limit
+            moves this far (rad, m) once along the weakest singular direction of J (see
+            ``unfold``) and goes on; 0 disables. On the 30 TRAC-IK targets of 10 000 that
+            take the most iterations, iterations to a solution on average: Panda 80
+            instead of 95, xArm7 59 instead of 88, UR5 unchanged (66, 63).
+        restart_spread: restarts draw each bounded coordinate uniformly in the middle
+            `restart_spread` of its range (Panda: 99.95 % instead of 99.89 % solved within
+            200 iterations; starts next to a limit tend to end against it).
         refine_iterations: iterations spent on the preferences once the goals are met.
         length_scale: L (m) relating position and orientation errors of dict frame targets
             in the descent, ``G = ‖p − p_t‖²/L² + ‖θ‖²``; a quarter of an arm's reach takes
@@ -63,6 +81,11 @@ class LMSettings:
     attempt_iterations: int = 40
     stall_window: int = 3
     stall_ratio: float = 0.7
+    near_error: float = 1e-3
+    near_ratio: float = 0.95
+    near_iterations: int = 200
+    unfold_step: float = 0.2
+    restart_spread: float = 0.8
     refine_iterations: int = 50
     length_scale: float = 0.25
 
@@ -136,55 +159,59 @@ def _diagonal(size: int) -> np.ndarray:
 def damped_step(J: np.ndarray, e: np.ndarray, damping: float) -> np.ndarray:
     """dq = argmin ‖J dq + e‖² + λ‖dq‖², solved in the smaller of the two normal forms.
 
-    (``.dot`` rather than ``@`` and a cached diagonal index: on these 6 x 7 arrays the
-    step then costs 3 µs instead of 6.)
+    For m ≤ n rows, ``dq = −Jᵀ (J Jᵀ + λ I)⁻¹ e`` by a Cholesky solve of the m x m system
+    (LU via lstsq only if it is not numerically positive definite). ``.dot`` rather than
+    ``@``, a cached diagonal index and the transposed (Fortran-ordered) view of the
+    symmetric matrix for LAPACK: a few µs on 6 x 7 arrays, most of it call overhead.
     """
     m, n = J.shape
     if m <= n:
         A = J.dot(J.T)
         A.ravel()[_diagonal(m)] += damping  # ravel: a view of the fresh product
-        y, info = dgesv(A, e, overwrite_a=1)[2:]
+        y, info = dposv(A.T, e, overwrite_a=1)[1:]  # A is symmetric: A.T is its Fortran-ordered view
         if info:
             y = np.linalg.lstsq(J.dot(J.T) + damping * np.eye(m), e, rcond=None)[0]
         return -y.dot(J)
     A = J.T.dot(J)
     A.ravel()[_diagonal(n)] += damping
     g = e.dot(J)
-    x, info = dgesv(A, g, overwrite_a=1)[2:]
+    x, info = dposv(A.T, g, overwrite_a=1)[1:]
     if info:
         x = np.linalg.lstsq(J.T.dot(J) + damping * np.eye(n), g, rcond=None)[0]
     return -x
 
 
+def _without_columns(J: np.ndarray, columns: tuple[int, ...]) -> np.ndarray:
+    """J with `columns` zeroed (a copy), or J itself when there are none."""
+    if not columns:
+        return J
+    J = J.copy()
+    J[:, list(columns)] = 0.0
+    return J
+
+
 def step_within_limits(problem: IKProblem, q: np.ndarray, J: np.ndarray, e: np.ndarray, damping: float,
-                       held: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+                       held: tuple[int, ...] = ()) -> tuple[np.ndarray, tuple[int, ...]]:
     """q ⊕ dq for the damped step, within the limits, and the coordinates held at a limit.
 
-    `held` (mask over the step, or None) are coordinates sitting at a limit that earlier
-    steps pushed outwards: they stay fixed while the gradient ``Jᵀe`` still pushes them
-    out (the sign of their bound multiplier) and are released otherwise. Coordinates that
-    this step pushes past a limit are fixed there and the step is re-solved for the
-    others on the linearised residual ``e + J dq_fixed``. Holding saves that second solve
-    on the following steps, which matters against limits (Panda: 40 % of the steps).
+    `held` (step indices) are coordinates sitting at a limit that earlier steps pushed
+    outwards: they stay fixed while the gradient ``Jᵀe`` still pushes them out (the sign
+    of their bound multiplier) and are released otherwise. Coordinates that this step
+    pushes past a limit are fixed there and the step is re-solved for the others on the
+    linearised residual ``e + J dq_fixed``. Holding saves that second solve on the
+    following steps, which matters against limits (Panda: 40 % of the steps).
     """
     joints = problem.joints
-    if held is not None:
-        x = q[joints.bounded_q]
-        g = e.dot(J)[joints.bounded]
-        held = held.copy()
-        held[joints.bounded] &= np.where(x >= joints.upper, g < 0.0, g > 0.0)  # still pushed outwards
-        if not held.any():
-            held = None
-    dq = damped_step(J if held is None else J * ~held, e, damping)
-    q_new, blocked = joints.move(q, dq)
-    if blocked is None:
+    if held:
+        held = joints.pushed_outwards(q, e.dot(J), held)
+    q_new, blocked = joints.move(q, damped_step(_without_columns(J, held), e, damping))
+    if not blocked:
         return q_new, held
-    fixed = np.zeros(joints.n)
-    fixed[joints.bounded] = q_new[joints.bounded_q] - q[joints.bounded_q]
-    fixed[~blocked] = 0.0
-    held = blocked if held is None else held | blocked
-    dq = damped_step(J * ~held, e + J.dot(fixed), damping)
-    dq[blocked] = fixed[blocked]
+    index = joints.q_index(blocked)
+    fixed = q_new[index] - q[index]  # the part of the step the blocked coordinates take, up to their limit
+    held = held + blocked
+    dq = damped_step(_without_columns(J, held), e + J[:, list(blocked)].dot(fixed), damping)
+    dq[list(blocked)] = fixed
     return joints.move(q, dq)[0], held
 
 
@@ -198,33 +225,71 @@ class Descent:
     converged: bool
 
 
+def unfold(problem: IKProblem, q: np.ndarray, J: np.ndarray, budget: Budget, step: float):
+    """q moved by `step` (rad, m) along the weakest right-singular vector of J, to the side of
+    lower error: ``(q, r, e, J, G)`` there, or None once the budget is spent.
+
+    A descent that stalls near a solution with no joint at a limit sits at a singular
+    stationary point (``Jᵀe = 0`` with e ≠ 0, e.g. a stretched elbow short of a target
+    close to the edge of the workspace); the residual left lies along the direction that
+    J has (almost) lost, which a finite move along that direction brings back.
+    """
+    v = np.linalg.svd(J)[2][min(J.shape) - 1]
+    best = None
+    for dq in (step * v, -step * v):
+        if not budget.spend():
+            break
+        q_new = problem.joints.move(q, dq)[0]
+        r, e, J_new = problem.evaluate(q_new)
+        G = float(e.dot(e))
+        if best is None or G < best[4]:
+            best = (q_new, r, e, J_new, G)
+    return best
+
+
 def descend(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSettings) -> Descent:
     """One Levenberg-Marquardt descent from q (within the limits) until convergence, stall or budget."""
     r, e, J = problem.evaluate(q)
     G = float(e.dot(e))
     mu = settings.damping
     G_window = G
-    held = None
-    for k in range(1, settings.attempt_iterations + 1):
+    held = ()
+    k = 0
+    stalled_at = None  # (q, r, G) where the descent stalled before it unfolded
+    while True:
         if problem.converged(r, G):
             return Descent(q, r, G, True)
         if not budget.spend():
             break
+        k += 1
         q_new, held_new = step_within_limits(problem, q, J, e, mu * G + MIN_DAMPING, held)
         r_new, e_new, J_new = problem.evaluate(q_new)
         G_new = float(e_new.dot(e_new))
+        stalled = False
         if G_new < G:
             q, r, e, J, G, held = q_new, r_new, e_new, J_new, G_new, held_new
             mu = max(mu * settings.decrease, settings.min_damping)
         else:
             mu *= settings.increase
-            if mu > settings.max_damping:
-                break  # steps keep failing: a local minimum or a singular neighbourhood
+            stalled = mu > settings.max_damping  # steps keep failing: a local minimum or a singular neighbourhood
+        near = G < settings.near_error
+        if k >= (settings.near_iterations if near else settings.attempt_iterations):
+            break
         if k % settings.stall_window == 0:
-            if G > settings.stall_ratio * G_window:
-                break
+            stalled = stalled or G > (settings.near_ratio if near else settings.stall_ratio) * G_window
             G_window = G
-    return Descent(q, r, G, problem.converged(r))
+        if stalled:
+            if not (near and not held and settings.unfold_step and stalled_at is None):
+                break
+            stalled_at = (q, r, G)
+            moved = unfold(problem, q, J, budget, settings.unfold_step)
+            if moved is None:
+                break
+            q, r, e, J, G = moved
+            mu, G_window = settings.damping, G
+    if stalled_at is not None and stalled_at[2] < G:
+        q, r, G = stalled_at
+    return Descent(q, r, G, problem.converged(r, G))
 
 
 def refine(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSettings) -> np.ndarray:
@@ -315,7 +380,7 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
         if result.converged or budget.exhausted:
             break
         generator = generator or as_generator(rng)
-        q = problem.joints.sample(generator, q0)
+        q = problem.joints.sample(generator, q0, settings.restart_spread)
         restarts += 1
     q, r = best.q, best.r
     if best.converged and problem.preferences:
