@@ -80,6 +80,7 @@ class JointSpace:
         # it turns by 2π, as Python scalars for the few coordinates a step pushes past a limit.
         self._limit_of_step = {int(i): (int(qi), float(lo), float(hi), float(mi), bool(rv)) for i, qi, lo, hi, mi, rv in
                                zip(self.bounded, self.bounded_q_index, self.lower, self.upper, self.middle, self.revolute)}
+        self._masks: dict[tuple[int, ...], np.ndarray] = {}  # column_mask's cache
         # Continuous joints (cos, sin): restarted at a uniform angle. Free flyers and
         # unbounded joints keep the seed's value.
         self.continuous_q = idx_qs[joints[(nqs[joints] == 2) & (nvs[joints] == 1)]]
@@ -176,6 +177,15 @@ class JointSpace:
             q_new[self.bounded_q] = clamped
         return q_new, blocked
 
+    def column_mask(self, steps: tuple[int, ...]) -> np.ndarray:
+        """(n,) ones with zeros at step indices `steps`: ``J * mask`` drops their columns (cached)."""
+        mask = self._masks.get(steps)
+        if mask is None:
+            mask = np.ones(self.n)
+            mask[list(steps)] = 0.0
+            self._masks[steps] = mask
+        return mask
+
     def q_index(self, steps: tuple[int, ...]) -> list[int]:
         """Indices in q of the bounded coordinates at step indices `steps`."""
         return [self._limit_of_step[i][0] for i in steps]
@@ -186,21 +196,23 @@ class JointSpace:
         limits = self._limit_of_step
         return tuple(i for i in held if gradient[i] * (q[limits[i][0]] - limits[i][3]) < 0.0)
 
-    def sample(self, rng: np.random.Generator, seed: np.ndarray, spread: float = 1.0) -> np.ndarray:
+    def sample(self, rng: np.random.Generator, seed: np.ndarray, spread: float = 1.0, count: int | None = None) -> np.ndarray:
         """`seed` with the bounded coordinates uniform in the middle `spread` of their range
         (the whole range for full-turn revolute ones, where every angle is in range) and
-        continuous joints at a uniform angle.
+        continuous joints at a uniform angle; `count` such configurations as the rows of a
+        (count, nq) array if given.
 
         (Robot.random_configuration loops over joint types in Python: 175 µs for a Panda,
         too slow for restarts.)
         """
-        q = seed.copy()
+        shape = () if count is None else (count,)
+        q = np.array(np.broadcast_to(seed, shape + seed.shape))
         span = self.upper - self.lower
         if spread != 1.0:
             span = np.where(self.full_turn, span, spread * span)
-        q[self.bounded_q] = self.middle + span * (rng.random(len(span)) - 0.5)
+        q[..., self.bounded_q] = self.middle + span * (rng.random(shape + span.shape) - 0.5)
         if len(self.continuous_q):
-            a = rng.uniform(-np.pi, np.pi, len(self.continuous_q))
-            q[self.continuous_q] = np.cos(a)
-            q[self.continuous_q + 1] = np.sin(a)
+            a = rng.uniform(-np.pi, np.pi, shape + self.continuous_q.shape)
+            q[..., self.continuous_q] = np.cos(a)
+            q[..., self.continuous_q + 1] = np.sin(a)
         return q

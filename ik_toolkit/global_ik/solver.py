@@ -13,8 +13,8 @@ turned by 2π back inside where possible (same pose; always for a full-turn rang
 coordinates that a step still pushes past a limit are fixed at it, the step is
 re-solved for the others on the linearised residual, and they stay held there while
 the gradient keeps pushing them outwards (their bound multiplier). A descent that stalls (a local
-minimum, often against a limit) restarts from a random configuration, uniform in the middle
-of the joint ranges; near a solution the stall test is relaxed (slow, linear convergence
+minimum, often against a limit) restarts from the best of a few random configurations,
+uniform in the middle of the joint ranges; near a solution the stall test is relaxed (slow, linear convergence
 next to a singularity) and a stall there first tries a move off the singularity
 (``unfold``). The best configuration found is returned when the budget runs out.
 """
@@ -43,6 +43,11 @@ class LMSettings:
 
     Attributes:
         damping: μ at the start of a descent, in λ = μ ‖e‖² (1/(m² or rad²)).
+        seed_damping: μ at the start of the descent from the seed. From the TRAC-IK
+            mid-range seed that descent converges for 86 % of the Panda targets (83 % with
+            0.01), 80 % UR5 (75 %), 90 % xArm7 (86 %): 8-9 % fewer iterations on average;
+            random restarts keep `damping` (the tail of hard targets is slightly longer
+            with 0.03 or 0.1 there).
         increase: factor on μ after a rejected step (G did not decrease).
         decrease: factor on μ after an accepted step.
         min_damping: floor of μ.
@@ -67,6 +72,11 @@ class LMSettings:
         restart_spread: restarts draw each bounded coordinate uniformly in the middle
             `restart_spread` of its range (Panda: 99.95 % instead of 99.89 % solved within
             200 iterations; starts next to a limit tend to end against it).
+        restart_candidates: a restart descends from the best (smallest G) of this many
+            random configurations, each evaluated once (and counted as an iteration): a
+            start closer to the target is more often in the basin of a solution. On the
+            30 hardest of 10 000 TRAC-IK targets, CPU time per solve with 8 instead of 1:
+            Panda 2.1 instead of 2.7 ms, UR5 1.5 instead of 1.8, xArm7 1.7 instead of 1.9.
         refine_iterations: iterations spent on the preferences once the goals are met.
         length_scale: L (m) relating position and orientation errors of dict frame targets
             in the descent, ``G = ‖p − p_t‖²/L² + ‖θ‖²``; a quarter of an arm's reach takes
@@ -74,6 +84,7 @@ class LMSettings:
     """
 
     damping: float = 0.01
+    seed_damping: float = 0.1
     increase: float = 10.0
     decrease: float = 0.5
     min_damping: float = 1e-6
@@ -86,6 +97,7 @@ class LMSettings:
     near_iterations: int = 200
     unfold_step: float = 0.2
     restart_spread: float = 0.8
+    restart_candidates: int = 8
     refine_iterations: int = 50
     length_scale: float = 0.25
 
@@ -101,7 +113,8 @@ class IKResult:
         errors: task name -> error summary at q (``position`` m, ``orientation`` rad,
             ``max``: largest |r_i| over the task's rows, the quantity compared with tol).
         iterations: residual evaluations over all descents.
-        restarts: descents started from a random configuration.
+        restarts: descents started from random configurations (the best of
+            ``LMSettings.restart_candidates`` each).
         time: wall time of the call (s).
     """
 
@@ -181,15 +194,6 @@ def damped_step(J: np.ndarray, e: np.ndarray, damping: float) -> np.ndarray:
     return -x
 
 
-def _without_columns(J: np.ndarray, columns: tuple[int, ...]) -> np.ndarray:
-    """J with `columns` zeroed (a copy), or J itself when there are none."""
-    if not columns:
-        return J
-    J = J.copy()
-    J[:, list(columns)] = 0.0
-    return J
-
-
 def step_within_limits(problem: IKProblem, q: np.ndarray, J: np.ndarray, e: np.ndarray, damping: float,
                        held: tuple[int, ...] = ()) -> tuple[np.ndarray, tuple[int, ...]]:
     """q ⊕ dq for the damped step, within the limits, and the coordinates held at a limit.
@@ -204,13 +208,13 @@ def step_within_limits(problem: IKProblem, q: np.ndarray, J: np.ndarray, e: np.n
     joints = problem.joints
     if held:
         held = joints.pushed_outwards(q, e.dot(J), held)
-    q_new, blocked = joints.move(q, damped_step(_without_columns(J, held), e, damping))
+    q_new, blocked = joints.move(q, damped_step(J * joints.column_mask(held) if held else J, e, damping))
     if not blocked:
         return q_new, held
     index = joints.q_index(blocked)
     fixed = q_new[index] - q[index]  # the part of the step the blocked coordinates take, up to their limit
     held = held + blocked
-    dq = damped_step(_without_columns(J, held), e + J[:, list(blocked)].dot(fixed), damping)
+    dq = damped_step(J * joints.column_mask(held), e + J[:, list(blocked)].dot(fixed), damping)
     dq[list(blocked)] = fixed
     return joints.move(q, dq)[0], held
 
@@ -247,11 +251,14 @@ def unfold(problem: IKProblem, q: np.ndarray, J: np.ndarray, budget: Budget, ste
     return best
 
 
-def descend(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSettings) -> Descent:
-    """One Levenberg-Marquardt descent from q (within the limits) until convergence, stall or budget."""
-    r, e, J = problem.evaluate(q)
+def descend(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSettings, damping: float | None = None,
+            evaluated: tuple | None = None) -> Descent:
+    """One Levenberg-Marquardt descent from q (within the limits) until convergence, stall or
+    budget, starting with μ = `damping` (default ``settings.damping``); `evaluated` is
+    ``problem.evaluate(q)`` when the caller has it."""
+    r, e, J = problem.evaluate(q) if evaluated is None else evaluated
     G = float(e.dot(e))
-    mu = settings.damping
+    mu = settings.damping if damping is None else damping
     G_window = G
     held = ()
     k = 0
@@ -290,6 +297,23 @@ def descend(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSetti
     if stalled_at is not None and stalled_at[2] < G:
         q, r, G = stalled_at
     return Descent(q, r, G, problem.converged(r, G))
+
+
+def restart(problem: IKProblem, rng: np.random.Generator, seed: np.ndarray, budget: Budget,
+            settings: LMSettings) -> tuple[np.ndarray, tuple] | None:
+    """The start of a new descent: the one of ``settings.restart_candidates`` random
+    configurations (``JointSpace.sample``) with the smallest error index G, and its
+    ``problem.evaluate``; None once the budget is spent. Each candidate counts as an
+    iteration (one evaluation, no step: about half the cost of one)."""
+    best = None
+    for q in problem.joints.sample(rng, seed, settings.restart_spread, settings.restart_candidates):
+        if not budget.spend():
+            break
+        evaluated = problem.evaluate(q)
+        G = float(evaluated[1].dot(evaluated[1]))
+        if best is None or G < best[0]:
+            best = (G, q, evaluated)
+    return None if best is None else best[1:]
 
 
 def refine(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSettings) -> np.ndarray:
@@ -372,16 +396,18 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
     budget = Budget(timeout, max_iterations)
     generator = None
     best, restarts = None, 0
-    q = q0
+    result = descend(problem, q0, budget, settings, settings.seed_damping)
     while True:
-        result = descend(problem, q, budget, settings)
         if best is None or result.G < best.G:
             best = result
         if result.converged or budget.exhausted:
             break
         generator = generator or as_generator(rng)
-        q = problem.joints.sample(generator, q0, settings.restart_spread)
+        start = restart(problem, generator, q0, budget, settings)
+        if start is None:
+            break
         restarts += 1
+        result = descend(problem, start[0], budget, settings, evaluated=start[1])
     q, r = best.q, best.r
     if best.converged and problem.preferences:
         q = refine(problem, q, budget, settings)
