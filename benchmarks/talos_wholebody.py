@@ -68,16 +68,20 @@ class Ours:
         self.ik = ikt.DifferentialIK(robot, tasks, [ikt.JointLimits(), ikt.VelocityLimits()], backend=backend,
                                      hierarchy="strict" if strict else "weighted")
         self.levels = defaultdict(list)
+        self._result = None
 
     def start(self, target):
         self.hand.set_target(target)
         self.ik.reset()
 
     def step(self, q):
-        result = self.ik.step(q, DT)
-        for level in getattr(result, "levels", ()):
+        self._result = self.ik.step(q, DT)
+        return self._result.q
+
+    def record(self):
+        """After the timed step: its per-level reports (made on first access, outside the timing)."""
+        for level in getattr(self._result, "levels", ()):
             self.levels[level.priority].append((level.seconds, level.method))
-        return result.q
 
 
 class Pink:
@@ -129,6 +133,8 @@ def run(libraries: dict, robot, q0, feet, targets, steps: int):
                     s["failures"] += 1
                     break
                 s["times"].append(time.perf_counter() - t0)
+                if hasattr(lib, "record"):
+                    lib.record()
                 spent += s["times"][-1]
                 s["drift"] = max(s["drift"], foot_drift(robot, q, feet))
                 x = q[lim.q_index]

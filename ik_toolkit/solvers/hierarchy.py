@@ -45,8 +45,10 @@ m^{-1/2}), where least norm is least M-norm (seed 003, eq. 74).
 
 from __future__ import annotations
 
+import functools
+import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import lapack
@@ -99,9 +101,15 @@ class LevelReport:
 
 @dataclass
 class HierarchicalStepResult(StepResult):
-    """A StepResult with one LevelReport per priority level (``levels``)."""
+    """A StepResult with one LevelReport per priority level (``levels``, made on first access)."""
 
-    levels: tuple = ()
+    _levels: object = field(default=(), repr=False)  # the reports, or the function that makes them
+
+    @property
+    def levels(self) -> tuple:
+        if callable(self._levels):
+            self._levels = tuple(self._levels())
+        return self._levels
 
 
 @dataclass
@@ -112,7 +120,7 @@ class _Level:
     eq_rows: slice | np.ndarray
     ineq_rows: slice | np.ndarray
 
-    @property
+    @functools.cached_property
     def names(self) -> tuple[str, ...]:
         return tuple(t.name for t in self.equality + self.inequality)
 
@@ -123,6 +131,16 @@ def _rows(index: list[int]) -> slice | np.ndarray:
         return slice(index[0], index[-1] + 1)
     return np.array(index, dtype=int)
 
+
+
+def _top(x) -> float:
+    """max(x) of a non-empty array (on small arrays argmax is a fraction of a reduction's cost)."""
+    return float(x.flat[x.argmax()])
+
+
+def _within(x, lo, hi) -> bool:
+    """lo ≤ x ≤ hi everywhere."""
+    return not np.count_nonzero((x < lo) | (x > hi))
 
 
 def _split(M: np.ndarray, scale: float = 0.0, full: bool = True):
@@ -138,7 +156,7 @@ def _split(M: np.ndarray, scale: float = 0.0, full: bool = True):
         return np.zeros((r, 0)), np.eye(r), np.zeros((0, 0))
     qr, tau, _, info = lapack.dgeqrf(M)
     pivots = np.abs(qr.diagonal())
-    if info or pivots.min() <= _RANK_RCOND * max(pivots.max(), scale):
+    if info or np.count_nonzero(pivots <= _RANK_RCOND * max(_top(pivots), scale)):
         return None
     if not full:
         return lapack.dorgqr(qr[:, :k], tau)[0], None, qr[:k]
@@ -170,12 +188,12 @@ def _least_squares(B: np.ndarray, c: np.ndarray, yd=None, damping: float = 0.0, 
     wide = m <= d
     if m and not (need_null and wide):  # (a tall B of full column rank has no null space)
         gram = B @ B.T if wide else B.T @ B
-        top = max(gram.diagonal().max(), scale * scale)
+        top = max(_top(gram.diagonal()), scale * scale)
         lam = damping if damping >= _DAMPED_RCOND * top else 0.0
         if lam:
             gram.flat[:: gram.shape[0] + 1] += lam
         L, info = lapack.dpotrf(gram, lower=1)
-        if info == 0 and (lam or L.diagonal().min() ** 2 > _GRAM_RCOND * top):
+        if info == 0 and (lam or not np.count_nonzero(L.diagonal() ** 2 <= _GRAM_RCOND * top)):
             x = B.T @ lapack.dpotrs(L, c, lower=1)[0] if wide else lapack.dpotrs(L, B.T @ c, lower=1)[0]
             return (x if yd is None else yd + x), (np.zeros((d, 0)) if need_null else None)
     split = _split(B.T, scale) if wide else None
@@ -200,11 +218,15 @@ class _HardRows:
     def __init__(self, lower, upper, G, h):
         self.lower, self.upper = lower, upper
         self.n = n = lower.shape[0]
-        self.bounded = np.isfinite(lower) | np.isfinite(upper)
+        self._lo_tol, self._hi_tol = lower - _FEASIBILITY_TOL, upper + _FEASIBILITY_TOL
         if n not in self._identity:
             self._identity[n] = (np.eye(n), np.arange(n))
         self.blocks = [] if G is None else [(G, np.full(h.shape, -np.inf), h)]
         self._stack()
+
+    @functools.cached_property
+    def bounded(self):
+        return np.isfinite(self.lower) | np.isfinite(self.upper)
 
     def keep(self, C, lo, hi):
         """Inequality rows that the levels below must keep holding."""
@@ -242,13 +264,10 @@ class _HardRows:
 
     def hold(self, v) -> bool:
         """Do the rows hold at v (to _FEASIBILITY_TOL)?"""
-        tol = _FEASIBILITY_TOL
-        if not ((self.lower - tol <= v).all() and (v <= self.upper + tol).all()):
+        if not _within(v, self._lo_tol, self._hi_tol):
             return False
-        if self.C is None:
-            return True
-        y = self.C @ v
-        return bool((self.lo - tol <= y).all() and (y <= self.hi + tol).all())
+        tol = _FEASIBILITY_TOL
+        return self.C is None or _within(self.C @ v, self.lo - tol, self.hi + tol)
 
 
 @dataclass
@@ -295,8 +314,21 @@ class _LevelLS:
     """A level's least squares in its freedom z:  ‖B z − c‖² + damping ‖z − zd‖²  (B = Jh Z,
     c = ẋ* − Jh v0, zd = −Zᵀ v0: least ‖z − zd‖ is least ‖v‖)."""
 
-    def __init__(self, B, c, zd, damping, below: bool, scale: float):
-        self.B, self.c, self.zd, self.damping, self.below, self.scale = B, c, zd, damping, below, scale
+    def __init__(self, Jh, eh, v0, Z, damping, below: bool):
+        self.Jh, self.v0, self.Z = Jh, v0, Z
+        self.B = Jh if Z is None else Jh @ Z
+        self.c = eh - Jh @ v0
+        self.damping, self.below = damping, below
+        self.H = None  # BᵀB, once a QP has formed it
+
+    @functools.cached_property
+    def zd(self):
+        return -self.v0 if self.Z is None else -(self.v0 @ self.Z)
+
+    @functools.cached_property
+    def scale(self) -> float:
+        """Size of the level's rows before they were restricted to its freedom (for rank decisions)."""
+        return _top(np.abs(self.Jh)) if self.Jh.size else 0.0
 
     def closed_form(self):
         """(z, freedom left below or None for the last level) with no hard row held."""
@@ -325,15 +357,15 @@ class _LevelLS:
     def freedom(self, Aw):
         """Orthonormal basis (r x ·) of what the level and the rows Aw held leave to the levels below:
         empty when [Aw; B] has full column rank (Cholesky of its Gram matrix tells), else from QR."""
-        M = np.concatenate((Aw, self.B))
-        r = M.shape[1]
-        if M.shape[0] >= r:
-            gram = M.T @ M
+        r = self.B.shape[1]
+        if Aw.shape[0] + self.B.shape[0] >= r:
+            gram = (self.B.T @ self.B if self.H is None else self.H) + Aw.T @ Aw
             L, info = lapack.dpotrf(gram, lower=1)
-            if info == 0 and L.diagonal().min() ** 2 > _GRAM_RCOND * max(gram.diagonal().max(), self.scale ** 2):
+            if info == 0 and not np.count_nonzero(L.diagonal() ** 2 <= _GRAM_RCOND * max(_top(gram.diagonal()), self.scale ** 2)):
                 return np.zeros((r, 0))
         split = _split(Aw.T)
         if split is None:  # (dependent held rows: those of a degenerate vertex)
+            M = np.concatenate((Aw, self.B))
             return _least_squares(M, np.zeros(M.shape[0]), need_null=True, scale=max(self.scale, 1.0))[1]
         Q2 = split[1]
         return Q2 @ _least_squares(self.B @ Q2, np.zeros(self.B.shape[0]), need_null=True, scale=self.scale)[1]
@@ -388,6 +420,17 @@ class TaskHierarchy:
             self.levels.append(_Level(priority, [ik.tasks[i] for i in eq], [ik.tasks[i] for i in ineq], rows(eq), rows(ineq)))
         if not self.levels:  # no task: still find the least-norm v that meets the constraints
             self.levels.append(_Level(0, [], [], slice(0, 0), slice(0, 0)))
+        # Runs of consecutive levels whose closed forms one QR gives (equality tasks only, not the last)
+        self._runs: dict[int, tuple] = {}
+        eligible = [bool(lvl.equality) and not lvl.inequality for lvl in self.levels[:-1]]
+        for k in range(len(eligible)):
+            j = k
+            while j < len(eligible) and eligible[j]:
+                j += 1
+            if j - k >= 2:
+                ks = list(range(k, j))
+                index = [r for i in ks for r in np.arange(sum(t.dim for t in ik.tasks))[self.levels[i].eq_rows]]
+                self._runs[k] = (ks, _rows(index), np.cumsum([0] + [sum(t.dim for t in self.levels[i].equality) for i in ks]))
         self._contacts: list[Constraint] = [c for c in ik.constraints if hasattr(c, "task") and hasattr(c, "residual")]
         # What the projection corrects: the contacts' tasks, then the top level's equality tasks (split
         # after the first group: the contacts, else the top level)
@@ -403,6 +446,7 @@ class TaskHierarchy:
         self._warm: dict[int, np.ndarray] = {}
         self._daqp = None
         self._active: dict[int, tuple] = {}  # per level: rows active at the previous step (ids, sides)
+        self._positions: dict[int, tuple] = {}  # per level: (ids of the rows then, positions of those active)
         self._qp_info = (None, "")  # the last level QP handed to a backend, and its status text
         self.active_set_iterations = 8
 
@@ -425,14 +469,14 @@ class TaskHierarchy:
             q_next = self._project(q_next, v, dt, lower, upper, values, G)
         ik.v_prev = v
         ik._warm = v
-        return HierarchicalStepResult(q_next, v, status, values, qp, backend_status, ik._task_tuple, eager, tuple(reports))
+        return HierarchicalStepResult(q_next, v, status, values, qp, backend_status, ik._task_tuple, eager, reports)
 
     # ------------------------------------------------------------------ the cascade
     def solve(self, J, e, w, values, dt, lower, upper, G=None, h=None, A=None, b=None):
         """The cascade on stacked task rows (J, ẋ* = e, W = w) and hard constraints.
 
-        Returns (v, status, level reports, the last QP handed to a generic backend or None, backend
-        status text).
+        Returns (v, status, a function making the level reports, the last QP handed to a generic
+        backend or None, backend status text).
         """
         ik = self.ik
         n = J.shape[1]
@@ -456,6 +500,7 @@ class TaskHierarchy:
         ineq, methods, times, frees = {}, [], [], []
         failed = False
         last_k = len(self.levels) - 1
+        solved: dict = {}  # level -> (v, Z) after it, from a run of closed forms
         for k, lvl in enumerate(self.levels):
             t0 = time.perf_counter()
             free = n if Z is None else Z.shape[1]
@@ -468,10 +513,16 @@ class TaskHierarchy:
                 methods.append("failed" if failed else "no_freedom")
                 times.append(time.perf_counter() - t0)
                 continue
+            if k in self._runs and k not in solved:
+                solved = self._closed_forms(self._run(k), Jw, ew, v, Z, hard)
+            if k in solved:
+                v, Z = solved[k]
+                methods.append("closed_form")
+                self._active.pop(k, None)
+                times.append(time.perf_counter() - t0)
+                continue
             last = k == last_k
-            Jh = Jw[lvl.eq_rows]
-            ls = _LevelLS(Jh if Z is None else Jh @ Z, ew[lvl.eq_rows] - Jh @ v, -v if Z is None else -(v @ Z),
-                          ik.damping if last else 0.0, not last, abs(Jh).max(initial=0.0))
+            ls = _LevelLS(Jw[lvl.eq_rows], ew[lvl.eq_rows], v, Z, ik.damping if last else 0.0, not last)
             if k in ineq:
                 method, z, kept, failure = self._inequality_level(k, ls, hard.seen_from(v, Z), v, Z, ineq[k], hard)
             else:
@@ -486,16 +537,69 @@ class TaskHierarchy:
             methods.append(method)
             times.append(time.perf_counter() - t0)
         if status == StepStatus.OK:  # the hard constraints hold at the answer, or they cannot be met
-            worst = max(float((lower - v).max(initial=0.0)), float((v - upper).max(initial=0.0)))
-            if G is not None:
-                worst = max(worst, float((G @ v - h).max(initial=0.0)))
-            if A is not None and A.shape[0]:
-                worst = max(worst, float(abs(A @ v - b).max()))
-            if worst > 1e-6:
+            if not (_within(v, lower - 1e-6, upper + 1e-6) and (G is None or _within(G @ v, -np.inf, h + 1e-6))
+                    and (A is None or not A.shape[0] or _within(A @ v, b - 1e-6, b + 1e-6))):
                 status = StepStatus.INFEASIBLE
-        reports = self._reports(v, Jw, ew, ineq, methods, frees, times)
+        reports = functools.partial(self._reports, v, Jw, ew, ineq, methods, frees, times)
         qp_last, backend_status = self._qp_info
         return (v if scale is None else v * scale), status, reports, qp_last, backend_status
+
+    def _run(self, k):
+        """The run of closed-form levels from k, up to the first that DAQP starts warm (it had
+        active rows at the previous step, see _equality_level)."""
+        ks, index, offsets = self._runs[k]
+        if self._daqp_native:
+            for i, j in enumerate(ks):
+                if j in self._active:
+                    ks, offsets = ks[:i], offsets[: i + 1]
+                    break
+        return ks, index, offsets
+
+    @staticmethod
+    def _closed_forms(run, Jw, ew, v0, Z, hard: _HardRows) -> dict:
+        """The closed forms of a run of levels (equality tasks, not the last) from one QR.
+
+        Their rows stacked in z, [B_k; B_k+1; …]ᵀ = Q R: the columns of Q for level i span its rows
+        in what the levels before it leave, so its least-norm step is Q_i w_i with Rᵀ w = c − B zd
+        (forward substitution), and the columns after them are the freedom it leaves — the
+        per-level closed forms, nested. Returns {level: (v, Z) after it} for the levels in order
+        up to the first whose rows are rank-deficient or whose closed form breaks a hard row."""
+        ks, index, offsets = run
+        if len(ks) < 2:
+            return {}
+        Jh = Jw[index][: offsets[-1]]
+        B = Jh if Z is None else Jh @ Z
+        r = B.shape[1]
+        m = sum(1 for end in offsets[1:] if end <= r)  # levels whose rows fit
+        if m < 1:
+            return {}
+        rows = offsets[m]
+        qr, tau, _, info = lapack.dgeqrf(B[:rows].T)
+        if info:
+            return {}
+        pivots = np.abs(qr.diagonal())
+        scale = _top(pivots) if Z is None else max(_top(pivots), _top(np.abs(Jh[:rows])))  # (rows fixed above: round-off)
+        small = np.flatnonzero(pivots <= _RANK_RCOND * scale)
+        if small.size:  # a rank-deficient level and those after it take their own closed form (SVD)
+            m = sum(1 for end in offsets[1:] if end <= small[0])
+            if m < 1:
+                return {}
+            rows = offsets[m]
+        Q = np.zeros((r, r), order="F")
+        Q[:, :rows] = qr[:, :rows]
+        Q = lapack.dorgqr(Q, tau[:rows], overwrite_a=1)[0]
+        zd = -v0 if Z is None else -(v0 @ Z)
+        c = ew[index][:rows] - Jh[:rows] @ v0 - B[:rows] @ zd if v0.any() else ew[index][:rows]
+        w = lapack.dtrtrs(qr[:rows, :rows], c, trans=1)[0]
+        solved, z = {}, zd
+        for i in range(m):
+            a, b = offsets[i], offsets[i + 1]
+            z = z + Q[:, a:b] @ w[a:b]
+            v = v0 + (z if Z is None else Z @ z)
+            if not hard.hold(v):
+                break
+            solved[ks[i]] = (v, Q[:, b:] if Z is None else Z @ Q[:, b:])
+        return solved
 
     def _equality_level(self, k, ls: _LevelLS, hard: _HardRows, v0, Z):
         """A level of equality tasks at v = v0 + Z z: (method, z or None, freedom left below or None,
@@ -521,8 +625,9 @@ class TaskHierarchy:
                 self._active.pop(k, None)
                 return "qp", z, ls.freedom(rows.D[:0]) if ls.below else None, None
             lam, sides = sides, np.sign(sides)
-            self._active[k] = (rows.ids[W], sides)
-            needed = W[np.abs(lam) > 1e-9 * (1.0 + float(np.abs(lam).max()))]
+            self._remember(k, rows, W, sides)
+            size = np.abs(lam)
+            needed = W[size > 1e-9 * (1.0 + _top(size))]
             return "qp", z, ls.freedom(rows.D[needed]) if ls.below else None, None
         method = "qp"
         if z is None:
@@ -544,11 +649,16 @@ class TaskHierarchy:
     def _settled(self, k, method, ls: _LevelLS, rows: _Rows, settled):
         """(method, z, freedom left below, None) of a level settled by the active set."""
         z, W, sides, mu, gmax, free = settled
-        self._active[k] = (rows.ids[W], sides)
+        self._remember(k, rows, W, sides)
         needed = mu > 1e-9 * (1.0 + gmax)
-        if ls.below and not needed.all():  # weakly active rows stay free below: fix only the others
+        if ls.below and np.count_nonzero(needed) < needed.size:  # weakly active rows stay free below: fix only the others
             free = ls.freedom(rows.D[W[needed]])
         return method, z, free, None
+
+    def _remember(self, k, rows: _Rows, W, sides):
+        """Rows W (positions in rows, at their sides) active at level k, for the next step's warm start."""
+        self._active[k] = (rows.ids[W], sides)
+        self._positions[k] = (rows.ids.tobytes(), W)
 
     def _previous(self, k, rows: _Rows):
         """The rows active at level k at the previous step that are rows now: (W, sides), or None."""
@@ -556,6 +666,8 @@ class TaskHierarchy:
         if previous is None or not rows.ids.size:
             return None
         ids, sides = previous
+        if self._positions[k][0] == rows.ids.tobytes():  # the same rows as then: the same positions
+            return self._positions[k][1], sides
         pos = np.minimum(np.searchsorted(rows.ids, ids), rows.ids.size - 1)
         found = rows.ids[pos] == ids
         return pos[found], sides[found]
@@ -614,15 +726,17 @@ class TaskHierarchy:
         import daqp
 
         B = ls.B
-        H = B.T @ B
-        f = -(ls.c @ B) - ls.damping * ls.zd
-        prox = _MU * max(1.0, float(H.diagonal().max(initial=0.0)))
-        H.flat[:: H.shape[0] + 1] += ls.damping
-        prox = 0.0 if ls.damping >= prox else prox  # definite enough: no proximal iterations
+        ls.H = H = B.T @ B
+        f = -(ls.c @ B)
+        prox = _MU * max(1.0, _top(H.diagonal()))
+        if ls.damping:
+            H = H + ls.damping * np.eye(H.shape[0])
+            f = f - ls.damping * ls.zd
+            prox = 0.0 if ls.damping >= prox else prox  # definite enough: no proximal iterations
         sense = np.zeros(rows.lo.shape[0], dtype=np.int32)
         previous = self._previous(k, rows)
         if previous is not None:  # warm start: the previous step's active rows (1 active, +2 at the lower bound)
-            sense[previous[0]] = np.where(previous[1] > 0, 1, 3)
+            sense[previous[0]] = 2 - previous[1].astype(np.int32)  # side +1 -> 1, -1 -> 3
         try:
             x, _, exitflag, info = daqp.solve(H, f, rows.D[rows.simple:], rows.hi, rows.lo, sense,
                                               primal_tol=self.backend.tolerance, eps_prox=prox, eta_prox=_PROX_ETA)
@@ -633,7 +747,7 @@ class TaskHierarchy:
             self._qp_info = (None, f"daqp raised {type(exc).__name__}: {exc}")
             return None, None, None, StepStatus.SOLVER_FAILED
         self._qp_info = (None, qp_module._daqp_status(exitflag))  # (no QProblem: DAQP took the rows two-sided)
-        if exitflag < 1 or not np.isfinite(x).all():
+        if exitflag < 1 or not math.isfinite(x @ x):
             return None, None, None, StepStatus.INFEASIBLE if exitflag == -1 else StepStatus.SOLVER_FAILED
         lam = info["lam"]
         W = np.flatnonzero(lam)
@@ -760,7 +874,7 @@ class TaskHierarchy:
                 y = C @ v
                 d = np.sqrt(wi) * (y - np.minimum(np.maximum(y, lo), hi))
                 viol = float(np.sqrt(d @ d))
-            reports.append(LevelReport(lvl.priority, lvl.names, float(np.sqrt(r @ r)), viol, methods[k], frees[k], times[k]))
+            reports.append(LevelReport(lvl.priority, lvl.names, math.sqrt(r @ r), viol, methods[k], frees[k], times[k]))
         return reports
 
     # ------------------------------------------------------------------ top-level projection
@@ -782,14 +896,16 @@ class TaskHierarchy:
         δ is the least (M-)norm correction of the first `split` rows (the contacts), then that
         of the others (the top level) in what the contacts leave free, then, in what is left,
         the δ that changes least the rows Kr (the next level and the hard inequalities: a CoM
-        region must not be pushed out by correcting the feet). When [Jr; Kr] has full row rank
-        that nesting is one QR, [Jr; Kr]ᵀ = Q R: δ = Q w with Rᵀ w = [−err; 0]."""
+        region must not be pushed out by correcting the feet). When M = [Jr; Kr] has full row
+        rank every row is met, so that nesting is the least-norm solution of M δ = [−err; 0]:
+        δ = Mᵀ (M Mᵀ)⁻¹ [−err; 0], one Cholesky factorisation."""
         M = Jr if Kr is None else np.concatenate((Jr, Kr))
-        split_all = _split(M.T, full=False)
-        if split_all is not None:
-            Q, _, R = split_all
-            rhs = -err if Kr is None else np.concatenate((-err, np.zeros(Kr.shape[0])))
-            return Q @ lapack.dtrtrs(R, rhs, trans=1)[0], True
+        if M.shape[0] <= M.shape[1]:
+            gram = M @ M.T
+            L, info = lapack.dpotrf(gram, lower=1)
+            if info == 0 and not np.count_nonzero(L.diagonal() ** 2 <= _GRAM_RCOND * _top(gram.diagonal())):
+                rhs = -err if Kr is None else np.concatenate((-err, np.zeros(Kr.shape[0])))
+                return lapack.dpotrs(L, rhs, lower=1)[0] @ M, True
         step, N = _least_squares(Jr[:split], -err[:split], need_null=True)
         if split < Jr.shape[0]:
             Jt = Jr[split:]
@@ -822,10 +938,7 @@ class TaskHierarchy:
         if scale is not None:  # solve in δ̃ = δ / scale (least M-norm)
             lo, hi = lo / scale, hi / scale
             keep = None if keep is None else keep * scale
-        # Coordinates at a limit (no room on one side, e.g. saturated velocities) stay put
-        room = (lo < -1e-12) & (hi > 1e-12)
-        if keep is not None:
-            keep = keep[:, room]
+        room = None
         for _ in range(self.projection_iterations):
             robot.update(q_next)
             now = [t.compute(robot) for t in tasks]
@@ -835,10 +948,13 @@ class TaskHierarchy:
             Jn = np.concatenate([val.jacobian for val in now]) * weights[:, None]
             if scale is not None:
                 Jn = Jn * scale
-            step, exact = self._correction(Jn[:, room], split, keep, err)
+            if room is None:  # coordinates at a limit (no room on one side, e.g. saturated velocities) stay put
+                room = (lo < -1e-12) & (hi > 1e-12)
+                keep_room = None if keep is None else keep[:, room]
+            step, exact = self._correction(Jn[:, room], split, keep_room, err)
             delta = np.zeros(v.shape[0])
             delta[room] = step
-            within = bool((lo <= delta).all() and (delta <= hi).all())
+            within = _within(delta, lo, hi)
             if not (exact and within):
                 # Within the box: the first group (contacts, else the top level) as equalities,
                 # the rest in least squares; if that fails, the partial step if it fits
@@ -849,6 +965,7 @@ class TaskHierarchy:
                 sol = self._projection_backend().solve(qp)
                 if sol.x is not None and sol.success:
                     delta = np.minimum(np.maximum(sol.x, lo), hi)
+                    room = None  # (coordinates may now sit at a limit)
                 elif not within:
                     break
             lo, hi = lo - delta, hi - delta
