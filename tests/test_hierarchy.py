@@ -264,6 +264,39 @@ def test_backends_agree_with_reference_when_every_active_level_is_a_qp(backend, 
             lexicographic_match(ours, reference, f"{robot.name} trial {trial}")
 
 
+@pytest.mark.parametrize("backend", ["daqp", "proxsuite"])
+def test_a_step_warm_started_from_the_previous_active_set_equals_a_cold_one(talos, backend):
+    """Each level starts from the rows active at the previous step (DAQP's working set, or the
+    active-set guess): along a saturating reach, every step equals that of a solver without a
+    past, and its levels match the independent cascade."""
+    q = talos.home
+    hand = talos.frame_pose(q, "gripper_right_base_link")
+    talos.update(q)
+    feet = ("left_sole_link", "right_sole_link")
+
+    def stack():
+        tasks = [ikt.FrameTask(f, talos.frame_pose(talos.home, f), priority=0, name=f) for f in feet]
+        tasks += [ikt.CoMTask(talos.com().copy(), priority=1),
+                  ikt.PositionTask("gripper_right_base_link", hand.translation + [0.3, -0.2, 0.2], priority=2),
+                  ikt.PostureTask(talos.home, priority=3)]
+        return tasks
+
+    constraints = [ikt.JointLimits(), ikt.VelocityLimits()]
+    warm = ikt.DifferentialIK(talos, stack(), constraints, backend=backend, hierarchy="strict", projection_iterations=0)
+    for i in range(12):
+        step = warm.step(q, DT)
+        cold = ikt.DifferentialIK(talos, stack(), constraints, backend=backend, hierarchy="strict",
+                                  projection_iterations=0).step(q, DT)
+        assert step.status == cold.status == ikt.StepStatus.OK
+        assert step.v == pytest.approx(cold.v, abs=1e-6), f"step {i}"
+        if i % 4 == 3:
+            levels = level_data(warm.tasks, step.values)
+            reference = reference_cascade(levels, *hard_bounds(talos, constraints, q), talos.nv)
+            lexicographic_match([level_costs(lv, step.v) for lv in levels], reference, f"step {i}")
+        q = step.q
+    assert any(level.method == "qp" for level in step.levels)  # the hand saturated the limits
+
+
 def test_a_lower_level_never_degrades_a_higher_one(panda, rng):
     """Dropping the levels below k leaves the residuals of levels ≤ k unchanged."""
     for trial in range(5):

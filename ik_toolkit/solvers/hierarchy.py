@@ -20,13 +20,17 @@ Each level is solved by the first of these that applies:
 
 1. the closed form: the least-norm least-squares step in that freedom (the recursive task
    priority of Siciliano & Slotine 1991), when it meets every hard row — without active
-   inequalities the cascade is that closed form, exactly;
-2. a primal–dual active set (Hintermüller, Ito & Kunisch 2002), warm-started with the
-   rows active at the previous control step: hold them as equalities, take the least-squares
-   step in what is left, check the KKT conditions (levels with inequality rows skip it);
-3. the level's QP in z on the backend (DAQP in C: its working set, with proximal
-   iterations for the semi-definite Hessian), whose active set is then made exact by the
-   same KKT iterations.
+   inequalities the cascade is that closed form, exactly. Consecutive levels of equality
+   tasks take theirs from one QR of their stacked rows (nested: the columns of Q for a level
+   span its rows in what the levels before it leave);
+2. the level's QP in z. On DAQP (native, in C) it is warm-started with the rows active at
+   the previous step, and a level that had active rows then goes there directly; DAQP's
+   proximal iterations handle the semi-definite Hessian and make its answer exact, and its
+   multipliers tell which rows the level needs. On other backends a primal–dual active set
+   (Hintermüller, Ito & Kunisch 2002) from the previous step's active rows comes first (hold
+   them as equalities, take the least-squares step in what is left, check the KKT
+   conditions); then the backend's QP, whose near-active rows the same KKT iterations make
+   exact. Levels with inequality rows go to the backend with their slacks.
 
 Rows that a level needs (active with a positive multiplier) hold at every optimum of it
 and are fixed for the levels below, which keeps those small and away from degenerate
@@ -46,10 +50,12 @@ m^{-1/2}), where least norm is least M-norm (seed 003, eq. 74).
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
 
+import daqp
 import numpy as np
 from scipy.linalg import lapack
 
@@ -87,7 +93,7 @@ class LevelReport:
         method: ``closed_form``, ``active_set``, ``qp``, ``no_freedom`` (nothing left to move) or
             ``failed`` (the backend failed at this level or above; the levels above stand).
         free_dims: dimension of the null space left to it by the levels above.
-        seconds: wall time spent on the level.
+        seconds: wall time spent on the level (a run of closed forms is counted on its first level).
     """
 
     priority: int
@@ -132,7 +138,6 @@ def _rows(index: list[int]) -> slice | np.ndarray:
     return np.array(index, dtype=int)
 
 
-
 def _top(x) -> float:
     """max(x) of a non-empty array (on small arrays argmax is a fraction of a reduction's cost)."""
     return float(x.flat[x.argmax()])
@@ -143,10 +148,10 @@ def _within(x, lo, hi) -> bool:
     return not np.count_nonzero((x < lo) | (x > hi))
 
 
-def _split(M: np.ndarray, scale: float = 0.0, full: bool = True):
+def _split(M: np.ndarray, scale: float = 0.0):
     """QR of M (r x k): (Q1, Q2, R) with M = Q1 R and [Q1 Q2] orthogonal (r x r), so Q2 is an
-    orthonormal basis of the complement of range(M) (None unless `full`); None when M is not
-    of full column rank (k > r, or a pivot |R_ii| ≤ _RANK_RCOND · max(max_j |R_jj|, scale)).
+    orthonormal basis of the complement of range(M); None when M is not of full column rank
+    (k > r, or a pivot |R_ii| ≤ _RANK_RCOND · max(max_j |R_jj|, scale)).
     R is returned with LAPACK's reflectors below its diagonal: triangular solves read only
     its upper triangle."""
     r, k = M.shape
@@ -158,8 +163,6 @@ def _split(M: np.ndarray, scale: float = 0.0, full: bool = True):
     pivots = np.abs(qr.diagonal())
     if info or np.count_nonzero(pivots <= _RANK_RCOND * max(_top(pivots), scale)):
         return None
-    if not full:
-        return lapack.dorgqr(qr[:, :k], tau)[0], None, qr[:k]
     Q = np.zeros((r, r), order="F")
     Q[:, :k] = qr
     Q = lapack.dorgqr(Q, tau, overwrite_a=1)[0]
@@ -174,11 +177,11 @@ def _least_squares(B: np.ndarray, c: np.ndarray, yd=None, damping: float = 0.0, 
     c may be a matrix (one right-hand side per column; yd is then None = 0). Cholesky of the
     Gram matrix (B Bᵀ for a wide B, BᵀB for a tall one, which then has no null space) when it
     is well conditioned or damped; for the null space of a wide B, QR of Bᵀ,
-    y = yd + Q1 R⁻ᵀ (c − B yd). Otherwise the SVD,
-    with singular values below ``_RANK_RCOND · max(σ_max, scale)`` null: `scale` is the size of
-    the rows before they were restricted to the freedom left, so that rows the levels above
-    already fixed count for nothing. Damping below ``_DAMPED_RCOND · ‖B‖²`` would only amplify
-    round-off: the undamped step is taken instead.
+    y = yd + Q1 R⁻ᵀ (c − B yd). Otherwise the SVD, with singular values below
+    ``_RANK_RCOND · max(σ_max, scale)`` null: `scale` is the size of the rows before they were
+    restricted to the freedom left, so that rows the levels above already fixed count for
+    nothing. Damping below ``_DAMPED_RCOND · ‖B‖²`` would only amplify round-off: the undamped
+    step is taken instead.
     """
     m, d = B.shape
     if d == 0:
@@ -361,7 +364,8 @@ class _LevelLS:
         if Aw.shape[0] + self.B.shape[0] >= r:
             gram = (self.B.T @ self.B if self.H is None else self.H) + Aw.T @ Aw
             L, info = lapack.dpotrf(gram, lower=1)
-            if info == 0 and not np.count_nonzero(L.diagonal() ** 2 <= _GRAM_RCOND * max(_top(gram.diagonal()), self.scale ** 2)):
+            top = max(_top(gram.diagonal()), self.scale ** 2)
+            if info == 0 and not np.count_nonzero(L.diagonal() ** 2 <= _GRAM_RCOND * top):
                 return np.zeros((r, 0))
         split = _split(Aw.T)
         if split is None:  # (dependent held rows: those of a degenerate vertex)
@@ -400,7 +404,8 @@ class TaskHierarchy:
 
     Attributes:
         active_set_iterations: active-set changes allowed to a level from the previous step's
-            active set (8); 0 sends every level with an active constraint to the backend's QP.
+            active set before a generic backend's QP (8); 0 sends every level with an active
+            constraint to the backend's QP. (DAQP is warm-started with that active set instead.)
     """
 
     def __init__(self, ik, strict: bool = True, projection_iterations: int = 2):
@@ -420,17 +425,16 @@ class TaskHierarchy:
             self.levels.append(_Level(priority, [ik.tasks[i] for i in eq], [ik.tasks[i] for i in ineq], rows(eq), rows(ineq)))
         if not self.levels:  # no task: still find the least-norm v that meets the constraints
             self.levels.append(_Level(0, [], [], slice(0, 0), slice(0, 0)))
-        # Runs of consecutive levels whose closed forms one QR gives (equality tasks only, not the last)
+        # Runs of consecutive levels of equality tasks (the last excepted): one QR gives their closed
+        # forms (see _closed_forms): the levels, their stacked rows, where each level's rows end
         self._runs: dict[int, tuple] = {}
-        eligible = [bool(lvl.equality) and not lvl.inequality for lvl in self.levels[:-1]]
-        for k in range(len(eligible)):
-            j = k
-            while j < len(eligible) and eligible[j]:
-                j += 1
-            if j - k >= 2:
-                ks = list(range(k, j))
-                index = [r for i in ks for r in np.arange(sum(t.dim for t in ik.tasks))[self.levels[i].eq_rows]]
-                self._runs[k] = (ks, _rows(index), np.cumsum([0] + [sum(t.dim for t in self.levels[i].equality) for i in ks]))
+        all_rows = np.arange(offsets[-1])
+        simple = [bool(lvl.equality) and not lvl.inequality for lvl in self.levels[:-1]]
+        for k in range(len(simple)):
+            ks = list(itertools.takewhile(lambda i: simple[i], range(k, len(simple))))
+            if len(ks) >= 2:
+                index = [all_rows[self.levels[i].eq_rows] for i in ks]
+                self._runs[k] = (ks, _rows(np.concatenate(index).tolist()), np.cumsum([0] + [i.size for i in index]).tolist())
         self._contacts: list[Constraint] = [c for c in ik.constraints if hasattr(c, "task") and hasattr(c, "residual")]
         # What the projection corrects: the contacts' tasks, then the top level's equality tasks (split
         # after the first group: the contacts, else the top level)
@@ -579,9 +583,10 @@ class TaskHierarchy:
             return {}
         pivots = np.abs(qr.diagonal())
         scale = _top(pivots) if Z is None else max(_top(pivots), _top(np.abs(Jh[:rows])))  # (rows fixed above: round-off)
-        small = np.flatnonzero(pivots <= _RANK_RCOND * scale)
-        if small.size:  # a rank-deficient level and those after it take their own closed form (SVD)
-            m = sum(1 for end in offsets[1:] if end <= small[0])
+        small = pivots <= _RANK_RCOND * scale
+        if np.count_nonzero(small):  # a rank-deficient level and those after it take their own closed form (SVD)
+            first = int(small.argmax())
+            m = sum(1 for end in offsets[1:] if end <= first)
             if m < 1:
                 return {}
             rows = offsets[m]
@@ -723,8 +728,6 @@ class TaskHierarchy:
             if z is None:
                 return None, None, None, StepStatus.INFEASIBLE if s is not None else StepStatus.SOLVER_FAILED
             return (z, *rows.near_active(z), None)
-        import daqp
-
         B = ls.B
         ls.H = H = B.T @ B
         f = -(ls.c @ B)
@@ -903,7 +906,7 @@ class TaskHierarchy:
         if M.shape[0] <= M.shape[1]:
             gram = M @ M.T
             L, info = lapack.dpotrf(gram, lower=1)
-            if info == 0 and not np.count_nonzero(L.diagonal() ** 2 <= _GRAM_RCOND * _top(gram.diagonal())):
+            if info == 0 and not np.count_nonzero(L.diagonal() <= math.sqrt(_GRAM_RCOND * _top(gram.diagonal()))):
                 rhs = -err if Kr is None else np.concatenate((-err, np.zeros(Kr.shape[0])))
                 return lapack.dpotrs(L, rhs, lower=1)[0] @ M, True
         step, N = _least_squares(Jr[:split], -err[:split], need_null=True)
