@@ -204,6 +204,21 @@ class IKProblem:
         return seen <= threshold
 
     # ------------------------------------------------------------------ evaluation
+    def start_scores(self, Q: np.ndarray) -> np.ndarray:
+        """How promising each row of Q (configurations) is as a descent start, smaller is
+        better: for frame goals ``Σ ‖p − p_t‖²`` over their frame origins (m², forward
+        kinematics only, about a tenth of an ``evaluate``; on the Panda it picks the same
+        starts as G), else G = ‖e‖²."""
+        if self.frames is None:
+            return np.array([float(e.dot(e)) for e in (self.evaluate(q)[1] for q in Q)])
+        model, data, frames = self.model, self.data, self.frames
+        positions = []
+        for q in Q:
+            pin.forwardKinematics(model, data, q)
+            positions.append([pin.updateFramePlacement(model, data, g.fid).translation for g in frames])
+        d = np.array(positions) - np.array([g.translation for g in frames])
+        return np.einsum("kfi,kfi->k", d, d)
+
     def evaluate(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Goal residual r (dim,), weighted residual e = W^½ r and weighted Jacobian (dim x n)."""
         if self._one_pose:

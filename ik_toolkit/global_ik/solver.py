@@ -72,11 +72,11 @@ class LMSettings:
         restart_spread: restarts draw each bounded coordinate uniformly in the middle
             `restart_spread` of its range (Panda: 99.95 % instead of 99.89 % solved within
             200 iterations; starts next to a limit tend to end against it).
-        restart_candidates: a restart descends from the best (smallest G) of this many
-            random configurations, each evaluated once (and counted as an iteration): a
-            start closer to the target is more often in the basin of a solution. On the
-            30 hardest of 10 000 TRAC-IK targets, CPU time per solve with 8 instead of 1:
-            Panda 2.1 instead of 2.7 ms, UR5 1.5 instead of 1.8, xArm7 1.7 instead of 1.9.
+        restart_candidates: a restart descends from the best of this many random
+            configurations (``IKProblem.start_scores``: the frame goals' position error):
+            a start closer to the target is more often in the basin of a solution. Over
+            3 x 10 000 TRAC-IK Panda targets: 11.9 instead of 12.4 iterations on average
+            with 8 instead of 1, the same tail (99.92 % within 200 iterations).
         refine_iterations: iterations spent on the preferences once the goals are met.
         length_scale: L (m) relating position and orientation errors of dict frame targets
             in the descent, ``G = ‖p − p_t‖²/L² + ‖θ‖²``; a quarter of an arm's reach takes
@@ -302,18 +302,15 @@ def descend(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSetti
 def restart(problem: IKProblem, rng: np.random.Generator, seed: np.ndarray, budget: Budget,
             settings: LMSettings) -> tuple[np.ndarray, tuple] | None:
     """The start of a new descent: the one of ``settings.restart_candidates`` random
-    configurations (``JointSpace.sample``) with the smallest error index G, and its
-    ``problem.evaluate``; None once the budget is spent. Each candidate counts as an
-    iteration (one evaluation, no step: about half the cost of one)."""
-    best = None
-    for q in problem.joints.sample(rng, seed, settings.restart_spread, settings.restart_candidates):
-        if not budget.spend():
-            break
-        evaluated = problem.evaluate(q)
-        G = float(evaluated[1].dot(evaluated[1]))
-        if best is None or G < best[0]:
-            best = (G, q, evaluated)
-    return None if best is None else best[1:]
+    configurations (``JointSpace.sample``) with the best ``problem.start_scores``, and its
+    ``problem.evaluate``; None once the budget is spent. The screening (forward kinematics
+    of the candidates) counts as one iteration; the start's evaluation, like the seed's, is
+    the descent's own."""
+    if not budget.spend():
+        return None
+    candidates = problem.joints.sample(rng, seed, settings.restart_spread, settings.restart_candidates)
+    q = candidates[int(np.argmin(problem.start_scores(candidates)))]
+    return q, problem.evaluate(q)
 
 
 def refine(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSettings) -> np.ndarray:
