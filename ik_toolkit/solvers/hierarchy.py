@@ -451,6 +451,7 @@ class TaskHierarchy:
         self._daqp = None
         self._active: dict[int, tuple] = {}  # per level: rows active at the previous step (ids, sides)
         self._positions: dict[int, tuple] = {}  # per level: (ids of the rows then, positions of those active)
+        self._models: dict[int, tuple] = {}  # per level: (its rows and freedom, the DAQP model solving its QP)
         self._qp_info = (None, "")  # the last level QP handed to a backend, and its status text
         self.active_set_iterations = 8
 
@@ -717,10 +718,11 @@ class TaskHierarchy:
         """The level's QP in z on the backend: (z, active rows W, their sides, failure status); z is None
         on failure.
 
-        DAQP is called natively, warm-started with the previous step's active rows: its working
-        set is the active set and, instead of the sides, its multipliers are returned (their signs
-        are the sides); its proximal iterations (to _PROX_ETA) handle the semi-definite Hessian and
-        make its answer exact. Other backends get the QP with a proximal term; their active set is
+        DAQP is called natively, warm-started with the previous step's active rows (its model is
+        kept while the level's rows and freedom are the same, and keeps its working set): its
+        working set is the active set and, instead of the sides, its multipliers are returned
+        (their signs are the sides); its proximal iterations (to _PROX_ETA) handle the
+        semi-definite Hessian and make its answer exact. Other backends get the QP with a proximal term; their active set is
         read off the answer (rows within _NEAR_ACTIVE of a bound)."""
         if not self._daqp_native:
             qp, text, z, s = self._level_qp(k, ls, rows, None, 1)
@@ -736,16 +738,30 @@ class TaskHierarchy:
             H = H + ls.damping * np.eye(H.shape[0])
             f = f - ls.damping * ls.zd
             prox = 0.0 if ls.damping >= prox else prox  # definite enough: no proximal iterations
-        sense = np.zeros(rows.lo.shape[0], dtype=np.int32)
-        previous = self._previous(k, rows)
-        if previous is not None:  # warm start: the previous step's active rows (1 active, +2 at the lower bound)
-            sense[previous[0]] = 2 - previous[1].astype(np.int32)  # side +1 -> 1, -1 -> 3
+        D = rows.D[rows.simple:]
+        shape = (rows.ids.tobytes(), H.shape[0])
+        model = self._models.get(k)
+        settings = {"primal_tol": self.backend.tolerance, "eps_prox": prox, "eta_prox": _PROX_ETA}
         try:
-            x, _, exitflag, info = daqp.solve(H, f, rows.D[rows.simple:], rows.hi, rows.lo, sense,
-                                              primal_tol=self.backend.tolerance, eps_prox=prox, eta_prox=_PROX_ETA)
-            if exitflag == -6 and previous is not None:  # the warm start was dependent: start cold
-                x, _, exitflag, info = daqp.solve(H, f, rows.D[rows.simple:], rows.hi, rows.lo, sense * 0,
-                                                  primal_tol=self.backend.tolerance, eps_prox=prox, eta_prox=_PROX_ETA)
+            if model is not None and model[0] == shape:  # the same rows as at the previous step: the model
+                model = model[1]                           # keeps its working set (the warm start)
+                model.settings = settings
+                model.update(H=H, f=f, A=D, bupper=rows.hi, blower=rows.lo)
+                x, _, exitflag, info = model.solve()
+            else:
+                sense = np.zeros(rows.lo.shape[0], dtype=np.int32)
+                previous = self._previous(k, rows)
+                if previous is not None:  # warm start: the previous step's active rows (1 active, +2 at the lower bound)
+                    sense[previous[0]] = 2 - previous[1].astype(np.int32)  # side +1 -> 1, -1 -> 3
+                model = daqp.Model()
+                model.setup(H, f, D, rows.hi, rows.lo, sense)
+                model.settings = settings
+                x, _, exitflag, info = model.solve()
+                self._models[k] = (shape, model)
+            if exitflag < 1:  # from scratch, in case the warm start misled it (dependent rows, cycling)
+                x, _, exitflag, info = daqp.solve(H, f, D, rows.hi, rows.lo, np.zeros(rows.lo.shape[0], dtype=np.int32),
+                                                  **settings)
+                self._models.pop(k, None)
         except Exception as exc:  # a backend error is a status, never a crash of the step
             self._qp_info = (None, f"daqp raised {type(exc).__name__}: {exc}")
             return None, None, None, StepStatus.SOLVER_FAILED
