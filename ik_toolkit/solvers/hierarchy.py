@@ -358,9 +358,12 @@ class _LevelLS:
         return z, mu, float(np.abs(g).max(initial=0.0)), (None if null is None else Q2 @ null)
 
     def freedom(self, Aw):
-        """Orthonormal basis (r x ·) of what the level and the rows Aw held leave to the levels below:
-        empty when [Aw; B] has full column rank (Cholesky of its Gram matrix tells), else from QR."""
+        """Orthonormal basis (r x ·) of what the level and the independent rows Aw held leave to the
+        levels below: empty when [Aw; B] has full column rank (Cholesky of its Gram matrix tells),
+        else from QR."""
         r = self.B.shape[1]
+        if Aw.shape[0] >= r:  # (independent rows: they fix everything)
+            return np.zeros((r, 0))
         if Aw.shape[0] + self.B.shape[0] >= r:
             gram = (self.B.T @ self.B if self.H is None else self.H) + Aw.T @ Aw
             L, info = lapack.dpotrf(gram, lower=1)
