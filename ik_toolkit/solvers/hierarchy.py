@@ -508,7 +508,7 @@ class TaskHierarchy:
         ineq, methods, times, frees = {}, [], [], []
         failed = False
         last_k = len(self.levels) - 1
-        solved: dict = {}  # level -> (v, Z) after it, from a run of closed forms
+        solved, broken = {}, None  # from a run of closed forms: level -> (v, Z) after it; the level it stopped at
         for k, lvl in enumerate(self.levels):
             t0 = time.perf_counter()
             free = n if Z is None else Z.shape[1]
@@ -521,8 +521,8 @@ class TaskHierarchy:
                 methods.append("failed" if failed else "no_freedom")
                 times.append(time.perf_counter() - t0)
                 continue
-            if k in self._runs and k not in solved:
-                solved = self._closed_forms(self._run(k), Jw, ew, v, Z, hard)
+            if k in self._runs and k not in solved and k != broken:
+                solved, broken = self._closed_forms(self._run(k), Jw, ew, v, Z, hard)
             if k in solved:
                 v, Z = solved[k]
                 methods.append("closed_form")
@@ -534,7 +534,7 @@ class TaskHierarchy:
             if k in ineq:
                 method, z, kept, failure = self._inequality_level(k, ls, hard.seen_from(v, Z), v, Z, ineq[k], hard)
             else:
-                method, z, kept, failure = self._equality_level(k, ls, hard, v, Z)
+                method, z, kept, failure = self._equality_level(k, ls, hard, v, Z, k != broken)
             if z is None:
                 status, failed = failure, True
             else:
@@ -564,27 +564,28 @@ class TaskHierarchy:
         return ks, index, offsets
 
     @staticmethod
-    def _closed_forms(run, Jw, ew, v0, Z, hard: _HardRows) -> dict:
+    def _closed_forms(run, Jw, ew, v0, Z, hard: _HardRows):
         """The closed forms of a run of levels (equality tasks, not the last) from one QR.
 
         Their rows stacked in z, [B_k; B_k+1; …]ᵀ = Q R: the columns of Q for level i span its rows
         in what the levels before it leave, so its least-norm step is Q_i w_i with Rᵀ w = c − B zd
         (forward substitution), and the columns after them are the freedom it leaves — the
-        per-level closed forms, nested. Returns {level: (v, Z) after it} for the levels in order
-        up to the first whose rows are rank-deficient or whose closed form breaks a hard row."""
+        per-level closed forms, nested. Returns ({level: (v, Z) after it} for the levels in order
+        up to the first whose rows are rank-deficient or whose closed form breaks a hard row, the
+        level whose closed form broke a hard row or None)."""
         ks, index, offsets = run
         if len(ks) < 2:
-            return {}
+            return {}, None
         Jh = Jw[index][: offsets[-1]]
         B = Jh if Z is None else Jh @ Z
         r = B.shape[1]
         m = sum(1 for end in offsets[1:] if end <= r)  # levels whose rows fit
         if m < 1:
-            return {}
+            return {}, None
         rows = offsets[m]
         qr, tau, _, info = lapack.dgeqrf(B[:rows].T)
         if info:
-            return {}
+            return {}, None
         pivots = np.abs(qr.diagonal())
         scale = _top(pivots) if Z is None else max(_top(pivots), _top(np.abs(Jh[:rows])))  # (rows fixed above: round-off)
         small = pivots <= _RANK_RCOND * scale
@@ -592,7 +593,7 @@ class TaskHierarchy:
             first = int(small.argmax())
             m = sum(1 for end in offsets[1:] if end <= first)
             if m < 1:
-                return {}
+                return {}, None
             rows = offsets[m]
         Q = np.zeros((r, r), order="F")
         Q[:, :rows] = qr[:, :rows]
@@ -606,18 +607,19 @@ class TaskHierarchy:
             z = z + Q[:, a:b] @ w[a:b]
             v = v0 + (z if Z is None else Z @ z)
             if not hard.hold(v):
-                break
+                return solved, ks[i]
             solved[ks[i]] = (v, Q[:, b:] if Z is None else Z @ Q[:, b:])
-        return solved
+        return solved, None
 
-    def _equality_level(self, k, ls: _LevelLS, hard: _HardRows, v0, Z):
+    def _equality_level(self, k, ls: _LevelLS, hard: _HardRows, v0, Z, closed_form: bool = True):
         """A level of equality tasks at v = v0 + Z z: (method, z or None, freedom left below or None,
         failure status).
 
-        The closed form first, unless the level had active rows at the previous step and DAQP
-        solves its QP: warm-started with them, that costs no more than the closed form's check."""
+        The closed form first, unless DAQP solves the level's QP and the level had active rows
+        at the previous step (warm-started with them, its QP costs no more than the closed form's
+        check) or its closed form is known to break a hard row (`closed_form` False)."""
         native = self._daqp_native
-        skip = native and k in self._active
+        skip = native and (k in self._active or not closed_form)
         if not skip:
             z, free = ls.closed_form()
             if hard.hold(v0 + (z if Z is None else Z @ z)):
