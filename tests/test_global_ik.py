@@ -98,6 +98,28 @@ def test_restarts_sample_the_middle_of_limited_ranges(panda, ur5):
     assert np.any(np.abs(x - ur5_joints.middle) > 0.3 * (ur5_joints.upper - ur5_joints.lower), axis=0).all()
 
 
+def test_restarts_descend_from_the_candidate_nearest_the_target(panda):
+    from ik_toolkit.global_ik.solver import Budget, LMSettings, restart
+
+    frame = "panda_hand_tcp"
+    target = panda.frame_pose(panda.random_configuration(np.random.default_rng(2)), frame)
+    problem = IKProblem(panda, {frame: target})
+    settings = LMSettings()
+    candidates = problem.joints.sample(np.random.default_rng(1), panda.home, settings.restart_spread,
+                                       count=settings.restart_candidates)
+    distances = [np.sum((panda.frame_pose(q, frame).translation - target.translation) ** 2) for q in candidates]
+    np.testing.assert_allclose(problem.start_scores(candidates), distances, rtol=1e-12)
+    budget = Budget(None, 10)
+    q, (r, e, J) = restart(problem, np.random.default_rng(1), panda.home, budget, settings)
+    np.testing.assert_array_equal(q, candidates[np.argmin(distances)])
+    np.testing.assert_array_equal(r, problem.evaluate(q)[0])
+    assert budget.iterations == 1  # the screening counts as one iteration
+    assert restart(problem, np.random.default_rng(1), panda.home, Budget(None, 1), settings) is not None
+    spent = Budget(None, 1)
+    spent.spend()
+    assert restart(problem, np.random.default_rng(1), panda.home, spent, settings) is None
+
+
 def test_a_stall_at_a_singularity_unfolds():
     """A stretched planar arm with the target just inside its reach, along the arm: the residual
     is radial, Jᵀe = 0, and no damped step helps; moving along the weakest singular direction

@@ -206,7 +206,7 @@ class JointSpace:
         too slow for restarts.)
         """
         shape = () if count is None else (count,)
-        q = np.array(np.broadcast_to(seed, shape + seed.shape))
+        q = seed.copy() if count is None else np.repeat(seed[None], count, axis=0)
         span = self.upper - self.lower
         if spread != 1.0:
             span = np.where(self.full_turn, span, spread * span)

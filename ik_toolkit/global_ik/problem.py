@@ -154,6 +154,8 @@ class IKProblem:
             self.checked_rows = None
         else:
             self._compile_tasks(as_tasks(targets))
+        if self.frames is not None:
+            self._goal_positions = np.array([g.translation for g in self.frames])
         self._one_pose = self.frames is not None and len(self.frames) == 1 and self.frames[0].rotation is not None \
             and self.frames[0].offset is None and self.sqrt_weights is not None  # the common case
         # Frame goals move the joints supporting their frame; other tasks may move any joint.
@@ -215,9 +217,9 @@ class IKProblem:
         positions = []
         for q in Q:
             pin.forwardKinematics(model, data, q)
-            positions.append([pin.updateFramePlacement(model, data, g.fid).translation for g in frames])
-        d = np.array(positions) - np.array([g.translation for g in frames])
-        return np.einsum("kfi,kfi->k", d, d)
+            positions += [pin.updateFramePlacement(model, data, g.fid).translation for g in frames]
+        d = (np.array(positions).reshape(len(Q), len(frames), 3) - self._goal_positions).reshape(len(Q), -1)
+        return (d * d).sum(axis=1)
 
     def evaluate(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Goal residual r (dim,), weighted residual e = W^½ r and weighted Jacobian (dim x n)."""
@@ -242,8 +244,9 @@ class IKProblem:
         """``evaluate`` for one weighted pose goal, the hot path: one Pinocchio call, the
         placement read as one 4x4 array, no stacking."""
         g = self.frames[0]
-        J = pin.computeFrameJacobian(self.model, self.data, q, g.fid, LWA)[:, self._columns]
-        J *= self._weight_column
+        # A new array, not the column slice weighted in place: a contiguous J makes every
+        # product with it cheaper (Panda: 9 columns, 7 active).
+        J = pin.computeFrameJacobian(self.model, self.data, q, g.fid, LWA)[:, self._columns] * self._weight_column
         H = self._placements[g.fid].homogeneous
         r = np.concatenate((H[:3, 3] - g.translation, pin.log3(H[:3, :3].dot(g.rotation_T))))
         return r, r * self.sqrt_weights, J
