@@ -367,8 +367,7 @@ class _LevelLS:
         if Aw.shape[0] + self.B.shape[0] >= r:
             gram = (self.B.T @ self.B if self.H is None else self.H) + Aw.T @ Aw
             L, info = lapack.dpotrf(gram, lower=1)
-            top = max(_top(gram.diagonal()), self.scale ** 2)
-            if info == 0 and not np.count_nonzero(L.diagonal() ** 2 <= _GRAM_RCOND * top):
+            if info == 0 and not np.count_nonzero(L.diagonal() <= math.sqrt(_GRAM_RCOND * _top(gram.diagonal()))):
                 return np.zeros((r, 0))
         split = _split(Aw.T)
         if split is None:  # (dependent held rows: those of a degenerate vertex)
