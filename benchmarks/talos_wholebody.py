@@ -16,7 +16,8 @@ Libraries run interleaved target by target, so that load on the machine hits the
 Prints the median step time (build + solve + integration, and for strict the top-level
 projection), its ratio to Pink, hand success, the median steps and compute time to reach
 a target, the largest foot drift (m) over all steps, and per priority level (strict) the
-median time and how it was solved.
+median time and how it was solved (step.levels, read after the timed step: its reports are
+made on first access).
 """
 
 from __future__ import annotations
