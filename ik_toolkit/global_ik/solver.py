@@ -12,11 +12,12 @@ Joint limits hold at every iterate: a revolute coordinate that leaves its range 
 turned by 2π back inside where possible (same pose; always for a full-turn range);
 coordinates that a step still pushes past a limit are fixed at it, the step is
 re-solved for the others on the linearised residual, and they stay held there while
-the gradient keeps pushing them outwards (their bound multiplier). A descent that stalls (a local
-minimum, often against a limit) restarts from the best of a few random configurations,
-uniform in the middle of the joint ranges; near a solution the stall test is relaxed (slow, linear convergence
-next to a singularity) and a stall there first tries a move off the singularity
-(``unfold``). The best configuration found is returned when the budget runs out.
+the gradient keeps pushing them outwards (their bound multiplier). A descent that stalls
+(a local minimum, often against a limit) restarts from the best of a few random
+configurations, uniform in the middle of the joint ranges. Near a solution the stall test
+is relaxed (slow, linear convergence next to a singularity), and a stall there first
+tries a move off the singularity (``unfold``). The best configuration found is returned
+when the budget runs out.
 """
 
 from __future__ import annotations
@@ -60,18 +61,20 @@ class LMSettings:
             8 mm or 0.03 rad): it goes on while G drops by `near_ratio` per window, up to
             `near_iterations`. Targets close to a singularity (a stretched Panda elbow)
             converge linearly there: the strict stall test would restart them, again and
-            again (the hardest of 10 000 TRAC-IK Panda targets: about 700 iterations per
-            solution, about 220 with this rule).
+            again. 3 x 10 000 TRAC-IK Panda targets, solved within 250 iterations:
+            99.950 % with this rule, 99.927 % without (no unfold in either).
         near_ratio: see `near_error`.
         near_iterations: iteration cap of a descent near a solution.
         unfold_step: a descent that stalls near a solution with no joint held at a limit
             moves this far (rad, m) once along the weakest singular direction of J (see
-            ``unfold``) and goes on; 0 disables. On the 30 TRAC-IK targets of 10 000 that
-            take the most iterations, iterations to a solution on average: Panda 80
-            instead of 95, xArm7 59 instead of 88, UR5 unchanged (66, 63).
+            ``unfold``) and goes on; 0 disables. 3 x 10 000 TRAC-IK Panda targets, solved
+            within 200 / 250 iterations: 99.923 / 99.970 % with it, 99.900 / 99.950 %
+            without.
         restart_spread: restarts draw each bounded coordinate uniformly in the middle
-            `restart_spread` of its range (Panda: 99.95 % instead of 99.89 % solved within
-            200 iterations; starts next to a limit tend to end against it).
+            `restart_spread` of its range: starts next to a limit tend to end against it.
+            With single random restarts, Panda targets solved within 200 iterations: 99.95
+            instead of 99.89 % (10 000); with 8 candidates (below) 99.92 % either way, 11.9
+            instead of 12.1 iterations on average (3 x 10 000).
         restart_candidates: a restart descends from the best of this many random
             configurations (``IKProblem.start_scores``: the frame goals' position error):
             a start closer to the target is more often in the basin of a solution. Over
