@@ -46,14 +46,14 @@ class LMSettings:
         damping: μ at the start of a descent, in λ = μ ‖e‖² (1/(m² or rad²)).
         seed_damping: μ at the start of the descent from the seed. From the TRAC-IK
             mid-range seed that descent converges for 86 % of the Panda targets (83 % with
-            0.01), 80 % UR5 (75 %), 90 % xArm7 (86 %): 8-9 % fewer iterations on average;
-            random restarts keep `damping` (the tail of hard targets is slightly longer
-            with 0.03 or 0.1 there).
+            0.01), 80 % UR5 (75 %), 90 % xArm7 (86 %): 8-9 % fewer iterations on average.
+            Random restarts keep `damping`: 0.03 or 0.1 there did not shorten the tail.
         increase: factor on μ after a rejected step (G did not decrease).
         decrease: factor on μ after an accepted step.
         min_damping: floor of μ.
         max_damping: a descent whose μ exceeds this (steps keep failing) restarts.
-        attempt_iterations: iterations per descent before a restart.
+        attempt_iterations: iterations per descent before a restart (`near_iterations`
+            once near a solution).
         stall_window: a descent restarts when G has not dropped by `stall_ratio` over
             this many iterations.
         stall_ratio: see `stall_window`.
