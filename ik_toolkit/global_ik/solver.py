@@ -44,10 +44,6 @@ class LMSettings:
 
     Attributes:
         damping: μ at the start of a descent, in λ = μ ‖e‖² (1/(m² or rad²)).
-        seed_damping: μ at the start of the descent from the seed. From the TRAC-IK
-            mid-range seed that descent converges for 86 % of the Panda targets (83 % with
-            0.01), 80 % UR5 (75 %), 90 % xArm7 (86 %): 8-9 % fewer iterations on average.
-            Random restarts keep `damping`: 0.03 or 0.1 there did not shorten the tail.
         increase: factor on μ after a rejected step (G did not decrease).
         decrease: factor on μ after an accepted step.
         min_damping: floor of μ.
@@ -57,6 +53,14 @@ class LMSettings:
         stall_window: a descent restarts when G has not dropped by `stall_ratio` over
             this many iterations.
         stall_ratio: see `stall_window`.
+        refine_iterations: iterations spent on the preferences once the goals are met.
+        length_scale: L (m) relating position and orientation errors of dict frame targets
+            in the descent, ``G = ‖p − p_t‖²/L² + ‖θ‖²``; a quarter of an arm's reach takes
+            10-15 % fewer iterations than 1 m on UR5 and Panda.
+        seed_damping: μ at the start of the descent from the seed. From the TRAC-IK
+            mid-range seed that descent converges for 86 % of the Panda targets (83 % with
+            0.01), 80 % UR5 (75 %), 90 % xArm7 (86 %): 8-9 % fewer iterations on average.
+            Random restarts keep `damping`: 0.03 or 0.1 there did not shorten the tail.
         near_error: a descent whose G is below this is near a solution (G = 1e-3: about
             8 mm or 0.03 rad): it goes on while G drops by `near_ratio` per window, up to
             `near_iterations`. Targets close to a singularity (a stretched Panda elbow)
@@ -80,14 +84,9 @@ class LMSettings:
             a start closer to the target is more often in the basin of a solution. Over
             3 x 10 000 TRAC-IK Panda targets: 11.9 instead of 12.4 iterations on average
             with 8 instead of 1, the same tail (99.92 % within 200 iterations).
-        refine_iterations: iterations spent on the preferences once the goals are met.
-        length_scale: L (m) relating position and orientation errors of dict frame targets
-            in the descent, ``G = ‖p − p_t‖²/L² + ‖θ‖²``; a quarter of an arm's reach takes
-            10-15 % fewer iterations than 1 m on UR5 and Panda.
     """
 
     damping: float = 0.01
-    seed_damping: float = 0.1
     increase: float = 10.0
     decrease: float = 0.5
     min_damping: float = 1e-6
@@ -95,14 +94,16 @@ class LMSettings:
     attempt_iterations: int = 40
     stall_window: int = 3
     stall_ratio: float = 0.7
+    refine_iterations: int = 50
+    length_scale: float = 0.25
+    # Appended, so that positional construction keeps its meaning.
+    seed_damping: float = 0.1
     near_error: float = 1e-3
     near_ratio: float = 0.95
     near_iterations: int = 200
     unfold_step: float = 0.2
     restart_spread: float = 0.8
     restart_candidates: int = 8
-    refine_iterations: int = 50
-    length_scale: float = 0.25
 
 
 @dataclass
