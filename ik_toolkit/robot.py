@@ -94,7 +94,8 @@ class Robot:
             if model.joints[j].shortname() == "JointModelFreeFlyer" and model.parents[j] == 0
         ]
         self._q: np.ndarray | None = None
-        self._q_key: bytes | None = None
+        self._q_key: bytes | None = None  # q of the last full update (Jacobians valid)
+        self._placements_key: bytes | None = None  # q of the last update (placements valid)
         self._com_valid = False
         self._com_jacobian: np.ndarray | None = None
         from .collision.geometry import check_kind
@@ -299,21 +300,27 @@ class Robot:
         return pin.difference(self.model, np.asarray(q0, dtype=float), np.asarray(q1, dtype=float))
 
     # ------------------------------------------------------------------ kinematics
-    def update(self, q: np.ndarray, copy: bool = True) -> "Robot":
+    def update(self, q: np.ndarray, copy: bool = True, jacobians: bool = True) -> "Robot":
         """Forward kinematics, joint Jacobians and frame placements at `q` (cached).
 
         The centre of mass and its Jacobian are computed on first request after an update.
         `q` is assumed valid here (hot path); public entry points validate with check_q.
         ``copy=False`` keeps `q` itself as ``robot.q`` (for callers that own it and never
-        modify it, like the solvers after check_q).
+        modify it, like the solvers after check_q). ``jacobians=False``: placements only
+        (about a third of the cost on Talos), for residual-only evaluations
+        (``Task.residual``); Jacobians read afterwards are stale until a full update.
         """
         key = q.tobytes()
-        if key == self._q_key:
+        if key == self._q_key or (not jacobians and key == self._placements_key):
             return self
-        pin.computeJointJacobians(self.model, self.data, q)
-        pin.updateFramePlacements(self.model, self.data)
+        if jacobians:
+            pin.computeJointJacobians(self.model, self.data, q)
+            pin.updateFramePlacements(self.model, self.data)
+        else:
+            pin.framesForwardKinematics(self.model, self.data, q)
         self._q = np.array(q, dtype=float) if copy else q
-        self._q_key = key
+        self._q_key = key if jacobians else None
+        self._placements_key = key
         self._com_valid = False
         return self
 
@@ -402,7 +409,7 @@ class Robot:
         other.__dict__.update(self.__dict__)
         other.data = self.model.createData()
         other._q = None
-        other._q_key = None
+        other._q_key = other._placements_key = None
         other._com_valid = False
         return other
 

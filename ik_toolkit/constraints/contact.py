@@ -66,7 +66,7 @@ class FrameContact(Constraint):
 
     def residual(self, robot):
         """Position-level error of the contact at the robot's last update (m, rad)."""
-        return self.task.compute(robot).residual
+        return self.task.residual(robot)
 
 
 class PointContact(FrameContact):

@@ -94,13 +94,13 @@ class DifferentialIK:
             tasks (e.g. CoMRegionTask) are solved by that cascade, as one level when weighted.
         metric: diagonal M (nv,) of the joint-space metric; the damping becomes λ vᵀ M v and
             least norm becomes least M-norm (seed 003 eq. 74; see ``solvers/metric.py``).
-        projection_iterations: strict hierarchy only: Gauss–Newton iterations that remove the
-            second-order drift of the top level's equality tasks and the contacts (0: off).
+        projection_iterations: strict hierarchy only: iterations, at most (a Gauss–Newton step,
+            then chord steps on its Jacobian), that remove the second-order drift of the top level's equality tasks and the contacts (0: off).
     """
 
     def __init__(self, robot, tasks: list[Task], constraints: list[Constraint] | None = None,
                  backend: str | Backend = "daqp", damping: float = 1e-6, hierarchy: str = "weighted",
-                 tolerance: float = 1e-9, metric=None, projection_iterations: int = 2):
+                 tolerance: float = 1e-9, metric=None, projection_iterations: int = 3):
         if hierarchy not in ("weighted", "strict"):
             raise InvalidSettingError(f"unknown hierarchy '{hierarchy}'; choose 'weighted' or 'strict'")
         if not isinstance(projection_iterations, (int, np.integer)) or projection_iterations < 0:

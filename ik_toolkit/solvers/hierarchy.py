@@ -40,7 +40,7 @@ Regularisation: the last level adds ``damping · vᵀ M v`` (M the joint metric,
 default), as the weighted QP does, so that one level *is* the weighted QP. The levels above
 are exact.
 
-After integration, Gauss–Newton iterations within the limits bring the contacts and the
+After integration, Newton-chord iterations within the limits bring the contacts and the
 top level back to their predicted position-level outcome (see ``projection_iterations``).
 
 Metric: with M = diag(m), the cascade runs in ṽ = M^{1/2} v (Jacobian columns scaled by
@@ -79,6 +79,7 @@ _POLISH_ITERATIONS = 40   # active-set changes allowed when making a QP's answer
 _NEAR_ACTIVE = 1e-7       # a row this close to its bound at a generic backend's answer is active
 _MOVING = 1e-12           # a row of D = (row) Z below this was fixed above: it constrains nothing
 _PROJECTION_TOL = 1e-10   # position-level error (m, rad) left by the top-level projection
+_EXACT_MAP = 1e-8         # |Jr P + I| below this: the projection's correction map meets its rows
 
 
 @dataclass(frozen=True)
@@ -251,7 +252,7 @@ class _HardRows:
         if Z is None:
             (D, ids), simple = self._identity[n], n
         else:
-            ids = np.flatnonzero(self.bounded & (np.einsum("ij,ij->i", Z, Z) > _MOVING * _MOVING))
+            ids = (self.bounded & (np.square(Z).sum(axis=1) > _MOVING * _MOVING)).nonzero()[0]
             D, simple = Z[ids], 0
             lo, hi = lo[ids], hi[ids]
         if self.C is not None:
@@ -362,6 +363,8 @@ class _LevelLS:
         levels below: empty when [Aw; B] has full column rank (Cholesky of its Gram matrix tells),
         else from QR."""
         r = self.B.shape[1]
+        if not Aw.shape[0]:
+            return _least_squares(self.B, np.zeros(self.B.shape[0]), need_null=True, scale=self.scale)[1]
         if Aw.shape[0] >= r:  # (independent rows: they fix everything)
             return np.zeros((r, 0))
         if Aw.shape[0] + self.B.shape[0] >= r:
@@ -398,8 +401,8 @@ class TaskHierarchy:
         ik: the DifferentialIK.
         strict: one level per priority (True) or every task in one weighted level (False:
             the weighted QP, extended by inequality tasks).
-        projection_iterations: Gauss–Newton iterations that bring the top level's equality
-            tasks and the contacts back to the position-level outcome the velocity step
+        projection_iterations: iterations, at most (a Gauss–Newton step, then chord steps),
+            that bring the top level's equality tasks and the contacts back to the position-level outcome the velocity step
             predicted for them (their residual r + J v·dt), removing the O((v·dt)²) error of
             integrating v that otherwise shows as foot drift; 0 disables. Each iteration stays
             within the velocity and position limits.
@@ -410,7 +413,7 @@ class TaskHierarchy:
             constraint to the backend's QP. (DAQP is warm-started with that active set instead.)
     """
 
-    def __init__(self, ik, strict: bool = True, projection_iterations: int = 2):
+    def __init__(self, ik, strict: bool = True, projection_iterations: int = 3):
         self.ik = ik
         self.strict = strict
         self.projection_iterations = int(projection_iterations)
@@ -442,6 +445,10 @@ class TaskHierarchy:
         # after the first group: the contacts, else the top level)
         groups = [g for g in ([c.task for c in self._contacts], list(self.levels[0].equality)) if g]
         self._projected = ([t for group in groups for t in group], sum(t.dim for t in groups[0]) if groups else 0)
+        # Rows of the stack the projection reads when there are no contacts: the top level's, and
+        # the next level's (kept unchanged)
+        below = self.levels[1:2]
+        self._keep_rows = _rows([r for lvl in below for r in np.concatenate((all_rows[lvl.eq_rows], all_rows[lvl.ineq_rows])).tolist()])
         # Level QPs stop at a primal tolerance of 1e-8 at the finest: at the degenerate vertex of a
         # saturated level (more active bounds than free dimensions) DAQP reports feasible problems
         # infeasible below that.
@@ -473,7 +480,7 @@ class TaskHierarchy:
         eager = {t.name: t.errors(robot, values[t.name]) for t in ik._robot_error_tasks}
         q_next = ik._integrate(q, v, dt)
         if self.strict and self.projection_iterations > 0:
-            q_next = self._project(q_next, v, dt, lower, upper, values, G)
+            q_next = self._project(q_next, v, dt, lower, upper, values, J, w, G)
         ik.v_prev = v
         ik._warm = v
         return HierarchicalStepResult(q_next, v, status, values, qp, backend_status, ik._task_tuple, eager, reports)
@@ -739,7 +746,8 @@ class TaskHierarchy:
         f = -(ls.c @ B)
         prox = _MU * max(1.0, _top(H.diagonal()))
         if ls.damping:
-            H = H + ls.damping * np.eye(H.shape[0])
+            H = H.copy()  # (ls.H stays BᵀB)
+            H.flat[:: H.shape[0] + 1] += ls.damping
             f = f - ls.damping * ls.zd
             prox = 0.0 if ls.damping >= prox else prox  # definite enough: no proximal iterations
         D = rows.D[rows.simple:]
@@ -773,7 +781,7 @@ class TaskHierarchy:
         if exitflag < 1 or not math.isfinite(x @ x):
             return None, None, None, StepStatus.INFEASIBLE if exitflag == -1 else StepStatus.SOLVER_FAILED
         lam = info["lam"]
-        W = np.flatnonzero(lam)
+        W = lam.nonzero()[0]
         return x, W, lam[W], None
 
     def _level_qp(self, k, ls: _LevelLS, rows: _Rows, ineq, iterations: int):
@@ -913,49 +921,156 @@ class TaskHierarchy:
         return self._daqp
 
     @staticmethod
-    def _correction(Jr, split: int, Kr, err):
-        """One Gauss–Newton step δ on the rows Jr (errors err), and whether it zeroes them.
+    def _correction(Jr, split: int, Kr):
+        """The Gauss–Newton correction on the rows Jr: (correct, exact), ``correct(err)`` the step
+        δ for errors err of those rows, exact when it zeroes them.
 
         δ is the least (M-)norm correction of the first `split` rows (the contacts), then that
         of the others (the top level) in what the contacts leave free, then, in what is left,
         the δ that changes least the rows Kr (the next level and the hard inequalities: a CoM
         region must not be pushed out by correcting the feet). When M = [Jr; Kr] has full row
         rank every row is met, so that nesting is the least-norm solution of M δ = [−err; 0]:
-        δ = Mᵀ (M Mᵀ)⁻¹ [−err; 0], one Cholesky factorisation."""
+        δ = Mᵀ (M Mᵀ)⁻¹ [−err; 0], one Cholesky factorisation. Otherwise the nesting as a matrix
+        P (δ = P err), exact when Jr P = −I."""
         M = Jr if Kr is None else np.concatenate((Jr, Kr))
         if M.shape[0] <= M.shape[1]:
             gram = M @ M.T
             L, info = lapack.dpotrf(gram, lower=1)
             if info == 0 and not np.count_nonzero(L.diagonal() <= math.sqrt(_GRAM_RCOND * _top(gram.diagonal()))):
-                rhs = -err if Kr is None else np.concatenate((-err, np.zeros(Kr.shape[0])))
-                return lapack.dpotrs(L, rhs, lower=1)[0] @ M, True
-        step, N = _least_squares(Jr[:split], -err[:split], need_null=True)
+                pad = None if Kr is None else np.zeros(Kr.shape[0])
+                return (lambda err: lapack.dpotrs(L, -err if pad is None else np.concatenate((-err, pad)), lower=1)[0] @ M), True
+        minus_eye = -np.eye(Jr.shape[0])
+        P, N = _least_squares(Jr[:split], minus_eye[:split], need_null=True)
         if split < Jr.shape[0]:
             Jt = Jr[split:]
-            y, Nt = _least_squares(Jt @ N, -err[split:] - Jt @ step, need_null=True, scale=abs(Jt).max(initial=0.0))
-            step, N = step + N @ y, N @ Nt
+            y, Nt = _least_squares(Jt @ N, minus_eye[split:] - Jt @ P, need_null=True, scale=abs(Jt).max(initial=0.0))
+            P, N = P + N @ y, N @ Nt
         if Kr is not None and N.shape[1]:
-            step = step + N @ _least_squares(Kr @ N, -(Kr @ step), scale=abs(Kr).max(initial=0.0))[0]
-        return step, abs(Jr @ step + err).max() < _PROJECTION_TOL
+            P = P + N @ _least_squares(Kr @ N, -(Kr @ P), scale=abs(Kr).max(initial=0.0))[0]
+        return P.dot, abs(Jr @ P - minus_eye).max() < _EXACT_MAP
 
-    def _project(self, q_next, v, dt, lower, upper, values, G=None):
-        """Gauss–Newton on the contacts and the top level's equality tasks, within the limits.
+    def _project(self, q_next, v, dt, lower, upper, values, J, w, G=None):
+        """Newton-chord iterations on the contacts and the top level's equality tasks, within the limits.
 
-        Target: the residual each of them was predicted to reach, r + J v·dt (see
-        ``_correction`` for the step); it moves only the coordinates with room on both sides:
-        dt·(lower − v) ≤ δ ≤ dt·(upper − v) (else a bounded QP).
+        Target: the residual each of them was predicted to reach, r + J v·dt. The first
+        iteration is a Gauss–Newton step with their Jacobians at q ⊕ v·dt (the error falls
+        quadratically); the next ones reuse its correction map (``_correction``) and evaluate
+        only the residuals (placements, no Jacobians): each multiplies the error by about
+        ‖J(now) − J(first)‖, of the order of the first correction. It moves only the
+        coordinates with room on both sides: dt·(lower − v) ≤ δ ≤ dt·(upper − v) (else a
+        bounded QP on the same Jacobians).
         """
         tasks, split = self._projected
         if not tasks:
             return q_next
         ik, robot = self.ik, self.ik.robot
+        if self._contacts:
+            at_q = [values[t.name] if t.name in values else t.compute(robot) for t in tasks]  # robot still at q
+            predicted = np.concatenate([val.residual for val in at_q]) + dt * (np.concatenate([val.jacobian for val in at_q]) @ v)
+            weights = np.sqrt(np.concatenate([t.weights for t in tasks]))
+        else:  # the top level's rows of the stack
+            top = self.levels[0].eq_rows
+            predicted = np.concatenate([values[t.name].residual for t in tasks]) + dt * (J[top] @ v)
+            weights = np.sqrt(w[top])
+        keep = J[self._keep_rows] if G is None else np.concatenate((J[self._keep_rows], G))
+        keep = keep if keep.shape[0] else None  # rows to leave unchanged, at first order
+        scale = ik._metric_scale
+        lo, hi = dt * (lower - v), dt * (upper - v)  # the room of δ, shrunk by each correction
+        if scale is not None:  # solve in δ̃ = δ / scale (least M-norm)
+            lo, hi = lo / scale, hi / scale
+            keep = None if keep is None else keep * scale
+        room = Jn = None
+        for _ in range(self.projection_iterations):
+            if Jn is None:
+                robot.update(q_next)
+                now = [t.compute(robot) for t in tasks]
+                r_now = np.concatenate([val.residual for val in now])
+                Jn = np.concatenate([val.jacobian for val in now]) * weights[:, None]
+                if scale is not None:
+                    Jn = Jn * scale
+            else:
+                robot.update(q_next, jacobians=False)
+                r_now = np.concatenate([t.residual(robot) for t in tasks])
+            err = weights * (r_now - predicted)
+            if err @ err < _PROJECTION_TOL * _PROJECTION_TOL:
+                break
+            if room is None:  # coordinates at a limit (no room on one side, e.g. saturated velocities) stay put
+                room = (lo < -1e-12) & (hi > 1e-12)
+                correct, exact = self._correction(Jn[:, room], split, None if keep is None else keep[:, room])
+            delta = np.zeros(v.shape[0])
+            delta[room] = correct(err)
+            within = _within(delta, lo, hi)
+            if not (exact and within):
+                # Within the box: the first group (contacts, else the top level) as equalities,
+                # the rest in least squares; if that fails, the partial step if it fits
+                Jc, Jt = Jn[:split], Jn[split:]
+                H = Jt.T @ Jt
+                H.flat[:: H.shape[0] + 1] += _MU * max(1.0, float(H.diagonal().max(initial=0.0)))
+                qp = QProblem(H, err[split:] @ Jt, np.minimum(lo, 0.0), np.maximum(hi, 0.0), A=Jc, b=-err[:split])
+                sol = self._projection_backend().solve(qp)
+                if sol.x is not None and sol.success:
+                    delta = np.minimum(np.maximum(sol.x, lo), hi)
+                    room = None  # (coordinates may now sit at a limit)
+                elif not within:
+                    break
+            lo, hi = lo - delta, hi - delta
+            q_next = ik._integrate(q_next, delta if scale is None else delta * scale, 1.0)
+        return q_next
+        ik, robot = self.ik, self.ik.robot
         at_q = [values[t.name] if t.name in values else t.compute(robot) for t in tasks]  # robot still at q
-        predicted = np.concatenate([val.residual for val in at_q]) + dt * (np.concatenate([val.jacobian for val in at_q]) @ v)
+        Jq = np.concatenate([val.jacobian for val in at_q])
+        predicted = np.concatenate([val.residual for val in at_q]) + dt * (Jq @ v)
         weights = np.sqrt(np.concatenate([t.weights for t in tasks]))
+        Jw = Jq * weights[:, None]
         keep = [values[t.name].jacobian for lvl in self.levels[1:2] for t in lvl.equality + lvl.inequality]
         if G is not None:
             keep.append(G)
         keep = np.concatenate(keep) if keep else None  # rows to leave unchanged, at first order
+        scale = ik._metric_scale
+        lo, hi = dt * (lower - v), dt * (upper - v)  # the room of δ, shrunk by each correction
+        if scale is not None:  # solve in δ̃ = δ / scale (least M-norm)
+            lo, hi = lo / scale, hi / scale
+            Jw = Jw * scale
+            keep = None if keep is None else keep * scale
+        room = None
+        for _ in range(self.projection_iterations):
+            robot.update(q_next, jacobians=False)
+            err = weights * (np.concatenate([t.residual(robot) for t in tasks]) - predicted)
+            if err @ err < _PROJECTION_TOL * _PROJECTION_TOL:
+                break
+            if room is None:  # coordinates at a limit (no room on one side, e.g. saturated velocities) stay put
+                room = (lo < -1e-12) & (hi > 1e-12)
+                P, exact = self._correction(Jw[:, room], split, None if keep is None else keep[:, room])
+            delta = np.zeros(v.shape[0])
+            delta[room] = P @ err
+            within = _within(delta, lo, hi)
+            if not (exact and within):
+                # Within the box: the first group (contacts, else the top level) as equalities,
+                # the rest in least squares; if that fails, the partial step if it fits
+                Jc, Jt = Jw[:split], Jw[split:]
+                H = Jt.T @ Jt
+                H.flat[:: H.shape[0] + 1] += _MU * max(1.0, float(H.diagonal().max(initial=0.0)))
+                qp = QProblem(H, err[split:] @ Jt, np.minimum(lo, 0.0), np.maximum(hi, 0.0), A=Jc, b=-err[:split])
+                sol = self._projection_backend().solve(qp)
+                if sol.x is not None and sol.success:
+                    delta = np.minimum(np.maximum(sol.x, lo), hi)
+                    room = None  # (coordinates may now sit at a limit)
+                elif not within:
+                    break
+            lo, hi = lo - delta, hi - delta
+            q_next = ik._integrate(q_next, delta if scale is None else delta * scale, 1.0)
+        return q_next
+        ik, robot = self.ik, self.ik.robot
+        if self._contacts:
+            at_q = [values[t.name] if t.name in values else t.compute(robot) for t in tasks]  # robot still at q
+            predicted = np.concatenate([val.residual for val in at_q]) + dt * (np.concatenate([val.jacobian for val in at_q]) @ v)
+            weights = np.sqrt(np.concatenate([t.weights for t in tasks]))
+        else:  # the top level's rows of the stack
+            top = self.levels[0].eq_rows
+            predicted = np.concatenate([values[t.name].residual for t in tasks]) + dt * (J[top] @ v)
+            weights = np.sqrt(w[top])
+        keep = J[self._keep_rows] if G is None else np.concatenate((J[self._keep_rows], G))
+        keep = keep if keep.shape[0] else None  # rows to leave unchanged, at first order
         scale = ik._metric_scale
         lo, hi = dt * (lower - v), dt * (upper - v)  # the room of δ, shrunk by each correction
         if scale is not None:  # solve in δ̃ = δ / scale (least M-norm)

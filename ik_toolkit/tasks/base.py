@@ -83,7 +83,15 @@ class Task:
         return self._compute(robot)
 
     def residual(self, robot) -> np.ndarray:
-        return self.compute(robot).residual
+        """Residual r at the robot's last update. Residuals depend on placements only, so
+        ``robot.update(q, jacobians=False)`` suffices; tasks override ``_residual`` to skip
+        their Jacobian (the default evaluates ``_compute``)."""
+        if self._bound_model is not robot.model:
+            self.bind(robot)
+        return self._residual(robot)
+
+    def _residual(self, robot) -> np.ndarray:
+        return self._compute(robot).residual
 
     def jacobian(self, robot) -> np.ndarray:
         return self.compute(robot).jacobian

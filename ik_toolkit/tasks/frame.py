@@ -138,6 +138,18 @@ class FrameTask(_FrameBased):
             J6[3:] = E @ J6[3:]
         return TaskValue(np.concatenate((pose.translation - self._p_target, e_o)), J6)
 
+    def _residual(self, robot) -> np.ndarray:
+        if self._rid >= 0 or self._target is None:
+            return self._compute(robot).residual
+        pose = pin.updateFramePlacement(robot.model, robot.data, self._fid)
+        if self.pose_error == "se3":
+            return pin.log6(self._target.actInv(pose)).vector
+        if self.orientation_error_kind == "log":
+            e_o = pin.log3(pose.rotation @ self._R_target.T)
+        else:
+            e_o = orientation_error(pose.rotation, self._R_target, self.orientation_error_kind)[0]
+        return np.concatenate((pose.translation - self._p_target, e_o))
+
     def errors(self, robot, value: TaskValue) -> dict[str, float]:
         """Position error (m) and rotation angle to the target (rad)."""
         r = value.residual
