@@ -59,6 +59,25 @@ def test_every_map_matches_finite_differences(name, request, rng):
             assert err <= 1e-6, f"{task.name} on {name}: relative Jacobian error {err:.2e}"
 
 
+@pytest.mark.parametrize("name", list(ROBOTS))
+def test_residual_from_placements_only_matches_the_full_evaluation(name, request, rng):
+    """Task.residual after Robot.update(q, jacobians=False) (the projection's chord steps) is
+    compute().residual after a full update, for every map; the Jacobians come back with the
+    next full update."""
+    robot = request.getfixturevalue(name)
+    frame, other = ROBOTS[name]
+    q0, q1 = robot.random_configuration(rng), robot.random_configuration(rng)
+    for task in make_tasks(robot, frame, other, rng):
+        robot.update(q1)
+        full = task.compute(robot)
+        robot.update(q0)
+        robot.update(q1, jacobians=False)
+        assert np.allclose(robot.q, q1)
+        assert np.abs(task.residual(robot) - full.residual).max() <= 1e-12, task.name
+        robot.update(q1)  # full again: not served from the placements-only cache
+        assert np.abs(task.compute(robot).jacobian - full.jacobian).max() <= 1e-12, task.name
+
+
 def test_residual_vanishes_at_target(panda, rng):
     q = panda.random_configuration(rng)
     T = panda.frame_pose(q, "panda_hand_tcp")
