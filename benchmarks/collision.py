@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import time
 import warnings
 
 import coal
@@ -35,6 +34,7 @@ import pinocchio as pin
 
 import ik_toolkit as ikt
 from ik_toolkit.constraints import Inequality
+from _timing import timed_steps
 from diff_ik import pose_errors, targets_for
 from talos_wholebody import FEET, HAND as TALOS_HAND, scenario as talos_scenario
 
@@ -190,19 +190,14 @@ def run(variants: dict, q0, targets, reached, steps: int, mesh_targets: int, mes
             s = stats[name]
             s["tried"] += 1
             variant.start(target)
-            q = q0.copy()
-            for _ in range(mesh_steps if raw else steps):
-                t0 = time.perf_counter()
-                try:
-                    q = variant.step(q)
-                except Exception:  # Pink raises when its backend finds no solution
-                    s["failures"] += 1
-                    break
-                s["times"].append(time.perf_counter() - t0)
+
+            def done(i, q, s=s, target=target):
                 s["path"].append(q)
-                if reached(q, target):
-                    s["reached"] += 1
-                    break
+                hit = bool(reached(q, target))
+                s["reached"] += hit
+                return hit
+
+            timed_steps(variant.step, q0, mesh_steps if raw else steps, s, done)
     if clearance is not None:  # after the timing: mesh distances would flush the caches between steps
         for name, s in stats.items():
             if ("barrier" in name or "Collision" in name) and "raw meshes" not in name:

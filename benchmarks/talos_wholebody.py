@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import time
 import warnings
 from collections import defaultdict
 
@@ -32,6 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 import ik_toolkit as ikt
+from _timing import timed_steps
 
 DT, HAND_TOL = 0.01, 1e-3
 FEET = ("left_sole_link", "right_sole_link")
@@ -124,27 +124,23 @@ def run(libraries: dict, robot, q0, feet, targets, steps: int):
     for target in targets:
         for name, lib in libraries.items():
             lib.start(target)
-            q, s = q0.copy(), stats[name]
-            spent = 0.0
-            for i in range(steps):
-                t0 = time.perf_counter()
-                try:
-                    q = lib.step(q)
-                except Exception:  # Pink raises when its backend finds no solution
-                    s["failures"] += 1
-                    break
-                s["times"].append(time.perf_counter() - t0)
+            s = stats[name]
+            start = len(s["times"])
+
+            def done(i, q, lib=lib, s=s, start=start, target=target):
                 if hasattr(lib, "record"):
                     lib.record()
-                spent += s["times"][-1]
                 s["drift"] = max(s["drift"], foot_drift(robot, q, feet))
                 x = q[lim.q_index]
                 s["limits"] = max(s["limits"], float(np.max(x - lim.upper)), float(np.max(lim.lower - x)))
-                if np.linalg.norm(robot.frame_placement(hand_id).translation - target.translation) < HAND_TOL:
-                    s["success"] += 1
-                    s["steps"].append(i + 1)
-                    s["seconds"].append(spent)
-                    break
+                if np.linalg.norm(robot.frame_placement(hand_id).translation - target.translation) >= HAND_TOL:
+                    return False
+                s["success"] += 1
+                s["steps"].append(i + 1)
+                s["seconds"].append(sum(s["times"][start:]))
+                return True
+
+            timed_steps(lib.step, q0, steps, s, done)
     return stats
 
 
