@@ -121,7 +121,7 @@ def test_demo_options_that_do_not_apply_are_refused(capsys):
 
 def test_bench_lists_and_runs_the_scripts():
     code, text = run("bench", "--list")
-    scripts = sorted(p.stem for p in (Path(__file__).parents[1] / "benchmarks").glob("*.py"))
+    scripts = sorted(p.stem for p in (Path(__file__).parents[1] / "benchmarks").glob("*.py") if not p.name.startswith("_"))
     assert code == 0 and [l.split()[0] for l in text.splitlines()] == scripts
     done = subprocess.run([sys.executable, "-m", "ik_toolkit.cli", "bench", "diff_ik", "--targets", "1"],
                           capture_output=True, text=True, timeout=600)
