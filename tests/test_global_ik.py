@@ -43,14 +43,16 @@ def xarm7():
 @pytest.mark.parametrize("name, frame", [("ur5", "tool0"), ("panda", "panda_hand_tcp"), ("xarm7", "link_eef")])
 def test_trac_ik_protocol(name, frame):
     """Uniform joint samples within the URDF limits, target = FK pose, start at mid-range: ≥ 99.8 %
-    within 300 iterations (about what 5 ms allow on a loaded 2-core machine; here UR5 1999, Panda
-    1998, xArm7 2000 of the 2000)."""
+    within 300 iterations and ≥ 99.95 % within 200 (about what 5 ms allow on a loaded 2-core
+    machine). Here 2000 of the 2000 within 200 iterations for each robot, UR5 and Panda 1998
+    within 150; the former descent (λ = μ‖e‖², 8 restart candidates, no revisit rule) left the
+    Panda at 1998 within 200."""
     robot = xarm7() if name == "xarm7" else ikt.load_robot(name)
     lim = robot.limits
     mid = robot.neutral()
     mid[lim.q_index] = 0.5 * (lim.lower + lim.upper)
     rng = np.random.default_rng(7)
-    n, solved = 2000, 0
+    n, solved, within_200 = 2000, 0, 0
     for i in range(n):
         q_sample = mid.copy()
         q_sample[lim.q_index] = rng.uniform(lim.lower, lim.upper)
@@ -60,7 +62,9 @@ def test_trac_ik_protocol(name, frame):
             assert_solution(robot, result.q, frame, target)  # success is never claimed falsely
             assert result.errors[frame]["max"] <= TOL
             solved += 1
+            within_200 += result.iterations <= 200  # the same solve with max_iterations=200 succeeds: deterministic
     assert solved / n >= 0.998, f"{name}: {solved}/{n}"
+    assert within_200 / n >= 0.9995, f"{name}: {within_200}/{n} within 200 iterations"
 
 
 def test_steps_stop_at_limits_or_turn_by_two_pi(panda):
@@ -135,6 +139,31 @@ def test_a_stall_at_a_singularity_unfolds():
     freed = descend(problem, np.zeros(2), Budget(None, 200), LMSettings())
     assert freed.converged
     assert_solution(arm, freed.q, "ee", target)
+
+
+def test_a_restart_stops_where_an_earlier_descent_ended():
+    """A planar arm reaching for a point out of reach: the descent stalls stretched towards it
+    after 9 iterations. The same descent told to avoid that end stops at the first stall window
+    within ``revisit_radius`` (0.3 rad) of it: iteration 6, 0.12 rad away; an end elsewhere
+    changes nothing."""
+    from ik_toolkit.global_ik.solver import Budget, LMSettings, descend
+
+    arm = ikt.Robot.from_dh([(1.0, 0.0, 0.0, 0.0), (0.8, 0.0, 0.0, 0.0)])
+    problem = IKProblem(arm, {"ee": np.array([2.5, 0.5, 0.0])})
+    start, settings = np.array([0.3, 0.9]), LMSettings()
+    runs = {}
+    for label, avoid in (("free", None), ("again", "end"), ("elsewhere", "shifted")):
+        budget = Budget(None, 200)
+        if avoid is not None:
+            end = runs["free"][0].q
+            avoid = (end if avoid == "end" else end + 1.0)[None]
+        runs[label] = descend(problem, start, budget, settings, avoid=avoid), budget.iterations
+    (free, k_free), (again, k_again), (elsewhere, k_elsewhere) = runs["free"], runs["again"], runs["elsewhere"]
+    assert not free.converged and k_free == 9
+    assert k_again == 6 and not again.converged
+    assert 0.1 < np.max(np.abs(again.q - free.q)) < settings.revisit_radius
+    assert k_elsewhere == 9
+    np.testing.assert_array_equal(elsewhere.q, free.q)
 
 
 def test_panda_fingers_stay_at_the_seed(panda):

@@ -16,11 +16,6 @@ TWO_PI = 2.0 * np.pi
 _REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned")
 
 
-def _bitwise_equal(a: np.ndarray, b: np.ndarray) -> bool:
-    """a == b element for element (same dtype and shape): np.array_equal at a tenth of its cost on short vectors."""
-    return a.tobytes() == b.tobytes()
-
-
 def _as_slice(index: np.ndarray):
     """A contiguous index array as a slice (numpy indexes a slice several times faster)."""
     if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
@@ -81,6 +76,7 @@ class JointSpace:
         self._limit_of_step = {int(i): (int(qi), float(lo), float(hi), float(mi), bool(rv)) for i, qi, lo, hi, mi, rv in
                                zip(self.bounded, self.bounded_q_index, self.lower, self.upper, self.middle, self.revolute)}
         self._masks: dict[tuple[int, ...], np.ndarray] = {}  # column_mask's cache
+        self._spans: dict[float, np.ndarray] = {}  # sample's ranges per spread
         # Continuous joints (cos, sin): restarted at a uniform angle. Free flyers and
         # unbounded joints keep the seed's value.
         self.continuous_q = idx_qs[joints[(nqs[joints] == 2) & (nvs[joints] == 1)]]
@@ -130,7 +126,8 @@ class JointSpace:
         Returns x itself (not a copy) when it is within the limits.
         """
         clamped = np.minimum(np.maximum(x, self.lower), self.upper)
-        if _bitwise_equal(clamped, x):  # the common case: two ufuncs and no mask
+        # The common case: two ufuncs and no mask (tobytes: np.array_equal at a tenth of its cost).
+        if clamped.tobytes() == x.tobytes():
             return x, ()
         blocked = []
         for k in (clamped != x).nonzero()[0].tolist():  # usually one or two coordinates
@@ -194,7 +191,8 @@ class JointSpace:
         """The coordinates of `held` (step indices, each at a limit) that a descent along
         −`gradient` still pushes out of their range: the sign of their bound multiplier."""
         limits = self._limit_of_step
-        return tuple(i for i in held if gradient[i] * (q[limits[i][0]] - limits[i][3]) < 0.0)
+        g, x = gradient.tolist(), q.tolist()  # Python floats: indexing them costs a tenth of numpy's
+        return tuple(i for i in held if g[i] * (x[limits[i][0]] - limits[i][3]) < 0.0)
 
     def sample(self, rng: np.random.Generator, seed: np.ndarray, spread: float = 1.0, count: int | None = None) -> np.ndarray:
         """`seed` with the bounded coordinates uniform in the middle `spread` of their range
@@ -207,9 +205,10 @@ class JointSpace:
         """
         shape = () if count is None else (count,)
         q = seed.copy() if count is None else np.repeat(seed[None], count, axis=0)
-        span = self.upper - self.lower
-        if spread != 1.0:
-            span = np.where(self.full_turn, span, spread * span)
+        span = self._spans.get(spread)
+        if span is None:
+            span = self.upper - self.lower
+            span = self._spans[spread] = np.where(self.full_turn, span, spread * span)
         q[..., self.bounded_q] = self.middle + span * (rng.random(shape + span.shape) - 0.5)
         if len(self.continuous_q):
             a = rng.uniform(-np.pi, np.pi, shape + self.continuous_q.shape)

@@ -155,7 +155,7 @@ class IKProblem:
         else:
             self._compile_tasks(as_tasks(targets))
         if self.frames is not None:
-            self._goal_positions = np.array([g.translation for g in self.frames])
+            self._goal_positions = np.concatenate([g.translation for g in self.frames])
         self._one_pose = self.frames is not None and len(self.frames) == 1 and self.frames[0].rotation is not None \
             and self.frames[0].offset is None and self.sqrt_weights is not None  # the common case
         # Frame goals move the joints supporting their frame; other tasks may move any joint.
@@ -209,16 +209,19 @@ class IKProblem:
     def start_scores(self, Q: np.ndarray) -> np.ndarray:
         """How promising each row of Q (configurations) is as a descent start, smaller is
         better: for frame goals ``Σ ‖p − p_t‖²`` over their frame origins (m², forward
-        kinematics only, about a tenth of an ``evaluate``; on the Panda it picks the same
+        kinematics only, about a fifth of an ``evaluate`` a row; on the Panda it picks the same
         starts as G), else G = ‖e‖²."""
         if self.frames is None:
             return np.array([float(e.dot(e)) for e in (self.evaluate(q)[1] for q in Q)])
-        model, data, frames = self.model, self.data, self.frames
+        model, data, fids = self.model, self.data, [g.fid for g in self.frames]
+        kinematics, placement = pin.forwardKinematics, pin.updateFramePlacement
         positions = []
+        append = positions.append
         for q in Q:
-            pin.forwardKinematics(model, data, q)
-            positions += [pin.updateFramePlacement(model, data, g.fid).translation for g in frames]
-        d = (np.array(positions).reshape(len(Q), len(frames), 3) - self._goal_positions).reshape(len(Q), -1)
+            kinematics(model, data, q)
+            for fid in fids:
+                append(placement(model, data, fid).translation)
+        d = np.array(positions).reshape(len(Q), -1) - self._goal_positions  # rows: the frames' x, y, z in turn
         return (d * d).sum(axis=1)
 
     def evaluate(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

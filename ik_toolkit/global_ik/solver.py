@@ -4,7 +4,7 @@ IK as optimisation (seed 000): ``q* = argmin_q ‖r(q)‖²_W`` over the joint l
 by damped Gauss-Newton steps on the stacked weighted goal residual ``e = W^½ r``::
 
     dq = −Jᵀ (J Jᵀ + λ I)⁻¹ e        (m ≤ n; else −(JᵀJ + λ I)⁻¹ Jᵀ e)
-    λ = μ ‖e‖²                       (error-scaled damping: Gauss-Newton near the goal)
+    λ = μ ‖e‖                        (error-scaled damping: Gauss-Newton near the goal)
 
 A step is kept only if the error index ``G = ‖e‖²`` decreases (seed 002's rule for the
 step size h); otherwise μ grows, which shortens and turns the step towards the gradient.
@@ -14,14 +14,16 @@ coordinates that a step still pushes past a limit are fixed at it, the step is
 re-solved for the others on the linearised residual, and they stay held there while
 the gradient keeps pushing them outwards (their bound multiplier). A descent that stalls
 (a local minimum, often against a limit) restarts from the best of a few random
-configurations, uniform in the middle of the joint ranges. Near a solution the stall test
-is relaxed (slow, linear convergence next to a singularity), and a stall there first
-tries a move off the singularity (``unfold``). The best configuration found is returned
-when the budget runs out.
+configurations, uniform in the middle of the joint ranges; a restart's descent that comes
+back to where an earlier one ended without converging stops there. Near a solution the
+stall test is relaxed (slow, linear convergence next to a singularity), and a stall there
+first tries a move off the singularity (``unfold``). The best configuration found is
+returned when the budget runs out.
 """
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 import weakref
@@ -42,8 +44,20 @@ MIN_DAMPING = 1e-12
 class LMSettings:
     """Knobs of the descent (defaults measured in ``benchmarks/global_ik.py``).
 
+    Figures below: 3 x 10 000 TRAC-IK targets (``benchmarks/global_ik.py`` targets, seeds 0-2)
+    solved with an iteration budget and no timeout, "within 150 / 200" iterations meaning
+    success with ``max_iterations`` 150 / 200 (deterministic); 5 ms hold about 120-220
+    iterations of 22-40 µs (Panda, quiet to loaded 2-core machine). Defaults unless said
+    otherwise.
+
     Attributes:
-        damping: μ at the start of a descent, in λ = μ ‖e‖² (1/(m² or rad²)).
+        damping: μ at the start of a descent, in λ = μ ‖e‖ (1/(m or rad)). With λ = μ ‖e‖
+            instead of μ ‖e‖² (Fan and Yuan's δ = 1 instead of 2) the damping falls more
+            slowly near the goal: next to a singular target (s_min(J) ~ 1e-3) the error-squared
+            rule drove μ up to 1e3 with rejected steps and converged linearly. Panda
+            99.927 / 99.980 % within 150 / 200 (99.863 / 99.937 % with ‖e‖²), UR5 99.897 /
+            99.983 (99.913 / 99.980), xArm7 100.000 / 100.000 (99.990 / 100.000); 11.2, 12.6,
+            9.5 iterations on average (11.8, 13.4, 10.1).
         increase: factor on μ after a rejected step (G did not decrease).
         decrease: factor on μ after an accepted step.
         min_damping: floor of μ.
@@ -56,34 +70,44 @@ class LMSettings:
         refine_iterations: iterations spent on the preferences once the goals are met.
         length_scale: L (m) relating position and orientation errors of dict frame targets
             in the descent, ``G = ‖p − p_t‖²/L² + ‖θ‖²``; a quarter of an arm's reach takes
-            10-15 % fewer iterations than 1 m on UR5 and Panda.
+            13-15 % fewer iterations than 1 m on UR5 and Panda (12.6 instead of 14.9, 11.2
+            instead of 12.9 on average).
         seed_damping: μ at the start of the descent from the seed. From the TRAC-IK
-            mid-range seed that descent converges for 86 % of the Panda targets (83 % with
-            0.01), 80 % UR5 (75 %), 90 % xArm7 (86 %): 8-9 % fewer iterations on average.
-            Random restarts keep `damping`: 0.03 or 0.1 there did not shorten the tail.
+            mid-range seed that descent converges for 86.5 % of the Panda targets (86.1 %
+            with 0.1, 83.6 % with 0.03), 81.7 % UR5 (80.5, 78.5 %), 90.7 % xArm7 (90.5,
+            87.8 %); 11.2 / 12.6 / 9.5 iterations on average (11.3 / 12.9 / 9.6 with 0.1).
+            Random restarts keep `damping`: 0.03 there did not shorten the tail.
         near_error: a descent whose G is below this is near a solution (G = 1e-3: about
             8 mm or 0.03 rad): it goes on while G drops by `near_ratio` per window, up to
             `near_iterations`. Targets close to a singularity (a stretched Panda elbow)
             converge linearly there: the strict stall test would restart them, again and
-            again. 3 x 10 000 TRAC-IK Panda targets, solved within 250 iterations:
-            99.950 % with this rule, 99.927 % without (no unfold in either).
+            again. Panda targets solved within 200 / 250 iterations: 99.980 / 99.990 % with
+            this rule, 99.930 / 99.937 % without (no unfold in either).
         near_ratio: see `near_error`.
         near_iterations: iteration cap of a descent near a solution.
         unfold_step: a descent that stalls near a solution with no joint held at a limit
             moves this far (rad, m) once along the weakest singular direction of J (see
-            ``unfold``) and goes on; 0 disables. 3 x 10 000 TRAC-IK Panda targets, solved
-            within 200 / 250 iterations: 99.923 / 99.970 % with it, 99.900 / 99.950 %
-            without.
+            ``unfold``) and goes on; 0 disables. It frees a descent stuck at a singular
+            stationary point (``test_a_stall_at_a_singularity_unfolds``); on the Panda
+            targets it no longer shows since λ = μ ‖e‖: 99.927 / 99.980 % within 150 / 200
+            with it, 99.920 / 99.980 % without (under λ = μ ‖e‖² with 8 candidates:
+            99.923 / 99.900 % within 200).
         restart_spread: restarts draw each bounded coordinate uniformly in the middle
             `restart_spread` of its range: starts next to a limit tend to end against it.
-            With single random restarts, Panda targets solved within 200 iterations: 99.95
-            instead of 99.89 % (10 000); with 8 candidates (below) 99.92 % either way, 11.9
-            instead of 12.1 iterations on average (3 x 10 000).
+            Panda within 150 / 200: 99.927 / 99.980 %, 99.927 / 99.970 % with the whole
+            ranges (1.0).
         restart_candidates: a restart descends from the best of this many random
-            configurations (``IKProblem.start_scores``: the frame goals' position error):
-            a start closer to the target is more often in the basin of a solution. Over
-            3 x 10 000 TRAC-IK Panda targets: 11.9 instead of 12.4 iterations on average
-            with 8 instead of 1, the same tail (99.92 % within 200 iterations).
+            configurations (``IKProblem.start_scores``: the frame goals' position error,
+            about 1.2 µs a candidate): a start closer to the target is more often in the
+            basin of a solution. Panda within 150 / 200: 99.927 / 99.980 % with 16,
+            99.903 / 99.963 % with 8, 99.860 / 99.933 % with 1; UR5 99.897 / 99.983 % with
+            16, 99.893 / 99.953 % with 8.
+        revisit_radius: a restart's descent stops when it comes within this distance (max
+            over the coordinates, rad or m, checked every `stall_window` iterations) of where
+            an earlier descent of the solve ended without converging: it would most likely
+            end there again (on the hard Panda targets a fifth of the iterations went to
+            such repeats). 0 disables. Panda within 150 / 200: 99.927 / 99.980 % with it,
+            99.900 / 99.957 % without; UR5 99.897 / 99.983 %, 99.883 / 99.970 %.
     """
 
     damping: float = 0.01
@@ -97,13 +121,14 @@ class LMSettings:
     refine_iterations: int = 50
     length_scale: float = 0.25
     # Appended, so that positional construction keeps its meaning.
-    seed_damping: float = 0.1
+    seed_damping: float = 0.3
     near_error: float = 1e-3
     near_ratio: float = 0.95
     near_iterations: int = 200
     unfold_step: float = 0.2
     restart_spread: float = 0.8
-    restart_candidates: int = 8
+    restart_candidates: int = 16
+    revisit_radius: float = 0.3
 
 
 @dataclass
@@ -130,26 +155,29 @@ class IKResult:
     time: float
 
 
+_clock = time.perf_counter  # a module global: one lookup fewer per iteration
+
+
 class Budget:
     """Iterations and wall time left to a solve (either may be unlimited)."""
 
     __slots__ = ("deadline", "max_iterations", "iterations")
 
     def __init__(self, timeout: float | None, max_iterations: int | None):
-        self.deadline = np.inf if timeout is None else time.perf_counter() + timeout
-        self.max_iterations = max_iterations if max_iterations is not None else np.inf
+        self.deadline = math.inf if timeout is None else _clock() + timeout
+        self.max_iterations = max_iterations if max_iterations is not None else math.inf
         self.iterations = 0
 
     def spend(self) -> bool:
         """Count one iteration; False (and nothing counted) once the budget is exhausted."""
-        if self.iterations >= self.max_iterations or time.perf_counter() >= self.deadline:
+        if self.iterations >= self.max_iterations or _clock() >= self.deadline:
             return False
         self.iterations += 1
         return True
 
     @property
     def exhausted(self) -> bool:
-        return self.iterations >= self.max_iterations or time.perf_counter() >= self.deadline
+        return self.iterations >= self.max_iterations or _clock() >= self.deadline
 
 
 def check_budget(timeout: float | None, max_iterations: int | None) -> None:
@@ -185,14 +213,14 @@ def damped_step(J: np.ndarray, e: np.ndarray, damping: float) -> np.ndarray:
     if m <= n:
         A = J.dot(J.T)
         A.ravel()[_diagonal(m)] += damping  # ravel: a view of the fresh product
-        y, info = dposv(A.T, e, overwrite_a=1)[1:]  # A is symmetric: A.T is its Fortran-ordered view
+        _, y, info = dposv(A.T, e, overwrite_a=1)  # A is symmetric: A.T is its Fortran-ordered view
         if info:
             y = np.linalg.lstsq(J.dot(J.T) + damping * np.eye(m), e, rcond=None)[0]
         return -y.dot(J)
     A = J.T.dot(J)
     A.ravel()[_diagonal(n)] += damping
     g = e.dot(J)
-    x, info = dposv(A.T, g, overwrite_a=1)[1:]
+    _, x, info = dposv(A.T, g, overwrite_a=1)
     if info:
         x = np.linalg.lstsq(J.T.dot(J) + damping * np.eye(n), g, rcond=None)[0]
     return -x
@@ -215,11 +243,11 @@ def step_within_limits(problem: IKProblem, q: np.ndarray, J: np.ndarray, e: np.n
     q_new, blocked = joints.move(q, damped_step(J * joints.column_mask(held) if held else J, e, damping))
     if not blocked:
         return q_new, held
-    index = joints.q_index(blocked)
+    index, columns = joints.q_index(blocked), list(blocked)
     fixed = q_new[index] - q[index]  # the part of the step the blocked coordinates take, up to their limit
     held = held + blocked
-    dq = damped_step(J * joints.column_mask(held), e + J[:, list(blocked)].dot(fixed), damping)
-    dq[list(blocked)] = fixed
+    dq = damped_step(J * joints.column_mask(held), e + J[:, columns].dot(fixed), damping)
+    dq[columns] = fixed
     return joints.move(q, dq)[0], held
 
 
@@ -256,11 +284,19 @@ def unfold(problem: IKProblem, q: np.ndarray, J: np.ndarray, budget: Budget, ste
 
 
 def descend(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSettings, damping: float | None = None,
-            evaluated: tuple | None = None) -> Descent:
+            evaluated: tuple | None = None, avoid: np.ndarray | None = None) -> Descent:
     """One Levenberg-Marquardt descent from q (within the limits) until convergence, stall or
     budget, starting with μ = `damping` (default ``settings.damping``); `evaluated` is
-    ``problem.evaluate(q)`` when the caller has it."""
-    r, e, J = problem.evaluate(q) if evaluated is None else evaluated
+    ``problem.evaluate(q)`` when the caller has it.
+
+    `avoid`: configurations (rows, size nq) where earlier descents ended without converging.
+    Every ``settings.stall_window`` iterations the descent stops if it is within
+    ``settings.revisit_radius`` of one of them (max |Δq_i|, rad or m): it would end there again.
+    """
+    evaluate, converged, spend, step = problem.evaluate, problem.converged, budget.spend, step_within_limits
+    sqrt, increase, decrease, min_damping = math.sqrt, settings.increase, settings.decrease, settings.min_damping
+    window, near_error, radius = settings.stall_window, settings.near_error, settings.revisit_radius
+    r, e, J = evaluate(q) if evaluated is None else evaluated
     G = float(e.dot(e))
     mu = settings.damping if damping is None else damping
     G_window = G
@@ -268,27 +304,29 @@ def descend(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSetti
     k = 0
     stalled_at = None  # (q, r, G) where the descent stalled before it unfolded
     while True:
-        if problem.converged(r, G):
+        if converged(r, G):
             return Descent(q, r, G, True)
-        if not budget.spend():
+        if not spend():
             break
         k += 1
-        q_new, held_new = step_within_limits(problem, q, J, e, mu * G + MIN_DAMPING, held)
-        r_new, e_new, J_new = problem.evaluate(q_new)
+        q_new, held_new = step(problem, q, J, e, mu * sqrt(G) + MIN_DAMPING, held)
+        r_new, e_new, J_new = evaluate(q_new)
         G_new = float(e_new.dot(e_new))
         stalled = False
         if G_new < G:
             q, r, e, J, G, held = q_new, r_new, e_new, J_new, G_new, held_new
-            mu = max(mu * settings.decrease, settings.min_damping)
+            mu = max(mu * decrease, min_damping)
         else:
-            mu *= settings.increase
+            mu *= increase
             stalled = mu > settings.max_damping  # steps keep failing: a local minimum or a singular neighbourhood
-        near = G < settings.near_error
+        near = G < near_error
         if k >= (settings.near_iterations if near else settings.attempt_iterations):
             break
-        if k % settings.stall_window == 0:
+        if k % window == 0:
             stalled = stalled or G > (settings.near_ratio if near else settings.stall_ratio) * G_window
             G_window = G
+            if avoid is not None and not stalled and float(np.abs(avoid - q).max(axis=1).min()) < radius:
+                break  # an earlier descent ended next to here, short of the goal
         if stalled:
             if not (near and not held and settings.unfold_step and stalled_at is None):
                 break
@@ -397,18 +435,21 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
     budget = Budget(timeout, max_iterations)
     generator = None
     best, restarts = None, 0
+    failed = []  # where the descents so far ended, short of the goals
     result = descend(problem, q0, budget, settings, settings.seed_damping)
     while True:
         if best is None or result.G < best.G:
             best = result
         if result.converged or budget.exhausted:
             break
+        failed.append(result.q)
         generator = generator or as_generator(rng)
         start = restart(problem, generator, q0, budget, settings)
         if start is None:
             break
         restarts += 1
-        result = descend(problem, start[0], budget, settings, evaluated=start[1])
+        avoid = np.array(failed) if settings.revisit_radius > 0 else None
+        result = descend(problem, start[0], budget, settings, evaluated=start[1], avoid=avoid)
     q, r = best.q, best.r
     if best.converged and problem.preferences:
         q = refine(problem, q, budget, settings)
