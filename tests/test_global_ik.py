@@ -43,8 +43,8 @@ def xarm7():
 @pytest.mark.parametrize("name, frame", [("ur5", "tool0"), ("panda", "panda_hand_tcp"), ("xarm7", "link_eef")])
 def test_trac_ik_protocol(name, frame):
     """Uniform joint samples within the URDF limits, target = FK pose, start at mid-range: ≥ 99.8 %
-    within 300 iterations and ≥ 99.95 % within 200 (about what 5 ms allow on a loaded 2-core
-    machine). Here 2000 of the 2000 within 200 iterations for each robot, UR5 and Panda 1998
+    within 300 iterations and ≥ 99.95 % within 200 (5 ms hold about 200 iterations on a quiet
+    2-core machine, 75-170 with another process on the second core). Here 2000 of the 2000 within 200 iterations for each robot, UR5 and Panda 1998
     within 150; the former descent (λ = μ‖e‖², 8 restart candidates, no revisit rule) left the
     Panda at 1998 within 200."""
     robot = xarm7() if name == "xarm7" else ikt.load_robot(name)

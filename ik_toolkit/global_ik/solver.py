@@ -46,9 +46,9 @@ class LMSettings:
 
     Figures below: 3 x 10 000 TRAC-IK targets (``benchmarks/global_ik.py`` targets, seeds 0-2)
     solved with an iteration budget and no timeout, "within 150 / 200" iterations meaning
-    success with ``max_iterations`` 150 / 200 (deterministic); 5 ms hold about 120-220
-    iterations of 22-40 µs (Panda, quiet to loaded 2-core machine). Defaults unless said
-    otherwise.
+    success with ``max_iterations`` 150 / 200 (deterministic); 5 ms hold about 200 Panda
+    iterations on a quiet 2-core machine, 75-170 with another process on the second core.
+    Defaults unless said otherwise.
 
     Attributes:
         damping: μ at the start of a descent, in λ = μ ‖e‖ (1/(m or rad)). With λ = μ ‖e‖
