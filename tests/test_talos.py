@@ -16,7 +16,7 @@ FEET = ("left_sole_link", "right_sole_link")
 HAND = "gripper_right_base_link"
 
 
-def stack(talos, hand_target, backend="daqp"):
+def stack(talos, hand_target, backend="daqp", **options):
     q0 = talos.home
     feet = {f: talos.frame_pose(q0, f) for f in FEET}
     talos.update(q0)
@@ -24,7 +24,8 @@ def stack(talos, hand_target, backend="daqp"):
     hand = ikt.FrameTask(HAND, hand_target, position_weight=1.0, orientation_weight=0.01, priority=2)
     tasks = [ikt.FrameTask(f, feet[f], priority=0, name=f) for f in FEET]
     tasks += [ikt.CoMTask(com, priority=1), hand, ikt.PostureTask(talos.home, priority=3)]
-    ik = ikt.DifferentialIK(talos, tasks, [ikt.JointLimits(), ikt.VelocityLimits()], backend=backend, hierarchy="strict")
+    ik = ikt.DifferentialIK(talos, tasks, [ikt.JointLimits(), ikt.VelocityLimits()], backend=backend, hierarchy="strict",
+                            **options)
     return ik, feet, com, hand
 
 
@@ -83,6 +84,18 @@ def test_other_backends_hold_the_soles_too(talos, backend):
     worst, _ = run(talos, ik, feet, com, hand, 40)
     assert worst["sole"] <= 1e-6 and worst["sole_rot"] <= 1e-6
     assert worst["q"] <= 1e-12 and worst["v"] <= 1e-9
+
+
+def test_the_projection_holds_the_soles_under_a_joint_metric_and_is_what_holds_them(talos):
+    start = talos.frame_pose(talos.home, HAND)
+    target = pin.SE3(start.rotation, start.translation + [0.2, -0.15, 0.1])
+    metric = ikt.base_arm_metric(talos, 0.8)  # the projection then corrects in the M-norm
+    worst, _ = run(talos, *stack(talos, target, metric=metric), 60)
+    assert worst["sole"] <= 1e-6 and worst["sole_rot"] <= 1e-6
+    assert worst["q"] <= 1e-12 and worst["v"] <= 1e-9
+    # without it, integrating v leaves the second-order error of each step at the feet
+    worst, _ = run(talos, *stack(talos, target, metric=metric, projection_iterations=0), 60)
+    assert worst["sole"] > 1e-5
 
 
 def test_levels_report_what_they_did(talos):
