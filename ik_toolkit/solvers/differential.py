@@ -100,7 +100,7 @@ class DifferentialIK:
 
     def __init__(self, robot, tasks: list[Task], constraints: list[Constraint] | None = None,
                  backend: str | Backend = "daqp", damping: float = 1e-6, hierarchy: str = "weighted",
-                 tolerance: float = 1e-9, metric=None, projection_iterations: int = 3):
+                 tolerance: float = 1e-9, metric=None, projection_iterations: int = 4):
         if hierarchy not in ("weighted", "strict"):
             raise InvalidSettingError(f"unknown hierarchy '{hierarchy}'; choose 'weighted' or 'strict'")
         if not isinstance(projection_iterations, (int, np.integer)) or projection_iterations < 0:

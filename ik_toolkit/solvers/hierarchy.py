@@ -413,7 +413,7 @@ class TaskHierarchy:
             constraint to the backend's QP. (DAQP is warm-started with that active set instead.)
     """
 
-    def __init__(self, ik, strict: bool = True, projection_iterations: int = 3):
+    def __init__(self, ik, strict: bool = True, projection_iterations: int = 4):
         self.ik = ik
         self.strict = strict
         self.projection_iterations = int(projection_iterations)
