@@ -402,8 +402,9 @@ class TaskHierarchy:
         strict: one level per priority (True) or every task in one weighted level (False:
             the weighted QP, extended by inequality tasks).
         projection_iterations: iterations, at most (a Gauss–Newton step, then chord steps),
-            that bring the top level's equality tasks and the contacts back to the position-level outcome the velocity step
-            predicted for them (their residual r + J v·dt), removing the O((v·dt)²) error of
+            that bring the top level's equality tasks and the contacts back to the
+            position-level outcome the velocity step predicted for them (their residual
+            r + J v·dt), removing the O((v·dt)²) error of
             integrating v that otherwise shows as foot drift; 0 disables. Each iteration stays
             within the velocity and position limits.
 
@@ -445,8 +446,7 @@ class TaskHierarchy:
         # after the first group: the contacts, else the top level)
         groups = [g for g in ([c.task for c in self._contacts], list(self.levels[0].equality)) if g]
         self._projected = ([t for group in groups for t in group], sum(t.dim for t in groups[0]) if groups else 0)
-        # Rows of the stack the projection reads when there are no contacts: the top level's, and
-        # the next level's (kept unchanged)
+        # Rows of the stack (the next level's) that the projection must leave unchanged
         below = self.levels[1:2]
         self._keep_rows = _rows([r for lvl in below for r in np.concatenate((all_rows[lvl.eq_rows], all_rows[lvl.ineq_rows])).tolist()])
         # Level QPs stop at a primal tolerance of 1e-8 at the finest: at the degenerate vertex of a
