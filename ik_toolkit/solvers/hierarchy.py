@@ -78,7 +78,7 @@ _QP_TOLERANCE = 1e-8      # primal tolerance of the level QPs, at the finest
 _POLISH_ITERATIONS = 40   # active-set changes allowed when making a QP's answer exact
 _NEAR_ACTIVE = 1e-7       # a row this close to its bound at a generic backend's answer is active
 _MOVING = 1e-12           # a row of D = (row) Z below this was fixed above: it constrains nothing
-_PROJECTION_TOL = 1e-10   # position-level error (m, rad) left by the top-level projection
+_PROJECTION_TOL = 1e-7    # position-level error (m, rad) the top-level projection may leave
 _EXACT_MAP = 1e-8         # |Jr P + I| below this: the projection's correction map meets its rows
 
 
@@ -956,7 +956,11 @@ class TaskHierarchy:
         iteration is a Gauss–Newton step with their Jacobians at q ⊕ v·dt (the error falls
         quadratically); the next ones reuse its correction map (``_correction``) and evaluate
         only the residuals (placements, no Jacobians): each multiplies the error by about
-        ‖J(now) − J(first)‖, of the order of the first correction. It moves only the
+        ‖J(now) − J(first)‖, of the order of the first correction (Talos reaching, 30 targets
+        of ``benchmarks/talos_wholebody.py``: 1.5e-3 m after the step, 3e-6 after the
+        Gauss–Newton step, 3e-8 after one chord step). They stop below _PROJECTION_TOL
+        (0.1 µm: a tenth of the 1 µm the soles must hold; a tighter 1e-10 costs two more
+        chord steps, +40 µs on that benchmark). It moves only the
         coordinates with room on both sides: dt·(lower − v) ≤ δ ≤ dt·(upper − v) (else a
         bounded QP on the same Jacobians).
         """
