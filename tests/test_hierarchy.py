@@ -297,6 +297,23 @@ def test_a_step_warm_started_from_the_previous_active_set_equals_a_cold_one(talo
     assert any(level.method == "qp" for level in step.levels)  # the hand saturated the limits
 
 
+def test_a_saturated_top_level_stays_a_warm_daqp_qp(panda):
+    """The top level sees only the bounds (no general rows): its DAQP model is updated step after
+    step (daqp 0.11 raises on an update with an empty constraint matrix; a failure would show as
+    the active-set fallback), and each warm answer equals a cold one."""
+    start = panda.frame_pose(panda.home, "panda_hand_tcp").translation
+    tasks = lambda: [ikt.PositionTask("panda_hand_tcp", start + [0.6, 0.4, -0.3], priority=0),
+                     ikt.PostureTask(panda.home, priority=1)]
+    ik = ikt.DifferentialIK(panda, tasks(), [ikt.JointLimits(), ikt.VelocityLimits()], hierarchy="strict")
+    q = panda.home
+    for i in range(4):
+        step = ik.step(q, DT)
+        cold = ikt.DifferentialIK(panda, tasks(), [ikt.JointLimits(), ikt.VelocityLimits()], hierarchy="strict").step(q, DT)
+        assert step.levels[0].method == "qp" and step.backend_status == "optimal", (i, step.levels[0], step.backend_status)
+        assert step.v == pytest.approx(cold.v, abs=1e-9)
+        q = step.q
+
+
 def test_a_lower_level_never_degrades_a_higher_one(panda, rng):
     """Dropping the levels below k leaves the residuals of levels ≤ k unchanged."""
     for trial in range(5):

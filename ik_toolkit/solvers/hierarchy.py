@@ -758,7 +758,8 @@ class TaskHierarchy:
             if model is not None and model[0] == shape:  # the same rows as at the previous step: the model
                 model = model[1]                           # keeps its working set (the warm start)
                 model.settings = settings
-                model.update(H=H, f=f, A=D, bupper=rows.hi, blower=rows.lo)
+                # (no general rows: DAQP's update fails on an empty A, which cannot have changed)
+                model.update(H=H, f=f, A=D if D.shape[0] else None, bupper=rows.hi, blower=rows.lo)
                 x, _, exitflag, info = model.solve()
             else:
                 sense = np.zeros(rows.lo.shape[0], dtype=np.int32)
