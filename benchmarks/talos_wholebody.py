@@ -1,6 +1,6 @@
 """BENCHMARKS.md §2: Talos whole-body step, strict priorities vs Pink's weighted stack, same run.
 
-    python benchmarks/talos_wholebody.py [--targets 10] [--seed 0] [--steps 400]
+    python benchmarks/talos_wholebody.py [--targets 10] [--seed 0] [--steps 400] [--repeats 1] [--all-backends]
 
 Talos (talos_reduced, free flyer, half_sitting). Both soles fixed, CoM fixed, right gripper
 (gripper_right_base_link) to its start position + U([-0.1,-0.2,-0.2], [0.3,0.2,0.3]) m with
@@ -150,6 +150,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--all-backends", action="store_true", help="also run the strict stack on proxsuite and osqp")
+    parser.add_argument("--repeats", type=int, default=1,
+                        help="runs of the whole benchmark; the table is the last run's, then each library's ratio per run")
     args = parser.parse_args()
     logging.disable(logging.WARNING)
     warnings.filterwarnings("ignore")
@@ -166,8 +168,13 @@ def main() -> None:
     if args.all_backends:
         libraries["ik_toolkit strict + proxsuite"] = Ours(robot, feet, com, True, "proxsuite")
         libraries["ik_toolkit strict + osqp"] = Ours(robot, feet, com, True, "osqp")
-    stats = run(libraries, robot, q0, feet, targets, args.steps)
-    ref = np.median(stats["Pink weighted + daqp"]["times"]) if "Pink weighted + daqp" in stats else None
+    ratios = defaultdict(list)  # library -> its median step / Pink's, one per run
+    for _ in range(max(1, args.repeats)):
+        stats = run(libraries, robot, q0, feet, targets, args.steps)
+        ref = np.median(stats["Pink weighted + daqp"]["times"]) if "Pink weighted + daqp" in stats else None
+        for name, s in stats.items():
+            if ref and s["times"]:
+                ratios[name].append(float(np.median(s["times"]) / ref))
     print(f"Talos whole body, {len(targets)} hand targets, up to {args.steps} steps, dt = {DT} s\n")
     print("| library | median step [µs] | ratio to Pink | hand reached (1 mm) | median steps to reach | "
           "median time to reach [ms] | max foot drift [m] | max limit excess | solver failures |")
@@ -178,6 +185,10 @@ def main() -> None:
         reach = f"{np.median(s['steps']):.0f} | {np.median(s['seconds']) * 1e3:.1f}" if s["steps"] else "– | –"
         print(f"| {name} | {med * 1e6:.0f} | {ratio} | {s['success']}/{len(targets)} | {reach} | {s['drift']:.1e} | "
               f"{max(s['limits'], 0.0):.1e} | {s['failures']} |")
+    if args.repeats > 1 and ratios:
+        print(f"\nratio to Pink over {args.repeats} runs (median [min, max]):")
+        for name, r in ratios.items():
+            print(f"  {name:<32} {np.median(r):.2f} [{min(r):.2f}, {max(r):.2f}]")
     for name, lib in libraries.items():
         if not getattr(lib, "levels", None):
             continue
