@@ -293,10 +293,7 @@ def descend(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSetti
     Every ``settings.stall_window`` iterations the descent stops if it is within
     ``settings.revisit_radius`` of one of them (max |Δq_i|, rad or m): it would end there again.
     """
-    evaluate, converged, spend, step = problem.evaluate, problem.converged, budget.spend, step_within_limits
-    sqrt, increase, decrease, min_damping = math.sqrt, settings.increase, settings.decrease, settings.min_damping
-    window, near_error, radius = settings.stall_window, settings.near_error, settings.revisit_radius
-    r, e, J = evaluate(q) if evaluated is None else evaluated
+    r, e, J = problem.evaluate(q) if evaluated is None else evaluated
     G = float(e.dot(e))
     mu = settings.damping if damping is None else damping
     G_window = G
@@ -304,28 +301,28 @@ def descend(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSetti
     k = 0
     stalled_at = None  # (q, r, G) where the descent stalled before it unfolded
     while True:
-        if converged(r, G):
+        if problem.converged(r, G):
             return Descent(q, r, G, True)
-        if not spend():
+        if not budget.spend():
             break
         k += 1
-        q_new, held_new = step(problem, q, J, e, mu * sqrt(G) + MIN_DAMPING, held)
-        r_new, e_new, J_new = evaluate(q_new)
+        q_new, held_new = step_within_limits(problem, q, J, e, mu * math.sqrt(G) + MIN_DAMPING, held)
+        r_new, e_new, J_new = problem.evaluate(q_new)
         G_new = float(e_new.dot(e_new))
         stalled = False
         if G_new < G:
             q, r, e, J, G, held = q_new, r_new, e_new, J_new, G_new, held_new
-            mu = max(mu * decrease, min_damping)
+            mu = max(mu * settings.decrease, settings.min_damping)
         else:
-            mu *= increase
+            mu *= settings.increase
             stalled = mu > settings.max_damping  # steps keep failing: a local minimum or a singular neighbourhood
-        near = G < near_error
+        near = G < settings.near_error
         if k >= (settings.near_iterations if near else settings.attempt_iterations):
             break
-        if k % window == 0:
+        if k % settings.stall_window == 0:
             stalled = stalled or G > (settings.near_ratio if near else settings.stall_ratio) * G_window
             G_window = G
-            if avoid is not None and not stalled and float(np.abs(avoid - q).max(axis=1).min()) < radius:
+            if avoid is not None and not stalled and float(np.abs(avoid - q).max(axis=1).min()) < settings.revisit_radius:
                 break  # an earlier descent ended next to here, short of the goal
         if stalled:
             if not (near and not held and settings.unfold_step and stalled_at is None):

@@ -129,14 +129,22 @@ class FrameTask(_FrameBased):
             Rt = pose.rotation.T  # reference axes -> the frame's own axes (Pinocchio's LOCAL)
             J_local = np.vstack((Rt @ J6[:3], Rt @ J6[3:]))
             return TaskValue(pin.log6(tMf).vector, pin.Jlog6(tMf) @ J_local)
-        if self.orientation_error_kind == "log":  # the common case, inlined: e = log3(R_e), ė = Jlog3(R_e) R_eᵀ ω
-            R_e = pose.rotation @ self._R_target.T
-            e_o = pin.log3(R_e)
-            J6[3:] = pin.Jlog3(R_e) @ (R_e.T @ J6[3:])  # J6 is a fresh array from getFrameJacobian
+        r, M = self._decoupled(pose)
+        if self.orientation_error_kind == "log":  # the common case: e = log3(R_e), ė = Jlog3(R_e) R_eᵀ ω
+            J6[3:] = pin.Jlog3(M) @ (M.T @ J6[3:])  # J6 is a fresh array from getFrameJacobian
         else:
-            e_o, E = orientation_error(pose.rotation, self._R_target, self.orientation_error_kind)
-            J6[3:] = E @ J6[3:]
-        return TaskValue(np.concatenate((pose.translation - self._p_target, e_o)), J6)
+            J6[3:] = M @ J6[3:]
+        return TaskValue(r, J6)
+
+    def _decoupled(self, pose: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
+        """r = [p − p_t; e_R] at `pose`, and what the orientation rows' Jacobian needs: R_e = R R_tᵀ
+        for the log error, else the map E from ω to ė."""
+        if self.orientation_error_kind == "log":
+            R_e = pose.rotation @ self._R_target.T
+            e_o, M = pin.log3(R_e), R_e
+        else:
+            e_o, M = orientation_error(pose.rotation, self._R_target, self.orientation_error_kind)
+        return np.concatenate((pose.translation - self._p_target, e_o)), M
 
     def _residual(self, robot) -> np.ndarray:
         if self._rid >= 0 or self._target is None:
@@ -144,11 +152,7 @@ class FrameTask(_FrameBased):
         pose = pin.updateFramePlacement(robot.model, robot.data, self._fid)
         if self.pose_error == "se3":
             return pin.log6(self._target.actInv(pose)).vector
-        if self.orientation_error_kind == "log":
-            e_o = pin.log3(pose.rotation @ self._R_target.T)
-        else:
-            e_o = orientation_error(pose.rotation, self._R_target, self.orientation_error_kind)[0]
-        return np.concatenate((pose.translation - self._p_target, e_o))
+        return self._decoupled(pose)[0]
 
     def errors(self, robot, value: TaskValue) -> dict[str, float]:
         """Position error (m) and rotation angle to the target (rad)."""
