@@ -108,3 +108,29 @@ def test_levels_report_what_they_did(talos):
     assert step.levels[0].residual < 1e-9 and step.levels[1].residual < 1e-9  # both met exactly
     assert step.levels[2].residual > 0  # the hand asks 30 m/s: the velocity limits hold it back
     assert all(level.seconds > 0 for level in step.levels)
+
+
+def test_the_projection_stops_unevaluated_only_where_its_error_bound_holds(talos, monkeypatch):
+    """A chord step whose predicted error (_CHORD_RATE · e_k² / e_{k−1}) is below the tolerance ends
+    the projection without evaluating its result: it does so on most reaching steps, and the
+    soles at every returned configuration are still within twice that tolerance (0.1 µm)."""
+    from ik_toolkit.solvers import hierarchy
+
+    evaluations = []
+    residual = ikt.Task.residual
+    monkeypatch.setattr(ikt.Task, "residual", lambda task, robot: evaluations.append(task.name) or residual(task, robot))
+    start = talos.frame_pose(talos.home, HAND)
+    worst, stopped, steps = 0.0, 0, 0
+    for offset in ([0.25, -0.15, 0.2], [0.3, 0.1, -0.1], [-0.05, -0.2, 0.25]):
+        ik, feet, _, _ = stack(talos, pin.SE3(start.rotation, start.translation + offset))
+        q = talos.home
+        for _ in range(12):
+            evaluations.clear()
+            q = ik.step(q, DT).q
+            chord_evaluations = len(evaluations) // len(FEET)
+            steps += 1
+            stopped += chord_evaluations == 1  # one chord step, then the bound: no evaluation after it
+            talos.update(q)
+            worst = max(worst, *(float(np.linalg.norm(ik.tasks[i].residual(talos))) for i in range(len(FEET))))
+    assert stopped >= 0.5 * steps, (stopped, steps)
+    assert worst <= 2 * hierarchy._PROJECTION_TOL, worst

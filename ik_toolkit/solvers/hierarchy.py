@@ -79,6 +79,10 @@ _POLISH_ITERATIONS = 40   # active-set changes allowed when making a QP's answer
 _NEAR_ACTIVE = 1e-7       # a row this close to its bound at a generic backend's answer is active
 _MOVING = 1e-12           # a row of D = (row) Z below this was fixed above: it constrains nothing
 _PROJECTION_TOL = 1e-7    # position-level error (m, rad) the top-level projection may leave
+# A chord step multiplies the error by about twice the ratio of the last two errors (‖J(q) − J(q₀)‖
+# grows with the first correction); on the Talos benchmark's 30 targets the error after it was at
+# most 12 · size² / previous. Below the tolerance by that bound, it is not evaluated.
+_CHORD_RATE = 12.0
 _EXACT_MAP = 1e-8         # |Jr P + I| below this: the projection's correction map meets its rows
 
 
@@ -961,7 +965,9 @@ class TaskHierarchy:
         of ``benchmarks/talos_wholebody.py``: 1.5e-3 m after the step, 3e-6 after the
         Gauss–Newton step, 3e-8 after one chord step). They stop below _PROJECTION_TOL
         (0.1 µm: a tenth of the 1 µm the soles must hold; a tighter 1e-10 costs two more
-        chord steps, +40 µs on that benchmark). It moves only the
+        chord steps, +40 µs on that benchmark), or after a chord step whose predicted error
+        (_CHORD_RATE · e_k² / e_{k−1}, the linear rate of the chord iteration) is below it:
+        that saves evaluating its result. It moves only the
         coordinates with room on both sides: dt·(lower − v) ≤ δ ≤ dt·(upper − v) (else a
         bounded QP on the same Jacobians).
         """
@@ -985,6 +991,7 @@ class TaskHierarchy:
             lo, hi = lo / scale, hi / scale
             keep = None if keep is None else keep * scale
         room = Jn = None
+        size = None  # ‖err‖ at the previous iteration
         for _ in range(self.projection_iterations):
             if Jn is None:
                 robot.update(q_next)
@@ -997,7 +1004,8 @@ class TaskHierarchy:
                 robot.update(q_next, jacobians=False)
                 r_now = np.concatenate([t.residual(robot) for t in tasks])
             err = weights * (r_now - predicted)
-            if err @ err < _PROJECTION_TOL * _PROJECTION_TOL:
+            size, previous = math.sqrt(err @ err), size
+            if size < _PROJECTION_TOL:
                 break
             if room is None:  # coordinates at a limit (no room on one side, e.g. saturated velocities) stay put
                 room = (lo < -1e-12) & (hi > 1e-12)
@@ -1020,4 +1028,6 @@ class TaskHierarchy:
                     break
             lo, hi = lo - delta, hi - delta
             q_next = ik._integrate(q_next, delta if scale is None else delta * scale, 1.0)
+            if previous is not None and exact and within and _CHORD_RATE * size * size < _PROJECTION_TOL * previous:
+                break  # the chord step just taken leaves ≈ size²/previous: below the tolerance, unevaluated
         return q_next
