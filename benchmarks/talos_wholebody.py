@@ -1,6 +1,6 @@
 """BENCHMARKS.md §2: Talos whole-body step, strict priorities vs Pink's weighted stack, same run.
 
-    python benchmarks/talos_wholebody.py [--targets 10] [--seed 0] [--steps 400] [--repeats 1] [--all-backends]
+    python benchmarks/talos_wholebody.py [--targets 10] [--seed 0] [--steps 400] [--repeats 1] [--all-backends] [--sections]
 
 Talos (talos_reduced, free flyer, half_sitting). Both soles fixed, CoM fixed, right gripper
 (gripper_right_base_link) to its start position + U([-0.1,-0.2,-0.2], [0.3,0.2,0.3]) m with
@@ -17,13 +17,15 @@ Prints the median step time (build + solve + integration, and for strict the top
 projection), its ratio to Pink, hand success, the median steps and compute time to reach
 a target, the largest foot drift (m) over all steps, and per priority level (strict) the
 median time and how it was solved (step.levels, read after the timed step: its reports are
-made on first access).
+made on first access). --sections adds, for ik_toolkit, the mean time per step in task
+evaluation, constraints, the cascade and the projection (their calls wrapped and timed).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import time
 import warnings
 from collections import defaultdict
 
@@ -69,7 +71,26 @@ class Ours:
         self.ik = ikt.DifferentialIK(robot, tasks, [ikt.JointLimits(), ikt.VelocityLimits()], backend=backend,
                                      hierarchy="strict" if strict else "weighted")
         self.levels = defaultdict(list)
+        self.sections = defaultdict(float)  # part of the step -> seconds, summed over the steps (--sections)
         self._result = None
+
+    def time_sections(self):
+        """Time the parts of each step (task evaluation, constraints, cascade, projection): their
+        calls are wrapped, which adds a little to the step times themselves."""
+        ik = self.ik
+        parts = {"tasks": (ik, "_stack_tasks"), "constraints": (ik, "_evaluate_constraints")}
+        if ik.cascade is not None:
+            parts.update(cascade=(ik.cascade, "solve"), projection=(ik.cascade, "_project"))
+        for name, (owner, attr) in parts.items():
+            call = getattr(owner, attr)
+
+            def timed(*args, _call=call, _name=name, **kwargs):
+                t0 = time.perf_counter()
+                out = _call(*args, **kwargs)
+                self.sections[_name] += time.perf_counter() - t0
+                return out
+
+            setattr(owner, attr, timed)
 
     def start(self, target):
         self.hand.set_target(target)
@@ -150,6 +171,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--all-backends", action="store_true", help="also run the strict stack on proxsuite and osqp")
+    parser.add_argument("--sections", action="store_true",
+                        help="also print, for ik_toolkit, the share of the step spent in each part (wrapped calls)")
     parser.add_argument("--repeats", type=int, default=1,
                         help="runs of the whole benchmark; the table is the last run's, then each library's ratio per run")
     args = parser.parse_args()
@@ -168,9 +191,17 @@ def main() -> None:
     if args.all_backends:
         libraries["ik_toolkit strict + proxsuite"] = Ours(robot, feet, com, True, "proxsuite")
         libraries["ik_toolkit strict + osqp"] = Ours(robot, feet, com, True, "osqp")
+    if args.sections:
+        for lib in libraries.values():
+            if hasattr(lib, "time_sections"):
+                lib.time_sections()
     ratios = defaultdict(list)  # library -> its median step / Pink's, one per run
+    steps, elapsed = defaultdict(int), defaultdict(float)  # over all runs: step count and time per library
     for _ in range(max(1, args.repeats)):
         stats = run(libraries, robot, q0, feet, targets, args.steps)
+        for name, s in stats.items():
+            steps[name] += len(s["times"])
+            elapsed[name] += sum(s["times"])
         ref = np.median(stats["Pink weighted + daqp"]["times"]) if "Pink weighted + daqp" in stats else None
         for name, s in stats.items():
             if ref and s["times"]:
@@ -200,6 +231,12 @@ def main() -> None:
             methods = [r[1] for r in rows]
             counts = " | ".join(str(methods.count(m)) for m in ("closed_form", "active_set", "qp", "no_freedom"))
             print(f"| {priority} | {np.median(secs) * 1e6:.0f} | {counts} |")
+    if args.sections:
+        for name, lib in libraries.items():
+            parts = getattr(lib, "sections", None)
+            if parts:
+                per_step = ", ".join(f"{part} {seconds / steps[name] * 1e6:.0f}" for part, seconds in parts.items())
+                print(f"\n{name}: mean µs per step in {per_step}; whole step {elapsed[name] / steps[name] * 1e6:.0f}")
 
 
 if __name__ == "__main__":
