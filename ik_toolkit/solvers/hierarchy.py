@@ -66,6 +66,9 @@ from .differential import StepResult, StepStatus
 from . import qp as qp_module
 from .qp import QProblem, make_backend
 
+# The per-step paths write products as np.dot: on arrays this small, `@` (the matmul ufunc)
+# costs about 1 µs more per call (numpy 2.4), tens of calls per step.
+
 _FEASIBILITY_TOL = 1e-7   # accepted constraint violation of a level's step (units of v), clipped after
 _SLACK_TOL = 1e-8         # an inequality row with a larger slack is violated at its optimum
 _RANK_RCOND = 1e-9        # singular values (QR pivots) below this fraction of the largest are null
@@ -292,7 +295,7 @@ class _Rows:
 
     def excess(self, z):
         """(y − hi, lo − y) at y = D z."""
-        y = self.D @ z
+        y = np.dot(self.D, z)
         return y - self.hi, self.lo - y
 
     def feasible(self, z) -> bool:
@@ -324,14 +327,14 @@ class _LevelLS:
 
     def __init__(self, Jh, eh, v0, Z, damping, below: bool):
         self.Jh, self.v0, self.Z = Jh, v0, Z
-        self.B = Jh if Z is None else Jh @ Z
-        self.c = eh - Jh @ v0
+        self.B = Jh if Z is None else np.dot(Jh, Z)
+        self.c = eh - np.dot(Jh, v0)
         self.damping, self.below = damping, below
         self.H = None  # BᵀB, once a QP has formed it
 
     @functools.cached_property
     def zd(self):
-        return -self.v0 if self.Z is None else -(self.v0 @ self.Z)
+        return -self.v0 if self.Z is None else -np.dot(self.v0, self.Z)
 
     @functools.cached_property
     def scale(self) -> float:
@@ -372,7 +375,7 @@ class _LevelLS:
         if Aw.shape[0] >= r:  # (independent rows: they fix everything)
             return np.zeros((r, 0))
         if Aw.shape[0] + self.B.shape[0] >= r:
-            gram = (self.B.T @ self.B if self.H is None else self.H) + Aw.T @ Aw
+            gram = (np.dot(self.B.T, self.B) if self.H is None else self.H) + np.dot(Aw.T, Aw)
             L, info = lapack.dpotrf(gram, lower=1)
             if info == 0 and not np.count_nonzero(L.diagonal() <= math.sqrt(_GRAM_RCOND * _top(gram.diagonal()))):
                 return np.zeros((r, 0))
@@ -548,10 +551,10 @@ class TaskHierarchy:
             if z is None:
                 status, failed = failure, True
             else:
-                v = v + (z if Z is None else Z @ z)
+                v = v + (z if Z is None else np.dot(Z, z))
                 if not last:
                     if kept is not None:
-                        Z = kept if Z is None else Z @ kept
+                        Z = kept if Z is None else np.dot(Z, kept)
             methods.append(method)
             times.append(time.perf_counter() - t0)
         if status == StepStatus.OK:  # the hard constraints hold at the answer, or they cannot be met
@@ -587,7 +590,7 @@ class TaskHierarchy:
         if len(ks) < 2:
             return {}, None
         Jh = Jw[index][: offsets[-1]]
-        B = Jh if Z is None else Jh @ Z
+        B = Jh if Z is None else np.dot(Jh, Z)
         r = B.shape[1]
         m = sum(1 for end in offsets[1:] if end <= r)  # levels whose rows fit
         if m < 1:
@@ -608,17 +611,17 @@ class TaskHierarchy:
         Q = np.zeros((r, r), order="F")
         Q[:, :rows] = qr[:, :rows]
         Q = lapack.dorgqr(Q, tau[:rows], overwrite_a=1)[0]
-        zd = -v0 if Z is None else -(v0 @ Z)
-        c = ew[index][:rows] - Jh[:rows] @ v0 - B[:rows] @ zd if v0.any() else ew[index][:rows]
+        zd = -v0 if Z is None else -np.dot(v0, Z)
+        c = ew[index][:rows] - np.dot(Jh[:rows], v0) - np.dot(B[:rows], zd) if v0.any() else ew[index][:rows]
         w = lapack.dtrtrs(qr[:rows, :rows], c, trans=1)[0]
         solved, z = {}, zd
         for i in range(m):
             a, b = offsets[i], offsets[i + 1]
-            z = z + Q[:, a:b] @ w[a:b]
-            v = v0 + (z if Z is None else Z @ z)
+            z = z + np.dot(Q[:, a:b], w[a:b])
+            v = v0 + (z if Z is None else np.dot(Z, z))
             if not hard.hold(v):
                 return solved, ks[i]
-            solved[ks[i]] = (v, Q[:, b:] if Z is None else Z @ Q[:, b:])
+            solved[ks[i]] = (v, Q[:, b:] if Z is None else np.dot(Z, Q[:, b:]))
         return solved, None
 
     def _equality_level(self, k, ls: _LevelLS, hard: _HardRows, v0, Z, closed_form: bool = True):
@@ -632,7 +635,7 @@ class TaskHierarchy:
         skip = native and (k in self._active or not closed_form)
         if not skip:
             z, free = ls.closed_form()
-            if hard.hold(v0 + (z if Z is None else Z @ z)):
+            if hard.hold(v0 + (z if Z is None else np.dot(Z, z))):
                 self._active.pop(k, None)
                 return "closed_form", z, free, None
         rows = hard.seen_from(v0, Z)
@@ -746,8 +749,8 @@ class TaskHierarchy:
                 return None, None, None, StepStatus.INFEASIBLE if s is not None else StepStatus.SOLVER_FAILED
             return (z, *rows.near_active(z), None)
         B = ls.B
-        ls.H = H = B.T @ B
-        f = -(ls.c @ B)
+        ls.H = H = np.dot(B.T, B)
+        f = -np.dot(ls.c, B)
         prox = _MU * max(1.0, _top(H.diagonal()))
         if ls.damping:
             H = H.copy()  # (ls.H stays BᵀB)
@@ -783,7 +786,7 @@ class TaskHierarchy:
             self._qp_info = (None, f"daqp raised {type(exc).__name__}: {exc}")
             return None, None, None, StepStatus.SOLVER_FAILED
         self._qp_info = (None, qp_module._daqp_status(exitflag))  # (no QProblem: DAQP took the rows two-sided)
-        if exitflag < 1 or not math.isfinite(x @ x):
+        if exitflag < 1 or not math.isfinite(np.dot(x, x)):
             return None, None, None, StepStatus.INFEASIBLE if exitflag == -1 else StepStatus.SOLVER_FAILED
         lam = info["lam"]
         W = lam.nonzero()[0]
@@ -939,11 +942,11 @@ class TaskHierarchy:
         P (δ = P err), exact when Jr P = −I."""
         M = Jr if Kr is None else np.concatenate((Jr, Kr))
         if M.shape[0] <= M.shape[1]:
-            gram = M @ M.T
+            gram = np.dot(M, M.T)
             L, info = lapack.dpotrf(gram, lower=1)
             if info == 0 and not np.count_nonzero(L.diagonal() <= math.sqrt(_GRAM_RCOND * _top(gram.diagonal()))):
                 pad = None if Kr is None else np.zeros(Kr.shape[0])
-                return (lambda err: lapack.dpotrs(L, -err if pad is None else np.concatenate((-err, pad)), lower=1)[0] @ M), True
+                return (lambda err: np.dot(lapack.dpotrs(L, -err if pad is None else np.concatenate((-err, pad)), lower=1)[0], M)), True
         minus_eye = -np.eye(Jr.shape[0])
         P, N = _least_squares(Jr[:split], minus_eye[:split], need_null=True)
         if split < Jr.shape[0]:
@@ -981,7 +984,7 @@ class TaskHierarchy:
             weights = np.sqrt(np.concatenate([t.weights for t in tasks]))
         else:  # the top level's rows of the stack
             top = self.levels[0].eq_rows
-            predicted = np.concatenate([values[t.name].residual for t in tasks]) + dt * (J[top] @ v)
+            predicted = np.concatenate([values[t.name].residual for t in tasks]) + dt * np.dot(J[top], v)
             weights = np.sqrt(w[top])
         keep = J[self._keep_rows] if G is None else np.concatenate((J[self._keep_rows], G))
         keep = keep if keep.shape[0] else None  # rows to leave unchanged, at first order
@@ -1004,7 +1007,7 @@ class TaskHierarchy:
                 robot.update(q_next, jacobians=False)
                 r_now = np.concatenate([t.residual(robot) for t in tasks])
             err = weights * (r_now - predicted)
-            size, previous = math.sqrt(err @ err), size
+            size, previous = math.sqrt(np.dot(err, err)), size
             if size < _PROJECTION_TOL:
                 break
             if room is None:  # coordinates at a limit (no room on one side, e.g. saturated velocities) stay put

@@ -111,8 +111,10 @@ class FrameTask(_FrameBased):
     def set_target(self, target: pin.SE3) -> None:
         """Target pose (world, or `reference`, ← frame)."""
         self._target = as_se3(target, f"{self.name} target")
-        # numpy copies: reading SE3 attributes through the bindings costs ~1 µs each
+        # numpy copies (reading SE3 attributes through the bindings costs ~1 µs each), Rᵀ contiguous;
+        # the per-step products are np.dot: on 3 x 3 arrays `@` costs about 1 µs more per call
         self._p_target, self._R_target = self._target.translation.copy(), self._target.rotation.copy()
+        self._R_target_T = np.ascontiguousarray(self._R_target.T)
 
     def set_target_from_configuration(self, robot, q) -> None:
         """Target = the frame's current pose at `q`."""
@@ -131,16 +133,16 @@ class FrameTask(_FrameBased):
             return TaskValue(pin.log6(tMf).vector, pin.Jlog6(tMf) @ J_local)
         r, M = self._decoupled(pose)
         if self.orientation_error_kind == "log":  # the common case: e = log3(R_e), ė = Jlog3(R_e) R_eᵀ ω
-            J6[3:] = pin.Jlog3(M) @ (M.T @ J6[3:])  # J6 is a fresh array from getFrameJacobian
+            J6[3:] = np.dot(pin.Jlog3(M), np.dot(M.T, J6[3:]))  # J6 is a fresh array from getFrameJacobian
         else:
-            J6[3:] = M @ J6[3:]
+            J6[3:] = np.dot(M, J6[3:])
         return TaskValue(r, J6)
 
     def _decoupled(self, pose: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
         """r = [p − p_t; e_R] at `pose`, and what the orientation rows' Jacobian needs: R_e = R R_tᵀ
         for the log error, else the map E from ω to ė."""
         if self.orientation_error_kind == "log":
-            R_e = pose.rotation @ self._R_target.T
+            R_e = np.dot(pose.rotation, self._R_target_T)
             e_o, M = pin.log3(R_e), R_e
         else:
             e_o, M = orientation_error(pose.rotation, self._R_target, self.orientation_error_kind)
