@@ -41,9 +41,9 @@ def orientation_error(R: np.ndarray, R_target: np.ndarray, kind: str = "log") ->
       - ``euler``: e = rpy(R) − rpy(R_t) wrapped to (−π, π] (roll-pitch-yaw, Z-Y-X),
         E = T(rpy)^-1 mapping ω (world) to rpy rates; singular at pitch = ±π/2.
     """
-    if kind == "log":
-        R_e = R @ R_target.T
-        return pin.log3(R_e), pin.Jlog3(R_e) @ R_e.T
+    if kind == "log":  # (np.dot: on 3 x 3 arrays `@` costs about 1 µs more per call)
+        R_e = np.dot(R, R_target.T)
+        return pin.log3(R_e), np.dot(pin.Jlog3(R_e), R_e.T)
     if kind == "quaternion":
         quat = pin.Quaternion(R @ R_target.T)
         eta, eps = quat.w, np.array([quat.x, quat.y, quat.z])
@@ -71,7 +71,7 @@ def orientation_error(R: np.ndarray, R_target: np.ndarray, kind: str = "log") ->
 
 def point_jacobian(J6: np.ndarray, arm: np.ndarray) -> np.ndarray:
     """Jacobian (3 x nv) of a point rigidly attached at `arm` (reference axes) from the origin."""
-    return J6[:3] - skew(arm) @ J6[3:]
+    return J6[:3] - np.dot(skew(arm), J6[3:])
 
 
 def relative_kinematics(robot, frame: int, reference: int) -> tuple[pin.SE3, np.ndarray]:
