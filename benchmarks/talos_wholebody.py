@@ -172,7 +172,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--all-backends", action="store_true", help="also run the strict stack on proxsuite and osqp")
     parser.add_argument("--sections", action="store_true",
-                        help="also print, for ik_toolkit, the share of the step spent in each part (wrapped calls)")
+                        help="also print, for ik_toolkit, the mean time per step in each part (wrapped calls)")
     parser.add_argument("--repeats", type=int, default=1,
                         help="runs of the whole benchmark; the table is the last run's, then each library's ratio per run")
     args = parser.parse_args()

@@ -209,7 +209,7 @@ class DifferentialIK:
         self.robot.update(q, copy=False)  # q is check_q's private copy
         values, J, e, w = self._stack_tasks(dt)
         WJ = J * w[:, None]
-        H = np.dot(J.T, WJ)  # one product over all tasks, never an nv x nv matrix per task (np.dot: `@` costs ~1 µs more)
+        H = np.dot(J.T, WJ)  # one product over all tasks, never an nv x nv matrix per task (np.dot: see hierarchy.py)
         H.flat[:: H.shape[0] + 1] += self._damping_diag
         c = -np.dot(e, WJ)
         lower, upper, G, h, A, b, relaxed = self._evaluate_constraints(q, dt)

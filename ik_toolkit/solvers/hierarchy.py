@@ -994,7 +994,7 @@ class TaskHierarchy:
             lo, hi = lo / scale, hi / scale
             keep = None if keep is None else keep * scale
         room = Jn = None
-        size = None  # ‖err‖ at the previous iteration
+        size = None  # ‖err‖ of the last evaluation (the one before it: previous)
         for _ in range(self.projection_iterations):
             if Jn is None:
                 robot.update(q_next)

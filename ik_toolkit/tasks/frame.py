@@ -111,8 +111,8 @@ class FrameTask(_FrameBased):
     def set_target(self, target: pin.SE3) -> None:
         """Target pose (world, or `reference`, ← frame)."""
         self._target = as_se3(target, f"{self.name} target")
-        # numpy copies (reading SE3 attributes through the bindings costs ~1 µs each), Rᵀ contiguous;
-        # the per-step products are np.dot: on 3 x 3 arrays `@` costs about 1 µs more per call
+        # numpy copies: reading SE3 attributes through the bindings costs ~1 µs each. The per-step
+        # products use np.dot and Rᵀ contiguous: on 3 x 3 arrays `@` costs about 1 µs more per call.
         self._p_target, self._R_target = self._target.translation.copy(), self._target.rotation.copy()
         self._R_target_T = np.ascontiguousarray(self._R_target.T)
 
