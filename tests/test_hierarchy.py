@@ -297,6 +297,32 @@ def test_a_step_warm_started_from_the_previous_active_set_equals_a_cold_one(talo
     assert any(level.method == "qp" for level in step.levels)  # the hand saturated the limits
 
 
+def test_reset_forgets_the_cascades_warm_starts(talos):
+    """After reset() a strict solver steps exactly as a new one: the levels' warm starts (DAQP
+    models and working sets, previous active sets, previous answers) are gone."""
+    q0 = talos.home
+    hand = talos.frame_pose(q0, "gripper_right_base_link")
+    talos.update(q0)
+    tasks = [ikt.FrameTask(f, talos.frame_pose(q0, f), priority=0, name=f) for f in ("left_sole_link", "right_sole_link")]
+    tasks += [ikt.CoMTask(talos.com().copy(), priority=1),
+              ikt.PositionTask("gripper_right_base_link", hand.translation + [0.3, -0.2, 0.2], priority=2),
+              ikt.PostureTask(q0, priority=3)]
+    make = lambda: ikt.DifferentialIK(talos, tasks, [ikt.JointLimits(), ikt.VelocityLimits()], hierarchy="strict")
+    used, q = make(), q0
+    for _ in range(15):  # the hand saturates the velocity limits: warm-started DAQP level QPs
+        step = used.step(q, DT)
+        q = step.q
+    assert step.levels[2].method == "qp"
+    used.reset()
+    fresh = make()
+    qa = qb = q0
+    for i in range(15):
+        a, b = used.step(qa, DT), fresh.step(qb, DT)
+        assert np.array_equal(a.v, b.v) and np.array_equal(a.q, b.q), f"step {i}"
+        assert [lv.method for lv in a.levels] == [lv.method for lv in b.levels]
+        qa, qb = a.q, b.q
+
+
 def test_a_saturated_top_level_stays_a_warm_daqp_qp(panda):
     """The top level sees only the bounds (no general rows): its DAQP model is updated step after
     step (daqp 0.11 raises on an update with an empty constraint matrix; a failure would show as

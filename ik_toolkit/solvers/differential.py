@@ -267,6 +267,8 @@ class DifferentialIK:
         return q_next
 
     def reset(self) -> None:
-        """Forget the previous velocity and the warm start."""
+        """Forget the previous velocity and the warm starts (the strict cascade's too)."""
         self.v_prev = np.zeros(self.robot.nv)
         self._warm = None
+        if self.cascade is not None:
+            self.cascade.reset()

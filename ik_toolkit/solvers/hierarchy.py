@@ -463,13 +463,17 @@ class TaskHierarchy:
         if ik.backend.tolerance < _QP_TOLERANCE and type(ik.backend).__module__ == qp_module.__name__:
             self.backend = make_backend(ik.backend.name, _QP_TOLERANCE)
         self._daqp_native = isinstance(self.backend, qp_module.DaqpBackend)
-        self._warm: dict[int, np.ndarray] = {}
         self._daqp = None
+        self.reset()
+        self._qp_info = (None, "")  # the last level QP handed to a backend, and its status text
+        self.active_set_iterations = 8
+
+    def reset(self) -> None:
+        """Forget the warm starts: a step after it depends only on its arguments."""
+        self._warm: dict[int, np.ndarray] = {}  # per level: a generic backend's previous answer
         self._active: dict[int, tuple] = {}  # per level: rows active at the previous step (ids, sides)
         self._positions: dict[int, tuple] = {}  # per level: (ids of the rows then, positions of those active)
         self._models: dict[int, tuple] = {}  # per level: (its rows and freedom, the DAQP model solving its QP)
-        self._qp_info = (None, "")  # the last level QP handed to a backend, and its status text
-        self.active_set_iterations = 8
 
     # ------------------------------------------------------------------ one step
     def step(self, q: np.ndarray, dt: float) -> HierarchicalStepResult:
