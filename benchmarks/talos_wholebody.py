@@ -10,6 +10,10 @@ dt = 0.01 s, up to 400 steps, success = hand position error < 1 mm.
 - Pink (weighted): costs soles 100, CoM 10, hand 1 / 0.1, posture 1e-2, daqp.
 - ik_toolkit strict: soles at priority 0, CoM 1, hand 2 (position 1, orientation 0.01 =
   Pink's 0.1²), posture 3; daqp (and proxsuite / osqp with --all-backends).
+- ik_toolkit strict, no projection: the same cascade with ``projection_iterations=0``, that
+  is without the Newton-chord projection that brings the soles back after integration. It
+  shows what the cascade itself costs, and that the feet drift as far as Pink's when the
+  first-order step is integrated as it is: that drift is integration error, not weighting.
 - ik_toolkit weighted: Pink's costs squared (our weights are on the squared error).
 
 Libraries run interleaved target by target, so that load on the machine hits them alike.
@@ -58,7 +62,7 @@ def foot_drift(robot, q, feet) -> float:
 
 
 class Ours:
-    def __init__(self, robot, feet, com, strict: bool, backend: str):
+    def __init__(self, robot, feet, com, strict: bool, backend: str, projection_iterations: int = 4):
         self.robot = robot
         if strict:
             self.hand = ikt.FrameTask(HAND, position_weight=1.0, orientation_weight=0.01, priority=2)
@@ -69,7 +73,8 @@ class Ours:
             tasks = [ikt.FrameTask(f, feet[f], weight=1e4, name=f) for f in FEET]
             tasks += [ikt.CoMTask(com, weight=100.0), self.hand, ikt.PostureTask(robot.home, weight=1e-4)]
         self.ik = ikt.DifferentialIK(robot, tasks, [ikt.JointLimits(), ikt.VelocityLimits()], backend=backend,
-                                     hierarchy="strict" if strict else "weighted")
+                                     hierarchy="strict" if strict else "weighted",
+                                     projection_iterations=projection_iterations)
         self.levels = defaultdict(list)
         self.sections = defaultdict(float)  # part of the step -> seconds, summed over the steps (--sections)
         self._result = None
@@ -187,6 +192,7 @@ def main() -> None:
     except ImportError:
         print("pin-pink is not installed (pip install pin-pink): Pink column omitted")
     libraries["ik_toolkit strict + daqp"] = Ours(robot, feet, com, True, "daqp")
+    libraries["ik_toolkit strict + daqp, no projection"] = Ours(robot, feet, com, True, "daqp", projection_iterations=0)
     libraries["ik_toolkit weighted + daqp"] = Ours(robot, feet, com, False, "daqp")
     if args.all_backends:
         libraries["ik_toolkit strict + proxsuite"] = Ours(robot, feet, com, True, "proxsuite")
