@@ -8,7 +8,10 @@ full-pose task (weights 1, 1) + posture to home; joint position + velocity limit
 up to 600 steps; success = position error < 1 mm and orientation error < 0.01 rad.
 Ours runs with its default (decoupled) pose error and, in one more row, with Pink's SE(3) log error.
 Posture: our weight 1e-6 on ‖J v − ẋ*‖² equals Pink's cost 1e-3 (Pink squares its costs).
-Prints medians of the step time, success rates, median steps and the ratio to Pink + daqp.
+Prints medians of the step time, success rates, median steps, the ratio to Pink + daqp, and how
+many of the targets not reached leave the arm still moving after the 600 steps (a joint above
+1e-3 rad/s over the last 20 steps: swinging at a singular boundary, where ik_toolkit's gain-ratio
+damping brings it to rest).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import pinocchio as pin
 import ik_toolkit as ikt
 
 DT, MAX_STEPS, POS_TOL, ROT_TOL = 0.01, 600, 1e-3, 1e-2
+AT_REST, LAST = 1e-3, 20  # rad/s over the last steps of a target not reached
 ROBOTS = {"ur5": "tool0", "panda": "panda_hand_tcp"}
 
 
@@ -38,17 +42,20 @@ def pose_errors(oMf: pin.SE3, target: pin.SE3) -> tuple[float, float]:
 
 
 class Run:
-    """Per-library accumulator: step times (s), successes, steps to success, solver failures."""
+    """Per-library accumulator: step times (s), successes, steps to success, solver failures, and
+    targets not reached where the arm was still moving at the end."""
 
     def __init__(self, label: str):
-        self.label, self.times, self.steps, self.successes, self.failures = label, [], [], 0, 0
+        self.label, self.times, self.steps, self.successes, self.failures, self.moving = label, [], [], 0, 0, 0
 
-    def record(self, times: list[float], steps: int | None, failed: bool = False) -> None:
+    def record(self, times: list[float], steps: int | None, failed: bool = False, speed: float = 0.0) -> None:
         self.times += times
         self.failures += failed
         if steps is not None:
             self.successes += 1
             self.steps.append(steps)
+        elif not failed and speed > AT_REST:
+            self.moving += 1
 
 
 def ours(robot, frame, backend, pose_error="decoupled"):
@@ -61,16 +68,18 @@ def ours(robot, frame, backend, pose_error="decoupled"):
     def run(target):
         task.set_target(target)
         ik.reset()
-        q, times = robot.home, []
+        q, times, speeds = robot.home, [], []
         for i in range(MAX_STEPS):
             t0 = time.perf_counter()
-            q = ik.step(q, DT).q
+            step = ik.step(q, DT)
             times.append(time.perf_counter() - t0)
+            q = step.q
+            speeds.append(float(np.abs(step.v).max()))
             robot.update(q)
             p, r = pose_errors(robot.frame_placement(fid), target)
             if p < POS_TOL and r < ROT_TOL:
                 return times, i + 1, False
-        return times, None, False
+        return times, None, False, max(speeds[-LAST:])
 
     return run
 
@@ -92,7 +101,7 @@ def pink_runner(robot, frame, solver):
     def run(target):
         task.set_target(target)
         configuration = pink.Configuration(model, data, robot.home.copy())
-        times = []
+        times, speeds = [], []
         for i in range(MAX_STEPS):
             t0 = time.perf_counter()
             try:
@@ -101,10 +110,11 @@ def pink_runner(robot, frame, solver):
                 return times, None, True
             configuration.integrate_inplace(v, DT)
             times.append(time.perf_counter() - t0)
+            speeds.append(float(np.abs(v).max()))
             p, r = pose_errors(configuration.data.oMf[fid], target)
             if p < POS_TOL and r < ROT_TOL:
                 return times, i + 1, False
-        return times, None, False
+        return times, None, False, max(speeds[-LAST:])
 
     return run
 
@@ -124,8 +134,8 @@ def main() -> None:
         print("pin-pink is not installed (pip install pin-pink): Pink columns omitted")
     import qpsolvers
 
-    print(f"| robot | library + backend | median step [µs] | ratio to Pink+daqp | success | median steps |")
-    print(f"|---|---|---|---|---|---|")
+    print("| robot | library + backend | median step [µs] | ratio to Pink+daqp | success | median steps | not reached, still moving |")
+    print("|---|---|---|---|---|---|---|")
     for name, frame in ROBOTS.items():
         robot = ikt.load_robot(name)
         targets = targets_for(robot, frame, args.targets, args.seed)
@@ -143,7 +153,8 @@ def main() -> None:
             ratio = f"{np.median(acc.times) / ref:.2f}" if ref and acc.times else "–"
             note = f" ({acc.failures} solver failures)" if acc.failures else ""
             print(f"| {name} | {acc.label}{note} | {med:.1f} | {ratio} | {acc.successes}/{len(targets)} | "
-                  f"{np.median(acc.steps) if acc.steps else '–'} |", flush=True)
+                  f"{np.median(acc.steps) if acc.steps else '–'} | {acc.moving}/{len(targets) - acc.successes - acc.failures} |",
+                  flush=True)
 
 
 if __name__ == "__main__":

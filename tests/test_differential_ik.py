@@ -98,8 +98,8 @@ def test_unreachable_target_converges_to_closest_reachable_point(ur5, rng):
         q = step.q
         errors.append(step.errors[task.name]["norm"])
     assert np.all(np.diff(errors[:40]) <= 1e-9)  # monotone approach
-    # At the stretched (singular) boundary the elbow dithers around 0: the error settles to 1e-4 m.
-    assert np.ptp(errors[-50:]) < 1e-3
+    # At the stretched (singular) boundary the arm comes to rest (the gain-ratio damping, test_gain_ratio.py).
+    assert np.ptp(errors[-50:]) < 1e-9
     # Independent estimate of the closest reachable distance: best of many random configurations.
     best = min(np.linalg.norm(ur5.frame_pose(ur5.random_configuration(rng), "tool0").translation - goal) for _ in range(3000))
     assert errors[-1] <= best + 1e-3

@@ -196,7 +196,7 @@ class ClosedFormIK:
         dt = check_positive(dt, "dt (s)")
         self._ik._check_targets()
         self.robot.update(q)
-        values, J, e, w = self._ik._stack_tasks(dt)
+        values, J, e, w, _ = self._ik._stack_tasks(dt)
         sw = np.sqrt(w)
         Jw, ew = J * sw[:, None], e * sw
         levels = [(Jw[lvl.eq_rows], ew[lvl.eq_rows]) for lvl in self._ik.cascade.levels]

@@ -22,6 +22,7 @@ from ..constraints.base import Bounds, Constraint, Equality, Inequality
 from ..errors import InvalidSettingError, check_positive
 from ..tasks.base import Task, TaskValue
 from ..tasks.inequality import InequalityTask
+from .gain_ratio import GainRatioDamping
 from .metric import check_metric
 from .qp import Backend, QProblem, make_backend
 
@@ -96,11 +97,18 @@ class DifferentialIK:
             least norm becomes least M-norm (seed 003 eq. 74; see ``solvers/metric.py``).
         projection_iterations: strict hierarchy only: iterations, at most (a Gauss–Newton step,
             then chord steps on its Jacobian), that remove the second-order drift of the top level's equality tasks and the contacts (0: off).
+        adapt_damping: weighted QP (no inequality tasks): raise λ above `damping` after a step
+            whose first-order prediction of the tasks' residuals failed (Levenberg–Marquardt gain
+            ratio, see ``solvers/gain_ratio.py``), and bring it back down when predictions hold
+            again. It stops an arm from swinging between its velocity limits at a singular
+            boundary when the target is out of reach; where the linear model holds it leaves
+            λ = `damping`. (The cascade, ``hierarchy="strict"`` or inequality tasks, keeps its
+            fixed damping.)
     """
 
     def __init__(self, robot, tasks: list[Task], constraints: list[Constraint] | None = None,
                  backend: str | Backend = "daqp", damping: float = 1e-6, hierarchy: str = "weighted",
-                 tolerance: float = 1e-9, metric=None, projection_iterations: int = 4):
+                 tolerance: float = 1e-9, metric=None, projection_iterations: int = 4, adapt_damping: bool = True):
         if hierarchy not in ("weighted", "strict"):
             raise InvalidSettingError(f"unknown hierarchy '{hierarchy}'; choose 'weighted' or 'strict'")
         if not isinstance(projection_iterations, (int, np.integer)) or projection_iterations < 0:
@@ -136,27 +144,40 @@ class DifferentialIK:
         metric = check_metric(metric, robot.nv)
         self._metric_scale = None if metric is None else 1.0 / np.sqrt(metric)
         self._damping_diag = self.damping if metric is None else self.damping * metric
+        self._damping_unit = 1.0 if metric is None else metric
+        #: the weighted QP's Levenberg–Marquardt adaptation of λ (``adapt_damping``), or None
+        self.damping_control = None
         self.cascade = None
         if hierarchy == "strict" or any(isinstance(t, InequalityTask) for t in tasks):
             from .hierarchy import TaskHierarchy
 
             self.cascade = TaskHierarchy(self, strict=hierarchy == "strict", projection_iterations=projection_iterations)
+        elif adapt_damping:
+            self.damping_control = GainRatioDamping(self.damping)
 
     # ------------------------------------------------------------------ building
-    def _stack_tasks(self, dt: float) -> tuple[dict[str, TaskValue], np.ndarray, np.ndarray, np.ndarray]:
-        """Evaluate every task; stack J (M x nv), ẋ* (M,) and W (M,) over all of them."""
+    def _stack_tasks(self, dt: float) -> tuple[dict[str, TaskValue], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Evaluate every task; stack J (M x nv), ẋ* (M,), W (M,) and the residuals r (M,) over all of them."""
+        if not self.tasks:
+            empty = np.zeros(0)
+            return {}, np.zeros((0, self.robot.nv)), empty, empty, empty
         values = {}
-        blocks_J, blocks_e, blocks_w = [], [], []
+        blocks_J, blocks_w, blocks_r = [], [], []
         robot = self.robot
+        first = self.tasks[0]
+        one_law = True  # every task has the first one's gain and no feed-forward: one ẋ*(r) for the stack
         for task in self.tasks:
             value = task.compute(robot)
             values[task.name] = value
             blocks_J.append(value.jacobian)
-            blocks_e.append(task.desired_rate(value.residual, dt))
             blocks_w.append(task._row_weights)
+            blocks_r.append(value.residual)
+            one_law = one_law and task.gain == first.gain and task.feedforward is None
         if len(blocks_J) == 1:
-            return values, blocks_J[0], blocks_e[0], blocks_w[0]
-        return values, np.concatenate(blocks_J), np.concatenate(blocks_e), np.concatenate(blocks_w)
+            return values, blocks_J[0], first.desired_rate(blocks_r[0], dt), blocks_w[0], blocks_r[0]
+        r = np.concatenate(blocks_r)
+        e = first.desired_rate(r, dt) if one_law else np.concatenate([t.desired_rate(b, dt) for t, b in zip(self.tasks, blocks_r)])
+        return values, np.concatenate(blocks_J), e, np.concatenate(blocks_w), r
 
     def _evaluate_constraints(self, q: np.ndarray, dt: float):
         """Intersect all bounds (in rank order) and stack inequalities / equalities."""
@@ -203,17 +224,25 @@ class DifferentialIK:
         q = self.robot.check_q(q)
         dt = check_positive(dt, "dt (s)")
         self._check_targets()
-        return self._build(q, dt)
+        return self._build(q, dt)[:3]
 
     def _build(self, q: np.ndarray, dt: float):
+        """(QP, task values, relaxed, (targets, J, r, w) for the damping's prediction) at q."""
         self.robot.update(q, copy=False)  # q is check_q's private copy
-        values, J, e, w = self._stack_tasks(dt)
+        values, J, e, w, r = self._stack_tasks(dt)
         WJ = J * w[:, None]
         H = np.dot(J.T, WJ)  # one product over all tasks, never an nv x nv matrix per task (np.dot: see hierarchy.py)
-        H.flat[:: H.shape[0] + 1] += self._damping_diag
+        damping = self._damping_diag
+        targets = None
+        if self.damping_control is not None:  # λ ≥ λ₀ from the previous step's gain ratio
+            targets = tuple([t.target for t in self._target_tasks])  # (a new object: a new target)
+            lam = self.damping_control.update(q, targets, r, w)
+            if lam != self.damping:
+                damping = lam * self._damping_unit
+        H.flat[:: H.shape[0] + 1] += damping
         c = -np.dot(e, WJ)
         lower, upper, G, h, A, b, relaxed = self._evaluate_constraints(q, dt)
-        return QProblem(H, c, lower, upper, G, h, A, b), values, relaxed
+        return QProblem(H, c, lower, upper, G, h, A, b), values, relaxed, (targets, J, r, w)
 
     def _check_targets(self) -> None:
         for t in self._target_tasks:
@@ -237,7 +266,7 @@ class DifferentialIK:
             self.v_prev = v_prev
         if self.cascade is not None:
             return self.cascade.step(q, dt)
-        qp, values, relaxed = self._build(q, dt)
+        qp, values, relaxed, stack = self._build(q, dt)
         sol = self.backend.solve(qp, self._warm)
         status = StepStatus.RELAXED if relaxed else StepStatus.OK
         if sol.x is None:
@@ -250,6 +279,9 @@ class DifferentialIK:
         # Project onto the bounds: exact for boxes, removes the backend's tolerance-level overshoot.
         v = np.minimum(np.maximum(v, qp.lower), qp.upper)
         q_next = self._integrate(q, v, dt)
+        if self.damping_control is not None:
+            targets, J, r, w = stack
+            self.damping_control.expect(q_next, targets, r, w, J, v, dt)
         self.v_prev = v
         self._warm = v
         # Errors that need the robot at the input configuration are taken now, the rest on demand.
@@ -270,5 +302,7 @@ class DifferentialIK:
         """Forget the previous velocity and the warm starts (the strict cascade's too)."""
         self.v_prev = np.zeros(self.robot.nv)
         self._warm = None
+        if self.damping_control is not None:
+            self.damping_control.reset()
         if self.cascade is not None:
             self.cascade.reset()

@@ -479,10 +479,7 @@ class TaskHierarchy:
     def step(self, q: np.ndarray, dt: float) -> HierarchicalStepResult:
         ik, robot = self.ik, self.ik.robot
         robot.update(q)
-        if ik.tasks:
-            values, J, e, w = ik._stack_tasks(dt)
-        else:
-            values, J, e, w = {}, np.zeros((0, robot.nv)), np.zeros(0), np.zeros(0)
+        values, J, e, w, _ = ik._stack_tasks(dt)
         lower, upper, G, h, A, b, relaxed = ik._evaluate_constraints(q, dt)
         v, status, reports, qp, backend_status = self.solve(J, e, w, values, dt, lower, upper, G, h, A, b)
         if relaxed and status == StepStatus.OK:
