@@ -6,7 +6,8 @@ UR5 (tool0) and Panda (panda_hand_tcp) from the bent home posture; targets are t
 poses of configurations drawn uniformly inside the joint limits (clipped to ±π, 5 % margin);
 full-pose task (weights 1, 1) + posture to home; joint position + velocity limits; dt = 0.01 s;
 up to 600 steps; success = position error < 1 mm and orientation error < 0.01 rad.
-Ours runs with its default (decoupled) pose error and, in one more row, with Pink's SE(3) log error.
+Ours runs with its default (decoupled) pose error and, in one more row each, with Pink's SE(3)
+log error and with the damping fixed (adapt_damping=False).
 Posture: our weight 1e-6 on ‖J v − ẋ*‖² equals Pink's cost 1e-3 (Pink squares its costs).
 Prints medians of the step time, success rates, median steps, the ratio to Pink + daqp, and how
 many of the targets not reached leave the arm still moving after the 600 steps (a joint above
@@ -58,11 +59,11 @@ class Run:
             self.moving += 1
 
 
-def ours(robot, frame, backend, pose_error="decoupled"):
-    """A reach runner for ik_toolkit: target -> (step times, steps to success or None)."""
+def ours(robot, frame, backend, pose_error="decoupled", adapt_damping=True):
+    """A reach runner for ik_toolkit: target -> (step times, steps to success or None, failed, end speed)."""
     task = ikt.FrameTask(frame, pin.SE3.Identity(), position_weight=1.0, orientation_weight=1.0, pose_error=pose_error)
     ik = ikt.DifferentialIK(robot, [task, ikt.PostureTask(robot.home, weight=1e-6)],
-                            [ikt.JointLimits(), ikt.VelocityLimits()], backend=backend)
+                            [ikt.JointLimits(), ikt.VelocityLimits()], backend=backend, adapt_damping=adapt_damping)
     fid = robot.frame_id(frame)
 
     def run(target):
@@ -144,6 +145,8 @@ def main() -> None:
         runners += [(Run(f"ik_toolkit + {backend}"), ours(robot, frame, backend)) for backend in ("daqp", "proxsuite", "osqp")]
         # Pink's pose error (SE(3) log): the same algorithm as Pink's, for a like-for-like success rate
         runners.append((Run("ik_toolkit + daqp, se3 error"), ours(robot, frame, "daqp", pose_error="se3")))
+        # the damping fixed (no gain-ratio adaptation): what the adaptation costs and what it stops
+        runners.append((Run("ik_toolkit + daqp, fixed damping"), ours(robot, frame, "daqp", adapt_damping=False)))
         for target in targets:  # interleaved, so that machine noise hits every library alike
             for acc, run in runners:
                 acc.record(*run(target))

@@ -215,6 +215,8 @@ class DifferentialIK:
                 b.append(res.b)
         if lower is None:
             lower, upper = self._no_lower, self._no_upper
+        if not G and not A:  # bounds only: the common case
+            return lower, upper, None, None, None, None, relaxed
         stack = lambda blocks: np.vstack(blocks) if blocks else None
         cat = lambda blocks: np.concatenate(blocks) if blocks else None
         return lower, upper, stack(G), cat(h), stack(A), cat(b), relaxed
@@ -239,7 +241,7 @@ class DifferentialIK:
             lam = self.damping_control.update(q, targets, r, w)
             if lam != self.damping:
                 damping = lam * self._damping_unit
-        H.flat[:: H.shape[0] + 1] += damping
+        H.ravel()[:: H.shape[0] + 1] += damping  # (a view: H is contiguous; cheaper than H.flat)
         c = -np.dot(e, WJ)
         lower, upper, G, h, A, b, relaxed = self._evaluate_constraints(q, dt)
         return QProblem(H, c, lower, upper, G, h, A, b), values, relaxed, (targets, J, r, w)

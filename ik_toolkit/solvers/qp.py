@@ -260,7 +260,7 @@ class DaqpBackend(Backend):
             A = np.concatenate((qp.G, qp.A))
             upper, lower = np.concatenate((ub, qp.h, qp.b)), np.concatenate((lb, no_lower, qp.b))
         x, _, exitflag, _ = self._daqp.solve(qp.H, qp.c, A, upper, lower, sense, primal_tol=self.tolerance)
-        finite = math.isfinite(x @ x)
+        finite = math.isfinite(np.dot(x, x))
         return QPSolution(x if finite else None, exitflag >= 1 and finite, _daqp_status(exitflag))
 
 
