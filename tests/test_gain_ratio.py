@@ -126,3 +126,34 @@ def test_talos_hand_out_of_reach_weighted_stack_settles(talos):
     assert np.abs(vs[-50:]).max() < 0.1
     for f in ("left_sole_link", "right_sole_link"):  # (the feet stay where the weights hold them)
         assert np.linalg.norm(talos.frame_pose(qs[-1], f).translation - talos.frame_pose(q0, f).translation) < 5e-3
+
+
+@pytest.mark.parametrize("backend", ["daqp", "proxsuite"])
+def test_strict_stack_with_the_hand_last_settles_and_keeps_the_feet(talos, backend):
+    """Soles at priority 0, CoM at 1, a hand out of reach last: the last level's damping adapts,
+    the levels above stay exact (their damping 0), and the swing stops."""
+    q0 = talos.home
+    hand = talos.frame_pose(q0, "gripper_right_base_link").translation
+    talos.update(q0)
+    com = talos.com().copy()
+    feet = {f: talos.frame_pose(q0, f) for f in ("left_sole_link", "right_sole_link")}
+
+    def run_strict(adapt):
+        tasks = [ikt.FrameTask(f, feet[f], priority=0, name=f) for f in feet]
+        tasks += [ikt.CoMTask(com, priority=1), ikt.PositionTask("gripper_right_base_link", hand + [2.0, -1.0, 0.5], priority=2)]
+        ik = ikt.DifferentialIK(talos, tasks, [ikt.JointLimits(), ikt.VelocityLimits()], backend=backend,
+                                hierarchy="strict", adapt_damping=adapt)
+        q, vs, drift = q0, [], 0.0
+        for _ in range(400):
+            step = ik.step(q, DT)
+            q = step.q
+            vs.append(step.v)
+            drift = max(drift, *(np.linalg.norm(talos.frame_pose(q, f).translation - feet[f].translation) for f in feet))
+        return np.array(vs), drift, ik
+
+    vs_fixed, _, _ = run_strict(False)
+    vs, drift, ik = run_strict(True)
+    assert np.abs(vs_fixed[-50:]).max() > 5.0
+    assert np.abs(vs[-50:]).max() < 0.05
+    assert drift < 1e-6  # the soles' level is untouched
+    assert ik.cascade.damping_control.value > ik.damping

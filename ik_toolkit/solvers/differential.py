@@ -97,13 +97,13 @@ class DifferentialIK:
             least norm becomes least M-norm (seed 003 eq. 74; see ``solvers/metric.py``).
         projection_iterations: strict hierarchy only: iterations, at most (a Gauss–Newton step,
             then chord steps on its Jacobian), that remove the second-order drift of the top level's equality tasks and the contacts (0: off).
-        adapt_damping: weighted QP (no inequality tasks): raise λ above `damping` after a step
-            whose first-order prediction of the tasks' residuals failed (Levenberg–Marquardt gain
-            ratio, see ``solvers/gain_ratio.py``), and bring it back down when predictions hold
-            again. It stops an arm from swinging between its velocity limits at a singular
+        adapt_damping: raise λ above `damping` after a step whose first-order prediction of the
+            tasks' residuals failed (Levenberg–Marquardt gain ratio, see ``solvers/gain_ratio.py``),
+            and bring it back down when predictions hold again: in the weighted QP, and on the
+            last level of a cascade (``hierarchy="strict"`` or inequality tasks; the levels above
+            stay exact). It stops an arm from swinging between its velocity limits at a singular
             boundary when the target is out of reach; where the linear model holds it leaves
-            λ = `damping`. (The cascade, ``hierarchy="strict"`` or inequality tasks, keeps its
-            fixed damping.)
+            λ = `damping`.
     """
 
     def __init__(self, robot, tasks: list[Task], constraints: list[Constraint] | None = None,
@@ -146,12 +146,14 @@ class DifferentialIK:
         self._damping_diag = self.damping if metric is None else self.damping * metric
         self._damping_unit = 1.0 if metric is None else metric
         #: the weighted QP's Levenberg–Marquardt adaptation of λ (``adapt_damping``), or None
+        #: (a cascade has its own, on its last level: ``cascade.damping_control``)
         self.damping_control = None
         self.cascade = None
         if hierarchy == "strict" or any(isinstance(t, InequalityTask) for t in tasks):
             from .hierarchy import TaskHierarchy
 
-            self.cascade = TaskHierarchy(self, strict=hierarchy == "strict", projection_iterations=projection_iterations)
+            self.cascade = TaskHierarchy(self, strict=hierarchy == "strict", projection_iterations=projection_iterations,
+                                         adapt_damping=adapt_damping)
         elif adapt_damping:
             self.damping_control = GainRatioDamping(self.damping)
 
@@ -237,7 +239,7 @@ class DifferentialIK:
         damping = self._damping_diag
         targets = None
         if self.damping_control is not None:  # λ ≥ λ₀ from the previous step's gain ratio
-            targets = tuple([t.target for t in self._target_tasks])  # (a new object: a new target)
+            targets = self._target_objects()
             lam = self.damping_control.update(q, targets, r, w)
             if lam != self.damping:
                 damping = lam * self._damping_unit
@@ -245,6 +247,10 @@ class DifferentialIK:
         c = -np.dot(e, WJ)
         lower, upper, G, h, A, b, relaxed = self._evaluate_constraints(q, dt)
         return QProblem(H, c, lower, upper, G, h, A, b), values, relaxed, (targets, J, r, w)
+
+    def _target_objects(self) -> tuple:
+        """The tasks' target objects, for the gain ratio: a new object is a new target."""
+        return tuple([t.target for t in self._target_tasks])
 
     def _check_targets(self) -> None:
         for t in self._target_tasks:

@@ -63,6 +63,7 @@ from ..constraints.base import Constraint
 from ..tasks.base import Task
 from ..tasks.inequality import InequalityTask
 from .differential import StepResult, StepStatus
+from .gain_ratio import GainRatioDamping
 from . import qp as qp_module
 from .qp import QProblem, make_backend
 
@@ -414,6 +415,7 @@ class TaskHierarchy:
             r + J v·dt), removing the O((v·dt)²) error of
             integrating v that otherwise shows as foot drift; 0 disables. Each iteration stays
             within the velocity and position limits.
+        adapt_damping: the last level's damping adapts (``solvers/gain_ratio.py``).
 
     Attributes:
         active_set_iterations: active-set changes allowed to a level from the previous step's
@@ -421,7 +423,7 @@ class TaskHierarchy:
             constraint to the backend's QP. (DAQP is warm-started with that active set instead.)
     """
 
-    def __init__(self, ik, strict: bool = True, projection_iterations: int = 4):
+    def __init__(self, ik, strict: bool = True, projection_iterations: int = 4, adapt_damping: bool = True):
         self.ik = ik
         self.strict = strict
         self.projection_iterations = int(projection_iterations)
@@ -464,6 +466,10 @@ class TaskHierarchy:
             self.backend = make_backend(ik.backend.name, _QP_TOLERANCE)
         self._daqp_native = isinstance(self.backend, qp_module.DaqpBackend)
         self._daqp = None
+        # The last level's damping, raised after a step that overshot it (gain_ratio.py). The levels
+        # above stay exact: a level's ratio there also reads the second-order effect of the motion
+        # of the levels below it, which its own damping cannot remove.
+        self.damping_control = GainRatioDamping(ik.damping) if adapt_damping and self.levels[-1].equality else None
         self.reset()
         self._qp_info = (None, "")  # the last level QP handed to a backend, and its status text
         self.active_set_iterations = 8
@@ -474,14 +480,21 @@ class TaskHierarchy:
         self._active: dict[int, tuple] = {}  # per level: rows active at the previous step (ids, sides)
         self._positions: dict[int, tuple] = {}  # per level: (ids of the rows then, positions of those active)
         self._models: dict[int, tuple] = {}  # per level: (its rows and freedom, the DAQP model solving its QP)
+        if self.damping_control is not None:
+            self.damping_control.reset()
 
     # ------------------------------------------------------------------ one step
     def step(self, q: np.ndarray, dt: float) -> HierarchicalStepResult:
         ik, robot = self.ik, self.ik.robot
         robot.update(q)
-        values, J, e, w, _ = ik._stack_tasks(dt)
+        values, J, e, w, r = ik._stack_tasks(dt)
+        control, damping = self.damping_control, None
+        if control is not None:
+            rows = self.levels[-1].eq_rows
+            targets = ik._target_objects()
+            damping = control.update(q, targets, r[rows], w[rows])
         lower, upper, G, h, A, b, relaxed = ik._evaluate_constraints(q, dt)
-        v, status, reports, qp, backend_status = self.solve(J, e, w, values, dt, lower, upper, G, h, A, b)
+        v, status, reports, qp, backend_status = self.solve(J, e, w, values, dt, lower, upper, G, h, A, b, damping)
         if relaxed and status == StepStatus.OK:
             status = StepStatus.RELAXED
         v = np.minimum(np.maximum(v, lower), upper)
@@ -489,13 +502,16 @@ class TaskHierarchy:
         q_next = ik._integrate(q, v, dt)
         if self.strict and self.projection_iterations > 0:
             q_next = self._project(q_next, v, dt, lower, upper, values, J, w, G)
+        if control is not None:
+            control.expect(q_next, targets, r[rows], w[rows], J[rows], v, dt)
         ik.v_prev = v
         ik._warm = v
         return HierarchicalStepResult(q_next, v, status, values, qp, backend_status, ik._task_tuple, eager, reports)
 
     # ------------------------------------------------------------------ the cascade
-    def solve(self, J, e, w, values, dt, lower, upper, G=None, h=None, A=None, b=None):
-        """The cascade on stacked task rows (J, ẋ* = e, W = w) and hard constraints.
+    def solve(self, J, e, w, values, dt, lower, upper, G=None, h=None, A=None, b=None, damping=None):
+        """The cascade on stacked task rows (J, ẋ* = e, W = w) and hard constraints; `damping`: the
+        last level's (default the step's).
 
         Returns (v, status, a function making the level reports, the last QP handed to a generic
         backend or None, backend status text).
@@ -544,7 +560,8 @@ class TaskHierarchy:
                 times.append(time.perf_counter() - t0)
                 continue
             last = k == last_k
-            ls = _LevelLS(Jw[lvl.eq_rows], ew[lvl.eq_rows], v, Z, ik.damping if last else 0.0, not last)
+            lam = (ik.damping if damping is None else damping) if last else 0.0
+            ls = _LevelLS(Jw[lvl.eq_rows], ew[lvl.eq_rows], v, Z, lam, not last)
             if k in ineq:
                 method, z, kept, failure = self._inequality_level(k, ls, hard.seen_from(v, Z), v, Z, ineq[k], hard)
             else:
