@@ -157,3 +157,38 @@ def test_strict_stack_with_the_hand_last_settles_and_keeps_the_feet(talos, backe
     assert np.abs(vs[-50:]).max() < 0.05
     assert drift < 1e-6  # the soles' level is untouched
     assert ik.cascade.damping_control.value > ik.damping
+
+
+def test_a_robot_that_follows_with_measurement_noise_still_comes_to_rest(ur5):
+    """The step starts from a 'measured' configuration: the returned one plus 1e-6 rad of noise."""
+    goal = ur5.frame_pose(ur5.home, "base_link").translation + np.array([3.0, 1.0, 1.5])
+    rng = np.random.default_rng(0)
+    speeds = {}
+    for adapt in (False, True):
+        ik = ikt.DifferentialIK(ur5, [ikt.PositionTask("tool0", goal), ikt.PostureTask(ur5.home, weight=1e-6)],
+                                [ikt.JointLimits(), ikt.VelocityLimits()], adapt_damping=adapt)
+        q, vs = ur5.home, []
+        for _ in range(400):
+            step = ik.step(q, DT)
+            q = step.q + rng.normal(0.0, 1e-6, ur5.nq)
+            vs.append(step.v)
+        speeds[adapt] = np.abs(np.array(vs[-50:])).max()
+    assert speeds[False] > 3.0
+    assert speeds[True] < 1e-2
+
+
+def test_a_new_target_starts_the_damping_over(ur5):
+    goal = ur5.frame_pose(ur5.home, "base_link").translation + np.array([3.0, 1.0, 1.5])
+    task = ikt.PositionTask("tool0", goal)
+    ik = ikt.DifferentialIK(ur5, [task, ikt.PostureTask(ur5.home, weight=1e-6)], [ikt.JointLimits(), ikt.VelocityLimits()])
+    q = ur5.home
+    for _ in range(200):
+        q = ik.step(q, DT).q
+    assert ik.damping_control.value > 1.0
+    reachable = ur5.frame_pose(ur5.home, "tool0").translation + np.array([0.1, 0.05, -0.05])
+    task.set_target(reachable)
+    ik.step(q, DT)
+    assert ik.damping_control.value == ik.damping  # not the damping of the old, unreachable target
+    for _ in range(150):
+        q = ik.step(q, DT).q
+    assert position_error(ur5, q, "tool0", reachable) < 1e-4

@@ -20,13 +20,14 @@ reachable targets are solved as with a fixed damping. At a singular boundary fac
 out of reach, the step overshoots (ρ ≤ 0) and, with velocity limits, would swing the joints
 from one limit to the other at every step; λ grows until the step stops overshooting.
 
-The ratio is read only where it means something: when this step starts from the configuration
-the previous one returned, with the same target objects (a new target changes m, not the
-model's quality; in-place edits of a target array are not seen); when the step expected to
-stop short of its tasks (m̂ > m/4: a step that expects to meet them leaves only the
-second-order error of integration, which the next step removes); and when the predicted
-reduction is more than a fraction of m and than round-off (near a stationary point ρ is
-noise: λ is kept).
+The ratio is read only where it means something: when this step starts where the previous one
+led (the configuration it returned, or one within a tenth of that step from it: the measured
+configuration of a robot that followed it), and with the same target objects (a new target
+is a new problem: λ starts over from λ₀; in-place edits of a target array are not seen).
+Also only when the step expected to stop short of its tasks (m̂ > m/4: a step that expects to
+meet them leaves only the second-order error of integration, which the next step removes), and
+when the predicted reduction is more than a fraction of m and than round-off (near a
+stationary point ρ is noise: λ is kept).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ _HOLD = 1e-6       # predicted reductions below this fraction of m: ρ is not re
 _ROUNDOFF = 1e-16  # ... or below this merit (a residual of 1e-8 at unit weight: an exact level's round-off)
 _MET = 0.25        # a step predicting m̂ ≤ _MET · m expects to meet its tasks: what it leaves is integration error
 _LAMBDA_START = 1e-6  # λ when the first overshoot meets λ₀ = 0 (units of W·J², as the damping)
+_FOLLOWED = 0.1    # a start within this fraction of the step (max |v|·dt) from where it led: the same problem
 
 
 class GainRatioDamping:
@@ -70,8 +72,11 @@ class GainRatioDamping:
         if self._held and abs(m_now - m) <= _HOLD * m:  # still at rest where it was held: λ stays
             return self.value
         self._held = False
-        if not (q.tobytes() == q_next and all(a is b for a, b in zip(targets_then, targets))):
-            return self.value  # not the step that was predicted (another start, a new target)
+        if not all(a is b for a, b in zip(targets_then, targets)):
+            self.reset()  # a new target: a new problem
+            return self.value
+        if np.abs(q - q_next).max(initial=0.0) > _FOLLOWED * dt * np.abs(v).max(initial=0.0):
+            return self.value  # not where the step led: its prediction says nothing here
         p = r0 + dt * np.dot(J, v)
         m_hat = float(np.dot(w0 * p, p))
         predicted = m - m_hat
@@ -91,4 +96,4 @@ class GainRatioDamping:
                v: np.ndarray, dt: float) -> None:
         """Record the step just taken from the last update's q (residuals r, weights w, Jacobian J):
         v over dt to q_next. m̂ is computed at the next update, only if needed."""
-        self._expected = (q_next.tobytes(), targets, self._merit, r, w, J, v, dt)
+        self._expected = (q_next.copy(), targets, self._merit, r, w, J, v, dt)
