@@ -233,7 +233,7 @@ class Robot:
         arr = np.asarray(q, dtype=float)
         if arr.shape != (self.nq,):
             raise DimensionError(f"{what} has shape {arr.shape}, expected ({self.nq},) = nq of robot '{self.name}'")
-        if not math.isfinite(np.dot(arr, arr)):  # (np.dot: `@` costs ~1 µs more on small arrays)
+        if not math.isfinite(np.dot(arr, arr)):  # (np.dot: see solvers/hierarchy.py)
             raise NonFiniteError(f"{what} contains NaN or inf")
         if not self._unit_blocks:
             return arr if arr is not q else arr.copy()

@@ -155,7 +155,7 @@ class DifferentialIK:
             self.cascade = TaskHierarchy(self, strict=hierarchy == "strict", projection_iterations=projection_iterations,
                                          adapt_damping=adapt_damping)
         elif adapt_damping:
-            self.damping_control = GainRatioDamping(self.damping)
+            self.damping_control = GainRatioDamping(self.damping, self._target_tasks)
 
     # ------------------------------------------------------------------ building
     def _stack_tasks(self, dt: float) -> tuple[dict[str, TaskValue], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -231,26 +231,20 @@ class DifferentialIK:
         return self._build(q, dt)[:3]
 
     def _build(self, q: np.ndarray, dt: float):
-        """(QP, task values, relaxed, (targets, J, r, w) for the damping's prediction) at q."""
+        """(QP, task values, relaxed, (J, r, w) for the damping's prediction) at q."""
         self.robot.update(q, copy=False)  # q is check_q's private copy
         values, J, e, w, r = self._stack_tasks(dt)
         WJ = J * w[:, None]
         H = np.dot(J.T, WJ)  # one product over all tasks, never an nv x nv matrix per task (np.dot: see hierarchy.py)
         damping = self._damping_diag
-        targets = None
         if self.damping_control is not None:  # λ ≥ λ₀ from the previous step's gain ratio
-            targets = self._target_objects()
-            lam = self.damping_control.update(q, targets, r, w)
+            lam = self.damping_control.update(q, r, w)
             if lam != self.damping:
                 damping = lam * self._damping_unit
         H.ravel()[:: H.shape[0] + 1] += damping  # (a view: H is contiguous; cheaper than H.flat)
         c = -np.dot(e, WJ)
         lower, upper, G, h, A, b, relaxed = self._evaluate_constraints(q, dt)
-        return QProblem(H, c, lower, upper, G, h, A, b), values, relaxed, (targets, J, r, w)
-
-    def _target_objects(self) -> tuple:
-        """The tasks' target objects, for the gain ratio: a new object is a new target."""
-        return tuple([t.target for t in self._target_tasks])
+        return QProblem(H, c, lower, upper, G, h, A, b), values, relaxed, (J, r, w)
 
     def _check_targets(self) -> None:
         for t in self._target_tasks:
@@ -288,8 +282,8 @@ class DifferentialIK:
         v = np.minimum(np.maximum(v, qp.lower), qp.upper)
         q_next = self._integrate(q, v, dt)
         if self.damping_control is not None:
-            targets, J, r, w = stack
-            self.damping_control.expect(q_next, targets, r, w, J, v, dt)
+            J, r, w = stack
+            self.damping_control.expect(q_next, r, w, J, v, dt)
         self.v_prev = v
         self._warm = v
         # Errors that need the robot at the input configuration are taken now, the rest on demand.

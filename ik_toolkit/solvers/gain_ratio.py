@@ -46,10 +46,12 @@ class GainRatioDamping:
 
     Args:
         floor: λ₀ ≥ 0, the configured damping (λ never goes below it).
+        target_tasks: the tasks that have a target (a new target object is a new target).
     """
 
-    def __init__(self, floor: float):
+    def __init__(self, floor: float, target_tasks=()):
         self.floor = float(floor)
+        self._target_tasks = list(target_tasks)
         self.reset()
 
     def reset(self) -> None:
@@ -58,12 +60,14 @@ class GainRatioDamping:
         self._nu = 2.0
         self._expected = None  # what the previous step predicted (see expect)
         self._merit = 0.0  # m at the configuration of the last update
+        self._targets = ()  # the target objects at the last update
         self._held = False  # the last ratio was not read (a stationary point): at rest, λ stays
 
-    def update(self, q: np.ndarray, targets: tuple, r: np.ndarray, w: np.ndarray) -> float:
+    def update(self, q: np.ndarray, r: np.ndarray, w: np.ndarray) -> float:
         """λ for the step at q, whose stacked residuals are r and row weights w; returns λ."""
         expected, self._expected = self._expected, None
         self._merit = m_now = float(np.dot(w * r, r))
+        self._targets = targets = tuple([t.target for t in self._target_tasks])
         if expected is None:
             return self.value
         q_next, targets_then, m, r0, w0, J, v, dt = expected
@@ -92,8 +96,7 @@ class GainRatioDamping:
             self._nu *= 2.0
         return self.value
 
-    def expect(self, q_next: np.ndarray, targets: tuple, r: np.ndarray, w: np.ndarray, J: np.ndarray,
-               v: np.ndarray, dt: float) -> None:
+    def expect(self, q_next: np.ndarray, r: np.ndarray, w: np.ndarray, J: np.ndarray, v: np.ndarray, dt: float) -> None:
         """Record the step just taken from the last update's q (residuals r, weights w, Jacobian J):
         v over dt to q_next. m̂ is computed at the next update, only if needed."""
-        self._expected = (q_next.copy(), targets, self._merit, r, w, J, v, dt)
+        self._expected = (q_next.copy(), self._targets, self._merit, r, w, J, v, dt)

@@ -469,7 +469,7 @@ class TaskHierarchy:
         # The last level's damping, raised after a step that overshot it (gain_ratio.py). The levels
         # above stay exact: a level's ratio there also reads the second-order effect of the motion
         # of the levels below it, which its own damping cannot remove.
-        self.damping_control = GainRatioDamping(ik.damping) if adapt_damping and self.levels[-1].equality else None
+        self.damping_control = GainRatioDamping(ik.damping, ik._target_tasks) if adapt_damping and self.levels[-1].equality else None
         self.reset()
         self._qp_info = (None, "")  # the last level QP handed to a backend, and its status text
         self.active_set_iterations = 8
@@ -489,10 +489,10 @@ class TaskHierarchy:
         robot.update(q)
         values, J, e, w, r = ik._stack_tasks(dt)
         control, damping = self.damping_control, None
-        if control is not None:
+        if control is not None:  # the last level's rows
             rows = self.levels[-1].eq_rows
-            targets = ik._target_objects()
-            damping = control.update(q, targets, r[rows], w[rows])
+            r_last, w_last = r[rows], w[rows]
+            damping = control.update(q, r_last, w_last)
         lower, upper, G, h, A, b, relaxed = ik._evaluate_constraints(q, dt)
         v, status, reports, qp, backend_status = self.solve(J, e, w, values, dt, lower, upper, G, h, A, b, damping)
         if relaxed and status == StepStatus.OK:
@@ -503,7 +503,7 @@ class TaskHierarchy:
         if self.strict and self.projection_iterations > 0:
             q_next = self._project(q_next, v, dt, lower, upper, values, J, w, G)
         if control is not None:
-            control.expect(q_next, targets, r[rows], w[rows], J[rows], v, dt)
+            control.expect(q_next, r_last, w_last, J[rows], v, dt)
         ik.v_prev = v
         ik._warm = v
         return HierarchicalStepResult(q_next, v, status, values, qp, backend_status, ik._task_tuple, eager, reports)
