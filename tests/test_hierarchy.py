@@ -323,6 +323,70 @@ def test_reset_forgets_the_cascades_warm_starts(talos):
         qa, qb = a.q, b.q
 
 
+def _talos_reach(talos, offset):
+    q0 = talos.home
+    talos.update(q0)
+    tasks = [ikt.FrameTask(f, talos.frame_pose(q0, f), priority=0, name=f) for f in ("left_sole_link", "right_sole_link")]
+    tasks += [ikt.CoMTask(talos.com().copy(), priority=1),
+              ikt.PositionTask("gripper_right_base_link", talos.frame_pose(q0, "gripper_right_base_link").translation + offset,
+                               priority=2),
+              ikt.PostureTask(q0, priority=3)]
+    return tasks
+
+
+@pytest.mark.parametrize("offset", [[0.3, -0.2, 0.2], [1.5, -1.0, 0.5]])
+def test_the_one_shot_qp_equals_the_cascade(talos, offset):
+    """Once the soles and the CoM are met and the hand saturates the velocity limits, DAQP solves
+    the hand's level (or the posture's) with the levels above as equalities in one QP: every step
+    equals the cascade's, and its levels match the independent cascade (a reachable and a far target)."""
+    constraints = [ikt.JointLimits(), ikt.VelocityLimits()]
+    make = lambda one_shot: ikt.DifferentialIK(talos, _talos_reach(talos, offset), constraints, hierarchy="strict",
+                                               projection_iterations=0)
+    shot, cascade = make(True), make(False)
+    cascade.cascade.one_shot = False
+    q, used = talos.home, 0
+    for i in range(40):
+        a, b = shot.step(q, DT), cascade.step(q, DT)
+        assert a.status == b.status == ikt.StepStatus.OK
+        assert a.v == pytest.approx(b.v, abs=1e-6), f"step {i}"
+        assert "one_shot" not in [lv.method for lv in b.levels]
+        used += a.levels[0].method == "one_shot"
+        if i % 5 == 4:
+            levels = level_data(shot.tasks, a.values)
+            reference = reference_cascade(levels, *hard_bounds(talos, constraints, q), talos.nv)
+            lexicographic_match([level_costs(lv, a.v) for lv in levels], reference, f"step {i}")
+        q = a.q
+    assert used >= 30, used
+
+
+def test_the_one_shot_gives_way_to_the_cascade_when_the_levels_above_cannot_be_met(talos):
+    """A level above that can no longer be met within the velocity limits (the CoM target jumps
+    0.3 m) makes the one-shot QP infeasible: the cascade solves that step, as a solver without
+    the one shot does, and the next steps take the CoM's level in one shot under the soles."""
+    constraints = [ikt.JointLimits(), ikt.VelocityLimits()]
+    shot = ikt.DifferentialIK(talos, _talos_reach(talos, [0.3, -0.2, 0.2]), constraints, hierarchy="strict",
+                              projection_iterations=0)
+    cascade = ikt.DifferentialIK(talos, _talos_reach(talos, [0.3, -0.2, 0.2]), constraints, hierarchy="strict",
+                                 projection_iterations=0)
+    cascade.cascade.one_shot = False
+    q = talos.home
+    for i in range(14):
+        if i == 6:
+            for ik in (shot, cascade):
+                ik.tasks[2].set_target(ik.tasks[2].target + [0.0, 0.3, 0.0])
+        a, b = shot.step(q, DT), cascade.step(q, DT)
+        assert a.status == b.status == ikt.StepStatus.OK
+        assert a.v == pytest.approx(b.v, abs=1e-6), f"step {i}"
+        methods = [lv.method for lv in a.levels]
+        if 3 <= i < 6:
+            assert methods[:2] == ["one_shot", "one_shot"], (i, methods)
+        if i == 6:
+            assert "one_shot" not in methods, methods
+        if i >= 8:
+            assert methods[:2] == ["one_shot", "qp"], (i, methods)
+        q = a.q
+
+
 def test_a_saturated_top_level_stays_a_warm_daqp_qp(panda):
     """The top level sees only the bounds (no general rows): its DAQP model is updated step after
     step (daqp 0.11 raises on an update with an empty constraint matrix; a failure would show as

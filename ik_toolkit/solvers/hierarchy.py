@@ -32,6 +32,12 @@ Each level is solved by the first of these that applies:
    conditions); then the backend's QP, whose near-active rows the same KKT iterations make
    exact. Levels with inequality rows go to the backend with their slacks.
 
+On DAQP, once the levels above a level were all met and it had active bounds, the next steps
+solve it and them in one QP (``_one_shot``): its least squares with their rows as equalities.
+Where the levels above can be met within the bounds, meeting them is their optimum, so this is
+the same level k, without the closed forms above it; where they cannot, DAQP finds the QP
+infeasible and the cascade solves the step.
+
 Rows that a level needs (active with a positive multiplier) hold at every optimum of it
 and are fixed for the levels below, which keeps those small and away from degenerate
 vertices (more active bounds than freedom, as when a level saturates the velocity limits).
@@ -99,10 +105,13 @@ class LevelReport:
         tasks: names of its tasks.
         residual: ‖√W (J v − ẋ*)‖ of its equality tasks at the returned v.
         violation: ‖√W dist(C v, [lo, hi])‖ of its inequality rows at the returned v.
-        method: ``closed_form``, ``active_set``, ``qp``, ``no_freedom`` (nothing left to move) or
-            ``failed`` (the backend failed at this level or above; the levels above stand).
+        method: ``closed_form``, ``active_set``, ``qp``, ``one_shot`` (met exactly as equality rows
+            of the next QP level's problem, see ``TaskHierarchy.one_shot``), ``no_freedom``
+            (nothing left to move) or ``failed`` (the backend failed at this level or above; the
+            levels above stand).
         free_dims: dimension of the null space left to it by the levels above.
-        seconds: wall time spent on the level (a run of closed forms is counted on its first level).
+        seconds: wall time spent on the level (a run of closed forms is counted on its first level,
+            a one-shot QP on its QP level).
     """
 
     priority: int
@@ -421,6 +430,9 @@ class TaskHierarchy:
         active_set_iterations: active-set changes allowed to a level from the previous step's
             active set before a generic backend's QP (8); 0 sends every level with an active
             constraint to the backend's QP. (DAQP is warm-started with that active set instead.)
+        one_shot: on DAQP, a level whose levels above were all met at the previous step, and which
+            then had active bounds, is solved with them in one QP, their rows as equalities
+            (``_one_shot``; True). Without hard equalities or general rows only.
     """
 
     def __init__(self, ik, strict: bool = True, projection_iterations: int = 4, adapt_damping: bool = True):
@@ -450,6 +462,13 @@ class TaskHierarchy:
             if len(ks) >= 2:
                 index = [all_rows[self.levels[i].eq_rows] for i in ks]
                 self._runs[k] = (ks, _rows(np.concatenate(index).tolist()), np.cumsum([0] + [i.size for i in index]).tolist())
+        # Levels k ≥ 1 that one DAQP QP may solve with every level above (all of equality tasks):
+        # k -> the rows of the levels above it (see _one_shot)
+        self._shootable: dict[int, slice | np.ndarray] = {}
+        for k in range(1, len(self.levels)):
+            if all(lvl.equality and not lvl.inequality for lvl in self.levels[: k + 1]):
+                self._shootable[k] = _rows(np.concatenate([all_rows[lvl.eq_rows] for lvl in self.levels[:k]]).tolist())
+        self._rows_above = np.cumsum([0] + [all_rows[lvl.eq_rows].size for lvl in self.levels]).tolist()
         self._contacts: list[Constraint] = [c for c in ik.constraints if hasattr(c, "task") and hasattr(c, "residual")]
         # What the projection corrects: the contacts' tasks, then the top level's equality tasks (split
         # after the first group: the contacts, else the top level)
@@ -473,6 +492,7 @@ class TaskHierarchy:
         self.reset()
         self._qp_info = (None, "")  # the last level QP handed to a backend, and its status text
         self.active_set_iterations = 8
+        self.one_shot = True
 
     def reset(self) -> None:
         """Forget the warm starts: a step after it depends only on its arguments."""
@@ -480,6 +500,8 @@ class TaskHierarchy:
         self._active: dict[int, tuple] = {}  # per level: rows active at the previous step (ids, sides)
         self._positions: dict[int, tuple] = {}  # per level: (ids of the rows then, positions of those active)
         self._models: dict[int, tuple] = {}  # per level: (its rows and freedom, the DAQP model solving its QP)
+        self._shot: int | None = None  # the level solved in one shot with the levels above (see _one_shot)
+        self._shot_model: tuple | None = None  # (its level and sizes, the DAQP model of that QP, its constraint matrix)
         if self.damping_control is not None:
             self.damping_control.reset()
 
@@ -539,7 +561,20 @@ class TaskHierarchy:
         failed = False
         last_k = len(self.levels) - 1
         solved, broken = {}, None  # from a run of closed forms: level -> (v, Z) after it; the level it stopped at
+        plain = self._daqp_native and Z is None and G is None  # (no contacts, no general rows: the one shot may apply)
+        shot, self._shot, start = self._shot, None, 0
+        if shot is not None and plain and self.one_shot:
+            t0 = time.perf_counter()
+            out = self._one_shot(shot, Jw, ew, lower, upper, shot == last_k, damping)
+            if out is not None:
+                v, Z = out
+                start = shot + 1
+                methods += ["one_shot"] * shot + ["qp"]
+                frees += [n - used for used in self._rows_above[: shot + 1]]
+                times += [0.0] * shot + [time.perf_counter() - t0]
         for k, lvl in enumerate(self.levels):
+            if k < start:
+                continue
             t0 = time.perf_counter()
             free = n if Z is None else Z.shape[1]
             frees.append(free)
@@ -573,6 +608,9 @@ class TaskHierarchy:
                 if not last:
                     if kept is not None:
                         Z = kept if Z is None else np.dot(Z, kept)
+            if (plain and self.one_shot and method == "qp" and k in self._shootable and k in self._active
+                    and all(m == "closed_form" for m in methods) and self._met(self._shootable[k], Jw, ew, v)):
+                self._shot = k  # the levels above met exactly, level k at active bounds: one QP next step
             methods.append(method)
             times.append(time.perf_counter() - t0)
         if status == StepStatus.OK:  # the hard constraints hold at the answer, or they cannot be met
@@ -582,6 +620,84 @@ class TaskHierarchy:
         reports = functools.partial(self._reports, v, Jw, ew, ineq, methods, frees, times)
         qp_last, backend_status = self._qp_info
         return (v if scale is None else v * scale), status, reports, qp_last, backend_status
+
+    @staticmethod
+    def _met(rows, Jw, ew, v) -> bool:
+        """Are the weighted rows met exactly at v (to round-off)?"""
+        e = ew[rows]
+        return _top(np.abs(np.dot(Jw[rows], v) - e)) <= 1e-9 * (1.0 + _top(np.abs(e)))
+
+    def _one_shot(self, k, Jw, ew, lower, upper, last: bool, damping):
+        """Levels 0 … k as one DAQP QP: level k's least squares under the bounds, with the rows of
+        the levels above as equalities,
+
+            minimise ‖s‖² + damping ‖v‖²  s.t.  E v = e,  B v − s = c,  lower ≤ v ≤ upper
+
+        (s the residual of level k's rows B v ≈ c: a diagonal Hessian, which DAQP factors for free,
+        where BᵀB would be a dense semi-definite one; its proximal iterations make the answer
+        exact). When the levels above can all be met within the bounds, meeting them *is* their
+        optimum, which the cascade keeps fixed below, so this is the cascade's level k — without
+        the QR closed forms above it and the QP in the freedom they leave. Used at the steps after
+        one where the levels above were met and level k had active bounds; the model keeps DAQP's
+        working set from step to step.
+
+        Returns (v, freedom left below: orthonormal columns, or None for the last level), or None
+        when DAQP does not solve it (the levels above cannot all be met within the bounds): the
+        cascade then solves the step."""
+        above, rows = self._shootable[k], self.levels[k].eq_rows
+        E, e, B, c = Jw[above], ew[above], Jw[rows], ew[rows]
+        n, p, mE = B.shape[1], B.shape[0], E.shape[0]
+        lam = (self.ik.damping if damping is None else damping) if last else 0.0
+        hi, lo = np.concatenate((upper, e, c)), np.concatenate((lower, e, c))
+        prox = 0.0 if lam >= _MU else _MU  # (the Hessian's largest entry is 1)
+        settings = {"primal_tol": self.backend.tolerance, "eps_prox": prox, "eta_prox": _PROX_ETA}
+        model = self._shot_model
+        try:
+            if model is not None and model[0] == (k, n, p, mE, lam):
+                _, model, A = model
+                A[:mE, :n], A[mE:, :n] = E, B
+                model.settings = settings
+                model.update(A=A, bupper=hi, blower=lo)
+            else:
+                H = np.diag(np.concatenate((np.full(n, lam), np.ones(p))))
+                A = np.zeros((mE + p, n + p))
+                A[:mE, :n], A[mE:, :n], A[mE:, n:] = E, B, -np.eye(p)
+                sense = np.zeros(hi.shape[0], dtype=np.int32)
+                sense[n:] = 5  # the rows above and the residual's definition: active and immutable (equalities)
+                previous = self._active.get(k)  # the cascade's level k at the previous step: its active bounds
+                if previous is not None:
+                    ids, sides = previous
+                    own = ids < n
+                    sense[ids[own]] = 2 - sides[own].astype(np.int32)
+                model = daqp.Model()
+                model.setup(H, np.zeros(n + p), A, hi, lo, sense)
+                model.settings = settings
+                self._shot_model = ((k, n, p, mE, lam), model, A)
+            x, _, exitflag, info = model.solve()
+        except Exception:  # (the cascade solves the step and reports what fails)
+            self._shot_model = None
+            return None
+        if exitflag < 1 or not math.isfinite(np.dot(x, x)):
+            self._shot_model = None
+            return None
+        v, lam_bounds = x[:n], info["lam"][:n]
+        W = lam_bounds.nonzero()[0]
+        if W.size:  # (none active: the closed forms are exact and cheaper next step)
+            self._shot = k
+        if last:
+            return v, None
+        size = np.abs(lam_bounds[W])
+        needed = W[size > 1e-9 * (1.0 + _top(size))] if W.size else W
+        # What the levels below may still move: null([E; B; the needed bounds]), its rows scaled to
+        # unit norm (the weighted rows of the levels above dwarf the bounds')
+        M = np.concatenate((E, B, _HardRows._identity[n][0][needed]))
+        M = M / np.maximum(np.sqrt(np.square(M).sum(axis=1)), 1e-300)[:, None]
+        if M.shape[0] >= n:
+            gram = np.dot(M.T, M)
+            L, info = lapack.dpotrf(gram, lower=1)
+            if info == 0 and not np.count_nonzero(L.diagonal() <= math.sqrt(_GRAM_RCOND * _top(gram.diagonal()))):
+                return v, np.zeros((n, 0))
+        return v, _least_squares(M, np.zeros(M.shape[0]), need_null=True, scale=1.0)[1]
 
     def _run(self, k):
         """The run of closed-form levels from k, up to the first that DAQP starts warm (it had
