@@ -502,6 +502,7 @@ class TaskHierarchy:
         self._models: dict[int, tuple] = {}  # per level: (its rows and freedom, the DAQP model solving its QP)
         self._shot: int | None = None  # the level solved in one shot with the levels above (see _one_shot)
         self._shot_model: tuple | None = None  # (its level and sizes, the DAQP model of that QP, its constraint matrix)
+        self._bounded_model, self._bounded = None, None  # the projection's DAQP model, the shape of its rows
         if self.damping_control is not None:
             self.damping_control.reset()
 
@@ -1062,6 +1063,38 @@ class TaskHierarchy:
             self._daqp = make_backend("daqp", _QP_TOLERANCE)
         return self._daqp
 
+    def _bounded_correction(self, A, err, lo, hi):
+        """The projection's correction on DAQP: δ = argmin ‖δ‖² s.t. A δ = [−err; 0], lo ≤ δ ≤ hi
+        (A: the corrected rows, then the rows to leave unchanged; None: the previous call's, as
+        a chord step wants). The Hessian is the identity, which DAQP factors for free; its model
+        and working set are kept from call to call. None when DAQP finds no such δ (dependent rows,
+        or the box too tight): the nested map of ``_correction`` then."""
+        m, n = self._bounded if A is None else A.shape
+        b = np.zeros(m)
+        b[: err.shape[0]] = -err
+        hi_all, lo_all = np.concatenate((hi, b)), np.concatenate((lo, b))
+        model = self._bounded_model
+        try:
+            if A is None:
+                model.update(bupper=hi_all, blower=lo_all)
+            elif model is not None and self._bounded == A.shape:
+                model.update(A=A, bupper=hi_all, blower=lo_all)
+            else:
+                sense = np.zeros(n + m, dtype=np.int32)
+                sense[n:] = 5  # equalities: active and immutable
+                model = daqp.Model()
+                model.setup(np.eye(n), np.zeros(n), A, hi_all, lo_all, sense)
+                model.settings = {"primal_tol": _QP_TOLERANCE}
+                self._bounded_model, self._bounded = model, A.shape
+            x, _, exitflag, _ = model.solve()
+        except Exception:  # (the nested map then)
+            self._bounded_model = None
+            return None
+        if exitflag < 1 or not math.isfinite(np.dot(x, x)):
+            self._bounded_model = None
+            return None
+        return np.minimum(np.maximum(x, lo), hi)
+
     @staticmethod
     def _correction(Jr, split: int, Kr):
         """The Gauss–Newton correction on the rows Jr: (correct, exact), ``correct(err)`` the step
@@ -1127,7 +1160,8 @@ class TaskHierarchy:
         if scale is not None:  # solve in δ̃ = δ / scale (least M-norm)
             lo, hi = lo / scale, hi / scale
             keep = None if keep is None else keep * scale
-        room = Jn = None
+        room = Jn = A = None
+        on_daqp = True  # the correction on DAQP (_bounded_correction); else the nested map and a QP
         size = None  # ‖err‖ of the last evaluation (the one before it: previous)
         for _ in range(self.projection_iterations):
             if Jn is None:
@@ -1144,12 +1178,21 @@ class TaskHierarchy:
             size, previous = math.sqrt(np.dot(err, err)), size
             if size < _PROJECTION_TOL:
                 break
-            if room is None:  # coordinates at a limit (no room on one side, e.g. saturated velocities) stay put
+            if on_daqp:
+                fresh = A is None
+                if fresh:
+                    A = Jn if keep is None else np.concatenate((Jn, keep))
+                delta = self._bounded_correction(A if fresh else None, err, lo, hi)
+                on_daqp = exact = within = delta is not None
+            if on_daqp:
+                pass
+            elif room is None:  # coordinates at a limit (no room on one side, e.g. saturated velocities) stay put
                 room = (lo < -1e-12) & (hi > 1e-12)
                 correct, exact = self._correction(Jn[:, room], split, None if keep is None else keep[:, room])
-            delta = np.zeros(v.shape[0])
-            delta[room] = correct(err)
-            within = _within(delta, lo, hi)
+            if not on_daqp:
+                delta = np.zeros(v.shape[0])
+                delta[room] = correct(err)
+                within = _within(delta, lo, hi)
             if not (exact and within):
                 # Within the box: the first group (contacts, else the top level) as equalities,
                 # the rest in least squares; if that fails, the partial step if it fits
