@@ -238,12 +238,17 @@ class _HardRows:
 
     def __init__(self, lower, upper, G, h):
         self.lower, self.upper = lower, upper
-        self.n = n = lower.shape[0]
+        self.n = lower.shape[0]
         self._lo_tol, self._hi_tol = lower - _FEASIBILITY_TOL, upper + _FEASIBILITY_TOL
-        if n not in self._identity:
-            self._identity[n] = (np.eye(n), np.arange(n))
         self.blocks = [] if G is None else [(G, np.full(h.shape, -np.inf), h)]
         self._stack()
+
+    @classmethod
+    def identity(cls, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """(I_n, arange(n)), made once per size."""
+        if n not in cls._identity:
+            cls._identity[n] = (np.eye(n), np.arange(n))
+        return cls._identity[n]
 
     @functools.cached_property
     def bounded(self):
@@ -267,7 +272,7 @@ class _HardRows:
         n = self.n
         lo, hi = self.lower - v0, self.upper - v0
         if Z is None:
-            (D, ids), simple = self._identity[n], n
+            (D, ids), simple = self.identity(n), n
         else:
             ids = (self.bounded & (np.square(Z).sum(axis=1) > _MOVING * _MOVING)).nonzero()[0]
             D, simple = Z[ids], 0
@@ -525,7 +530,7 @@ class TaskHierarchy:
         q_next = ik._integrate(q, v, dt)
         if self.strict and self.projection_iterations > 0:
             q_next = self._project(q_next, v, dt, lower, upper, values, J, w, G)
-        if control is not None:
+        if control is not None and self._last_moved:  # (a last level with no freedom left took no step of its own)
             control.expect(q_next, r_last, w_last, J[rows], v, dt)
         ik.v_prev = v
         ik._warm = v
@@ -555,7 +560,7 @@ class TaskHierarchy:
             v, Z = _least_squares(A, b, need_null=True)
             if np.abs(A @ v - b).max() > 1e-6:
                 status = StepStatus.INFEASIBLE
-        hard = _HardRows(lower, upper, G, h)
+        hard = None  # the hard rows, made when a level is solved after the one shot
         sw = np.sqrt(w)
         Jw, ew = J * sw[:, None], sw * e  # weighted rows: level k minimises ‖Jw v − ew‖² over its rows
         ineq, methods, times, frees = {}, [], [], []
@@ -587,6 +592,8 @@ class TaskHierarchy:
                 methods.append("failed" if failed else "no_freedom")
                 times.append(time.perf_counter() - t0)
                 continue
+            if hard is None:
+                hard = _HardRows(lower, upper, G, h)
             if k in self._runs and k not in solved and k != broken:
                 solved, broken = self._closed_forms(self._run(k), Jw, ew, v, Z, hard)
             if k in solved:
@@ -618,6 +625,7 @@ class TaskHierarchy:
             if not (_within(v, lower - 1e-6, upper + 1e-6) and (G is None or _within(G @ v, -np.inf, h + 1e-6))
                     and (A is None or not A.shape[0] or _within(A @ v, b - 1e-6, b + 1e-6))):
                 status = StepStatus.INFEASIBLE
+        self._last_moved = methods[-1] not in ("no_freedom", "failed")
         reports = functools.partial(self._reports, v, Jw, ew, ineq, methods, frees, times)
         qp_last, backend_status = self._qp_info
         return (v if scale is None else v * scale), status, reports, qp_last, backend_status
@@ -691,7 +699,7 @@ class TaskHierarchy:
         needed = W[size > 1e-9 * (1.0 + _top(size))] if W.size else W
         # What the levels below may still move: null([E; B; the needed bounds]), its rows scaled to
         # unit norm (the weighted rows of the levels above dwarf the bounds')
-        M = np.concatenate((E, B, _HardRows._identity[n][0][needed]))
+        M = np.concatenate((E, B, _HardRows.identity(n)[0][needed]))
         M = M / np.maximum(np.sqrt(np.square(M).sum(axis=1)), 1e-300)[:, None]
         if M.shape[0] >= n:
             gram = np.dot(M.T, M)
