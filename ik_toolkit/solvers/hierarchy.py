@@ -470,9 +470,11 @@ class TaskHierarchy:
         # Levels k ≥ 1 that one DAQP QP may solve with every level above (all of equality tasks):
         # k -> the rows of the levels above it (see _one_shot)
         self._shootable: dict[int, slice | np.ndarray] = {}
+        self._upto: dict[int, slice | np.ndarray] = {}  # k -> the rows of the levels up to k
         for k in range(1, len(self.levels)):
             if all(lvl.equality and not lvl.inequality for lvl in self.levels[: k + 1]):
                 self._shootable[k] = _rows(np.concatenate([all_rows[lvl.eq_rows] for lvl in self.levels[:k]]).tolist())
+                self._upto[k] = _rows(np.concatenate([all_rows[lvl.eq_rows] for lvl in self.levels[: k + 1]]).tolist())
         self._rows_above = np.cumsum([0] + [all_rows[lvl.eq_rows].size for lvl in self.levels]).tolist()
         self._contacts: list[Constraint] = [c for c in ik.constraints if hasattr(c, "task") and hasattr(c, "residual")]
         # What the projection corrects: the contacts' tasks, then the top level's equality tasks (split
@@ -529,7 +531,7 @@ class TaskHierarchy:
         eager = {t.name: t.errors(robot, values[t.name]) for t in ik._robot_error_tasks}
         q_next = ik._integrate(q, v, dt)
         if self.strict and self.projection_iterations > 0:
-            q_next = self._project(q_next, v, dt, lower, upper, values, J, w, G)
+            q_next = self._project(q_next, v, dt, lower, upper, values, J, w, r, G)
         if control is not None and self._last_moved:  # (a last level with no freedom left took no step of its own)
             control.expect(q_next, r_last, w_last, J[rows], v, dt)
         ik.v_prev = v
@@ -697,16 +699,22 @@ class TaskHierarchy:
             return v, None
         size = np.abs(lam_bounds[W])
         needed = W[size > 1e-9 * (1.0 + _top(size))] if W.size else W
-        # What the levels below may still move: null([E; B; the needed bounds]), its rows scaled to
-        # unit norm (the weighted rows of the levels above dwarf the bounds')
-        M = np.concatenate((E, B, _HardRows.identity(n)[0][needed]))
-        M = M / np.maximum(np.sqrt(np.square(M).sum(axis=1)), 1e-300)[:, None]
-        if M.shape[0] >= n:
-            gram = np.dot(M.T, M)
-            L, info = lapack.dpotrf(gram, lower=1)
-            if info == 0 and not np.count_nonzero(L.diagonal() <= math.sqrt(_GRAM_RCOND * _top(gram.diagonal()))):
+        # What the levels below may still move: null([E; B; the needed bounds]). It is {0} when the
+        # rows [E; B] on the other coordinates have full column rank (QR pivots tell); else its basis
+        others = np.ones(n, dtype=bool)
+        others[needed] = False
+        F = Jw[self._upto[k]][:, others]
+        if not F.shape[1]:
+            return v, np.zeros((n, 0))
+        if F.shape[0] >= F.shape[1]:
+            qr, _, _, info = lapack.dgeqrf(F)
+            pivots = np.abs(qr.diagonal())
+            if info == 0 and not np.count_nonzero(pivots <= _RANK_RCOND * _top(pivots)):
                 return v, np.zeros((n, 0))
-        return v, _least_squares(M, np.zeros(M.shape[0]), need_null=True, scale=1.0)[1]
+        basis = _least_squares(F, np.zeros(F.shape[0]), need_null=True, scale=_top(np.abs(F)))[1]
+        null = np.zeros((n, basis.shape[1]))
+        null[others] = basis
+        return v, null
 
     def _run(self, k):
         """The run of closed-form levels from k, up to the first that DAQP starts warm (it had
@@ -1132,7 +1140,7 @@ class TaskHierarchy:
             P = P + N @ _least_squares(Kr @ N, -(Kr @ P), scale=abs(Kr).max(initial=0.0))[0]
         return P.dot, abs(Jr @ P - minus_eye).max() < _EXACT_MAP
 
-    def _project(self, q_next, v, dt, lower, upper, values, J, w, G=None):
+    def _project(self, q_next, v, dt, lower, upper, values, J, w, r, G=None):
         """Newton-chord iterations on the contacts and the top level's equality tasks, within the limits.
 
         Target: the residual each of them was predicted to reach, r + J v·dt. The first
@@ -1159,7 +1167,7 @@ class TaskHierarchy:
             weights = np.sqrt(np.concatenate([t.weights for t in tasks]))
         else:  # the top level's rows of the stack
             top = self.levels[0].eq_rows
-            predicted = np.concatenate([values[t.name].residual for t in tasks]) + dt * np.dot(J[top], v)
+            predicted = r[top] + dt * np.dot(J[top], v)
             weights = np.sqrt(w[top])
         keep = J[self._keep_rows] if G is None else np.concatenate((J[self._keep_rows], G))
         keep = keep if keep.shape[0] else None  # rows to leave unchanged, at first order
