@@ -136,7 +136,9 @@ class DifferentialIK:
         self._warm: np.ndarray | None = None
         self._no_lower, self._no_upper = np.full(robot.nv, -np.inf), np.full(robot.nv, np.inf)
         lim = robot.limits
-        self._all_bounded = lim.q_index.size == robot.nq == robot.nv and bool(np.all(lim.q_index == np.arange(robot.nq)))
+        # The position limits over all of q (±inf where a coordinate has none): a clip without gather/scatter
+        self._q_lower, self._q_upper = np.full(robot.nq, -np.inf), np.full(robot.nq, np.inf)
+        self._q_lower[lim.q_index], self._q_upper[lim.q_index] = lim.lower, lim.upper
         self._task_tuple = tuple(tasks)
         self._robot_error_tasks = [t for t in tasks if t.errors_need_robot]
         self._target_tasks = [t for t in tasks if hasattr(t, "target")]
@@ -292,13 +294,8 @@ class DifferentialIK:
 
     def _integrate(self, q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
         """q ⊕ v·dt, with bounded coordinates kept inside [min(q_low, q), max(q_high, q)]."""
-        q_next = pin.integrate(self.robot.model, q, v * dt)
-        lim = self.robot.limits
-        if self._all_bounded:  # every coordinate bounded, in order: no gather/scatter
-            return np.minimum(np.maximum(q_next, np.minimum(lim.lower, q)), np.maximum(lim.upper, q))
-        x = q[lim.q_index]
-        q_next[lim.q_index] = np.minimum(np.maximum(q_next[lim.q_index], np.minimum(lim.lower, x)), np.maximum(lim.upper, x))
-        return q_next
+        q_next = pin.integrate(self.robot.model, q, v * dt if dt != 1.0 else v)
+        return np.minimum(np.maximum(q_next, np.minimum(self._q_lower, q)), np.maximum(self._q_upper, q))
 
     def reset(self) -> None:
         """Forget the previous velocity and the warm starts (the strict cascade's too)."""
