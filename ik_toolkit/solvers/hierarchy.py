@@ -148,6 +148,11 @@ class _Level:
     def names(self) -> tuple[str, ...]:
         return tuple(t.name for t in self.equality + self.inequality)
 
+    @functools.cached_property
+    def equality_dim(self) -> int:
+        """Rows of its equality tasks."""
+        return sum(t.dim for t in self.equality)
+
 
 def _rows(index: list[int]) -> slice | np.ndarray:
     """A slice when the rows are contiguous (a view, no copy), else an index array."""
@@ -655,24 +660,22 @@ class TaskHierarchy:
         Returns (v, freedom left below: orthonormal columns, or None for the last level), or None
         when DAQP does not solve it (the levels above cannot all be met within the bounds): the
         cascade then solves the step."""
-        above, rows = self._shootable[k], self.levels[k].eq_rows
-        E, e, B, c = Jw[above], ew[above], Jw[rows], ew[rows]
-        n, p, mE = B.shape[1], B.shape[0], E.shape[0]
+        rows = self._upto[k]  # [E; B] and [e; c]
+        EB, ec = Jw[rows], ew[rows]
+        m, n = EB.shape
+        p = self.levels[k].equality_dim
         lam = (self.ik.damping if damping is None else damping) if last else 0.0
-        hi, lo = np.concatenate((upper, e, c)), np.concatenate((lower, e, c))
-        prox = 0.0 if lam >= _MU else _MU  # (the Hessian's largest entry is 1)
-        settings = {"primal_tol": self.backend.tolerance, "eps_prox": prox, "eta_prox": _PROX_ETA}
+        hi, lo = np.concatenate((upper, ec)), np.concatenate((lower, ec))
         model = self._shot_model
         try:
-            if model is not None and model[0] == (k, n, p, mE, lam):
+            if model is not None and model[0] == (k, n, m, lam):
                 _, model, A = model
-                A[:mE, :n], A[mE:, :n] = E, B
-                model.settings = settings
+                A[:, :n] = EB
                 model.update(A=A, bupper=hi, blower=lo)
             else:
                 H = np.diag(np.concatenate((np.full(n, lam), np.ones(p))))
-                A = np.zeros((mE + p, n + p))
-                A[:mE, :n], A[mE:, :n], A[mE:, n:] = E, B, -np.eye(p)
+                A = np.zeros((m, n + p))
+                A[:, :n], A[m - p:, n:] = EB, -np.eye(p)
                 sense = np.zeros(hi.shape[0], dtype=np.int32)
                 sense[n:] = 5  # the rows above and the residual's definition: active and immutable (equalities)
                 previous = self._active.get(k)  # the cascade's level k at the previous step: its active bounds
@@ -682,8 +685,9 @@ class TaskHierarchy:
                     sense[ids[own]] = 2 - sides[own].astype(np.int32)
                 model = daqp.Model()
                 model.setup(H, np.zeros(n + p), A, hi, lo, sense)
-                model.settings = settings
-                self._shot_model = ((k, n, p, mE, lam), model, A)
+                prox = 0.0 if lam >= _MU else _MU  # (the Hessian's largest entry is 1)
+                model.settings = {"primal_tol": self.backend.tolerance, "eps_prox": prox, "eta_prox": _PROX_ETA}
+                self._shot_model = ((k, n, m, lam), model, A)
             x, _, exitflag, info = model.solve()
         except Exception:  # (the cascade solves the step and reports what fails)
             self._shot_model = None
@@ -703,7 +707,7 @@ class TaskHierarchy:
         # rows [E; B] on the other coordinates have full column rank (QR pivots tell); else its basis
         others = np.ones(n, dtype=bool)
         others[needed] = False
-        F = Jw[self._upto[k]][:, others]
+        F = EB[:, others]
         if not F.shape[1]:
             return v, np.zeros((n, 0))
         if F.shape[0] >= F.shape[1]:
@@ -1086,9 +1090,8 @@ class TaskHierarchy:
         and working set are kept from call to call. None when DAQP finds no such δ (dependent rows,
         or the box too tight): the nested map of ``_correction`` then."""
         m, n = self._bounded if A is None else A.shape
-        b = np.zeros(m)
-        b[: err.shape[0]] = -err
-        hi_all, lo_all = np.concatenate((hi, b)), np.concatenate((lo, b))
+        b, kept = -err, np.zeros(m - err.shape[0])
+        hi_all, lo_all = np.concatenate((hi, b, kept)), np.concatenate((lo, b, kept))
         model = self._bounded_model
         try:
             if A is None:

@@ -43,7 +43,8 @@ def orientation_error(R: np.ndarray, R_target: np.ndarray, kind: str = "log") ->
     """
     if kind == "log":  # (np.dot: see FrameTask.set_target)
         R_e = np.dot(R, R_target.T)
-        return pin.log3(R_e), np.dot(pin.Jlog3(R_e), R_e.T)
+        # Jlog3(R_e) R_eᵀ = J_r⁻¹(e) R_eᵀ = J_l⁻¹(e) = J_r⁻¹(e)ᵀ: one product fewer
+        return pin.log3(R_e), pin.Jlog3(R_e).T
     if kind == "quaternion":
         quat = pin.Quaternion(R @ R_target.T)
         eta, eps = quat.w, np.array([quat.x, quat.y, quat.z])

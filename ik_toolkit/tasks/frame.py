@@ -132,8 +132,8 @@ class FrameTask(_FrameBased):
             J_local = np.vstack((Rt @ J6[:3], Rt @ J6[3:]))
             return TaskValue(pin.log6(tMf).vector, pin.Jlog6(tMf) @ J_local)
         r, M = self._decoupled(pose)
-        if self.orientation_error_kind == "log":  # the common case: e = log3(R_e), ė = Jlog3(R_e) R_eᵀ ω
-            J6[3:] = np.dot(pin.Jlog3(M), np.dot(M.T, J6[3:]))  # J6 is a fresh array from getFrameJacobian
+        if self.orientation_error_kind == "log":  # the common case: e = log3(R_e), ė = Jlog3(R_e) R_eᵀ ω = Jlog3(R_e)ᵀ ω
+            J6[3:] = np.dot(pin.Jlog3(M).T, J6[3:])  # (see _geometry.orientation_error); J6 is a fresh array
         else:
             J6[3:] = np.dot(M, J6[3:])
         return TaskValue(r, J6)
