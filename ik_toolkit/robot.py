@@ -301,12 +301,14 @@ class Robot:
 
     # ------------------------------------------------------------------ kinematics
     def update(self, q: np.ndarray, copy: bool = True, jacobians: bool = True) -> "Robot":
-        """Forward kinematics, joint Jacobians and frame placements at `q` (cached).
+        """Forward kinematics and joint Jacobians at `q` (cached).
 
-        The centre of mass and its Jacobian are computed on first request after an update.
+        A frame's placement is computed when asked for (``frame_placement``, the tasks): a
+        step reads a few of Talos' 121 frames. The centre of mass and its Jacobian are
+        computed on first request after an update.
         `q` is assumed valid here (hot path); public entry points validate with check_q.
         ``copy=False`` keeps `q` itself as ``robot.q`` (for callers that own it and never
-        modify it, like the solvers after check_q). ``jacobians=False``: placements only
+        modify it, like the solvers after check_q). ``jacobians=False``: joint placements only
         (about a third of the cost on Talos), for residual-only evaluations
         (``Task.residual``); Jacobians read afterwards are stale until a full update.
         """
@@ -315,9 +317,8 @@ class Robot:
             return self
         if jacobians:
             pin.computeJointJacobians(self.model, self.data, q)
-            pin.updateFramePlacements(self.model, self.data)
         else:
-            pin.framesForwardKinematics(self.model, self.data, q)
+            pin.forwardKinematics(self.model, self.data, q)
         self._q = np.array(q, dtype=float) if copy else q
         self._q_key = key if jacobians else None
         self._placements_key = key
@@ -334,6 +335,7 @@ class Robot:
     def frame_placement(self, frame: int | str) -> pin.SE3:
         """oMf: pose of the frame in the world at the last update (live reference)."""
         fid = frame if isinstance(frame, (int, np.integer)) else self.frame_id(frame)
+        pin.updateFramePlacement(self.model, self.data, fid)
         return self.data.oMf[fid]
 
     def frame_jacobian(self, frame: int | str, reference: pin.ReferenceFrame = LWA) -> np.ndarray:
@@ -365,7 +367,7 @@ class Robot:
         q = self.check_q(q)
         fid = self.frame_id(frame)
         self.update(q)
-        return pin.SE3(self.data.oMf[fid])
+        return pin.SE3(pin.updateFramePlacement(self.model, self.data, fid))
 
     # ------------------------------------------------------------------ obstacles, real-time collision geometry
     @property
