@@ -21,7 +21,8 @@ Prints the median step time (build + solve + integration, and for strict the top
 projection), its ratio to Pink, hand success, the median steps and compute time to reach
 a target, the largest foot drift (m) over all steps, and per priority level (strict) the
 median time and how it was solved (step.levels, read after the timed step: its reports are
-made on first access). --sections adds, for ik_toolkit, the mean time per step in task
+made on first access; a one-shot QP's time is on its QP level, the levels it holds as
+equalities show 0). --sections adds, for ik_toolkit, the mean time per step in task
 evaluation, constraints, the cascade and the projection (their calls wrapped and timed).
 """
 
@@ -230,12 +231,12 @@ def main() -> None:
         if not getattr(lib, "levels", None):
             continue
         print(f"\n{name}: cost per level (median over steps)")
-        print("| priority | median time [µs] | closed form | active set | QP | no freedom left |")
-        print("|---|---|---|---|---|---|")
+        print("| priority | median time [µs] | closed form | active set | QP | in the QP below (one shot) | no freedom left |")
+        print("|---|---|---|---|---|---|---|")
         for priority, rows in sorted(lib.levels.items()):
             secs = [r[0] for r in rows]
             methods = [r[1] for r in rows]
-            counts = " | ".join(str(methods.count(m)) for m in ("closed_form", "active_set", "qp", "no_freedom"))
+            counts = " | ".join(str(methods.count(m)) for m in ("closed_form", "active_set", "qp", "one_shot", "no_freedom"))
             print(f"| {priority} | {np.median(secs) * 1e6:.0f} | {counts} |")
     if args.sections:
         for name, lib in libraries.items():
