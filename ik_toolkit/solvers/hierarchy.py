@@ -521,7 +521,7 @@ class TaskHierarchy:
     # ------------------------------------------------------------------ one step
     def step(self, q: np.ndarray, dt: float) -> HierarchicalStepResult:
         ik, robot = self.ik, self.ik.robot
-        robot.update(q)
+        robot.update(q, copy=False)  # (q: DifferentialIK.step's validated copy)
         values, J, e, w, r = ik._stack_tasks(dt)
         control, damping = self.damping_control, None
         if control is not None:  # the last level's rows
@@ -1225,8 +1225,8 @@ class TaskHierarchy:
                     room = None  # (coordinates may now sit at a limit)
                 elif not within:
                     break
-            lo, hi = lo - delta, hi - delta
             q_next = ik._integrate(q_next, delta if scale is None else delta * scale, 1.0)
             if previous is not None and exact and within and _CHORD_RATE * size * size < _PROJECTION_TOL * previous:
                 break  # the chord step just taken leaves ≈ size²/previous: below the tolerance, unevaluated
+            lo, hi = lo - delta, hi - delta
         return q_next
