@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._index import as_slice
 from ..errors import InvalidSettingError, as_vector, check_positive
 from .base import Bounds, Constraint
 
@@ -31,6 +32,8 @@ class JointLimits(Constraint):
         # Every coordinate bounded, in order (fixed-base arms): no scatter needed.
         self._dense = lim.q_index.size == robot.nv and np.array_equal(lim.q_index, lim.v_index) \
             and np.array_equal(lim.v_index, np.arange(robot.nv))
+        # Contiguous runs (a floating base, then the joints): slices, views instead of gathers
+        self._q_at, self._v_at = as_slice(lim.q_index), as_slice(lim.v_index)
         return self
 
     def compute(self, robot, q, dt, v_prev):
@@ -38,11 +41,11 @@ class JointLimits(Constraint):
         scale = self.gain / dt
         if self._dense:
             return Bounds(np.minimum((lim.lower - q) * scale, 0.0), np.maximum((lim.upper - q) * scale, 0.0))
-        x = q[lim.q_index]
+        x = q[self._q_at]
         lower = np.full(robot.nv, -np.inf)
         upper = np.full(robot.nv, np.inf)
-        lower[lim.v_index] = np.minimum((lim.lower - x) * scale, 0.0)
-        upper[lim.v_index] = np.maximum((lim.upper - x) * scale, 0.0)
+        lower[self._v_at] = np.minimum((lim.lower - x) * scale, 0.0)
+        upper[self._v_at] = np.maximum((lim.upper - x) * scale, 0.0)
         return Bounds(lower, upper)
 
 

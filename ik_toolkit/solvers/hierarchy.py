@@ -65,6 +65,7 @@ import daqp
 import numpy as np
 from scipy.linalg import lapack
 
+from .._index import as_slice
 from ..constraints.base import Constraint
 from ..tasks.base import Task
 from ..tasks.inequality import InequalityTask
@@ -152,13 +153,6 @@ class _Level:
     def equality_dim(self) -> int:
         """Rows of its equality tasks."""
         return sum(t.dim for t in self.equality)
-
-
-def _rows(index: list[int]) -> slice | np.ndarray:
-    """A slice when the rows are contiguous (a view, no copy), else an index array."""
-    if index and index == list(range(index[0], index[-1] + 1)):
-        return slice(index[0], index[-1] + 1)
-    return np.array(index, dtype=int)
 
 
 def _top(x) -> float:
@@ -458,7 +452,7 @@ class TaskHierarchy:
             idx = groups[priority]
             eq = [i for i in idx if not isinstance(ik.tasks[i], InequalityTask)]
             ineq = [i for i in idx if isinstance(ik.tasks[i], InequalityTask)]
-            rows = lambda ids: _rows([r for i in ids for r in range(offsets[i], offsets[i + 1])])
+            rows = lambda ids: as_slice([r for i in ids for r in range(offsets[i], offsets[i + 1])])
             self.levels.append(_Level(priority, [ik.tasks[i] for i in eq], [ik.tasks[i] for i in ineq], rows(eq), rows(ineq)))
         if not self.levels:  # no task: still find the least-norm v that meets the constraints
             self.levels.append(_Level(0, [], [], slice(0, 0), slice(0, 0)))
@@ -471,15 +465,15 @@ class TaskHierarchy:
             ks = list(itertools.takewhile(lambda i: simple[i], range(k, len(simple))))
             if len(ks) >= 2:
                 index = [all_rows[self.levels[i].eq_rows] for i in ks]
-                self._runs[k] = (ks, _rows(np.concatenate(index).tolist()), np.cumsum([0] + [i.size for i in index]).tolist())
+                self._runs[k] = (ks, as_slice(np.concatenate(index).tolist()), np.cumsum([0] + [i.size for i in index]).tolist())
         # Levels k ≥ 1 that one DAQP QP may solve with every level above (all of equality tasks):
         # k -> the rows of the levels above it (see _one_shot)
         self._shootable: dict[int, slice | np.ndarray] = {}
         self._upto: dict[int, slice | np.ndarray] = {}  # k -> the rows of the levels up to k
         for k in range(1, len(self.levels)):
             if all(lvl.equality and not lvl.inequality for lvl in self.levels[: k + 1]):
-                self._shootable[k] = _rows(np.concatenate([all_rows[lvl.eq_rows] for lvl in self.levels[:k]]).tolist())
-                self._upto[k] = _rows(np.concatenate([all_rows[lvl.eq_rows] for lvl in self.levels[: k + 1]]).tolist())
+                self._shootable[k] = as_slice(np.concatenate([all_rows[lvl.eq_rows] for lvl in self.levels[:k]]).tolist())
+                self._upto[k] = as_slice(np.concatenate([all_rows[lvl.eq_rows] for lvl in self.levels[: k + 1]]).tolist())
         self._rows_above = np.cumsum([0] + [all_rows[lvl.eq_rows].size for lvl in self.levels]).tolist()
         self._contacts: list[Constraint] = [c for c in ik.constraints if hasattr(c, "task") and hasattr(c, "residual")]
         # What the projection corrects: the contacts' tasks, then the top level's equality tasks (split
@@ -488,7 +482,7 @@ class TaskHierarchy:
         self._projected = ([t for group in groups for t in group], sum(t.dim for t in groups[0]) if groups else 0)
         # Rows of the stack (the next level's) that the projection must leave unchanged
         below = self.levels[1:2]
-        self._keep_rows = _rows([r for lvl in below for r in np.concatenate((all_rows[lvl.eq_rows], all_rows[lvl.ineq_rows])).tolist()])
+        self._keep_rows = as_slice([r for lvl in below for r in np.concatenate((all_rows[lvl.eq_rows], all_rows[lvl.ineq_rows])).tolist()])
         # Level QPs stop at a primal tolerance of 1e-8 at the finest: at the degenerate vertex of a
         # saturated level (more active bounds than free dimensions) DAQP reports feasible problems
         # infeasible below that.
