@@ -1142,7 +1142,7 @@ class TaskHierarchy:
 
         Target: the residual each of them was predicted to reach, r + J v·dt. The first
         iteration is a Gauss–Newton step with their Jacobians at q ⊕ v·dt (the error falls
-        quadratically); the next ones reuse its correction map (``_correction``) and evaluate
+        quadratically); the next ones reuse its Jacobians (DAQP's model) and evaluate
         only the residuals (placements, no Jacobians): each multiplies the error by about
         ‖J(now) − J(first)‖, of the order of the first correction (Talos reaching, 30 targets
         of ``benchmarks/talos_wholebody.py``: 1.5e-3 m after the step, 3e-6 after the
@@ -1150,9 +1150,9 @@ class TaskHierarchy:
         (0.1 µm: a tenth of the 1 µm the soles must hold; a tighter 1e-10 costs two more
         chord steps, +40 µs on that benchmark), or after a chord step whose predicted error
         (_CHORD_RATE · e_k² / e_{k−1}, the linear rate of the chord iteration) is below it:
-        that saves evaluating its result. It moves only the
-        coordinates with room on both sides: dt·(lower − v) ≤ δ ≤ dt·(upper − v) (else a
-        bounded QP on the same Jacobians).
+        that saves evaluating its result. Each correction δ is the least-norm one within the room
+        the limits leave, dt·(lower − v) ≤ δ ≤ dt·(upper − v), that meets the corrected rows and
+        leaves the next level's rows unchanged (``_bounded_correction``).
         """
         tasks, split = self._projected
         if not tasks:
@@ -1174,7 +1174,10 @@ class TaskHierarchy:
             lo, hi = lo / scale, hi / scale
             keep = None if keep is None else keep * scale
         room = Jn = A = None
-        on_daqp = True  # the correction on DAQP (_bounded_correction); else the nested map and a QP
+        # The correction: DAQP on the whole box (``_bounded_correction``); where it finds none, the nested
+        # map on the coordinates with room (``_correction``), exact when it meets its rows within the box;
+        # else a QP that keeps the first group exact and the rest in least squares
+        mode = "daqp"
         size = None  # ‖err‖ of the last evaluation (the one before it: previous)
         for _ in range(self.projection_iterations):
             if Jn is None:
@@ -1191,24 +1194,27 @@ class TaskHierarchy:
             size, previous = math.sqrt(np.dot(err, err)), size
             if size < _PROJECTION_TOL:
                 break
-            if on_daqp:
+            delta = partial = None
+            if mode == "daqp":
                 fresh = A is None
                 if fresh:
                     A = Jn if keep is None else np.concatenate((Jn, keep))
                 delta = self._bounded_correction(A if fresh else None, err, lo, hi)
-                on_daqp = exact = within = delta is not None
-            if on_daqp:
-                pass
-            elif room is None:  # coordinates at a limit (no room on one side, e.g. saturated velocities) stay put
-                room = (lo < -1e-12) & (hi > 1e-12)
-                correct, exact = self._correction(Jn[:, room], split, None if keep is None else keep[:, room])
-            if not on_daqp:
+                if delta is None:
+                    mode = "map"
+            if mode == "map":
+                if room is None:  # coordinates at a limit (no room on one side, e.g. saturated velocities) stay put
+                    room = (lo < -1e-12) & (hi > 1e-12)
+                    correct, exact = self._correction(Jn[:, room], split, None if keep is None else keep[:, room])
                 delta = np.zeros(v.shape[0])
                 delta[room] = correct(err)
-                within = _within(delta, lo, hi)
-            if not (exact and within):
+                if not (exact and _within(delta, lo, hi)):
+                    partial = delta if _within(delta, lo, hi) else None  # (rows it cannot all meet)
+                    mode = "qp"
+            exact = within = mode != "qp"
+            if mode == "qp":
                 # Within the box: the first group (contacts, else the top level) as equalities,
-                # the rest in least squares; if that fails, the partial step if it fits
+                # the rest in least squares; if that fails, the map's partial step if it fits
                 Jc, Jt = Jn[:split], Jn[split:]
                 H = Jt.T @ Jt
                 H.flat[:: H.shape[0] + 1] += _MU * max(1.0, float(H.diagonal().max(initial=0.0)))
@@ -1216,8 +1222,9 @@ class TaskHierarchy:
                 sol = self._projection_backend().solve(qp)
                 if sol.x is not None and sol.success:
                     delta = np.minimum(np.maximum(sol.x, lo), hi)
-                    room = None  # (coordinates may now sit at a limit)
-                elif not within:
+                elif partial is not None:
+                    delta = partial
+                else:
                     break
             q_next = ik._integrate(q_next, delta if scale is None else delta * scale, 1.0)
             if previous is not None and exact and within and _CHORD_RATE * size * size < _PROJECTION_TOL * previous:
