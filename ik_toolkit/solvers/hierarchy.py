@@ -622,7 +622,9 @@ class TaskHierarchy:
                 self._shot = k  # the levels above met exactly, level k at active bounds: one QP next step
             methods.append(method)
             times.append(time.perf_counter() - t0)
-        if status == StepStatus.OK:  # the hard constraints hold at the answer, or they cannot be met
+        # The hard constraints hold at the answer, or they cannot be met (a one-shot QP that nothing
+        # changed after holds them to DAQP's tolerance)
+        if status == StepStatus.OK and not (start and hard is None):
             if not (_within(v, lower - 1e-6, upper + 1e-6) and (G is None or _within(G @ v, -np.inf, h + 1e-6))
                     and (A is None or not A.shape[0] or _within(A @ v, b - 1e-6, b + 1e-6))):
                 status = StepStatus.INFEASIBLE
@@ -689,25 +691,23 @@ class TaskHierarchy:
         if exitflag < 1 or not math.isfinite(np.dot(x, x)):
             self._shot_model = None
             return None
-        v, lam_bounds = x[:n], info["lam"][:n]
-        W = lam_bounds.nonzero()[0]
-        if W.size:  # (none active: the closed forms are exact and cheaper next step)
+        v, size = x[:n], np.abs(info["lam"][:n])  # (the bounds' multipliers)
+        top = _top(size)
+        if top > 0.0:  # (no bound active: the closed forms are exact and cheaper next step)
             self._shot = k
         if last:
             return v, None
-        size = np.abs(lam_bounds[W])
-        needed = W[size > 1e-9 * (1.0 + _top(size))] if W.size else W
-        # What the levels below may still move: null([E; B; the needed bounds]). It is {0} when the
-        # rows [E; B] on the other coordinates have full column rank (QR pivots tell); else its basis
-        others = np.ones(n, dtype=bool)
-        others[needed] = False
+        # What the levels below may still move: null([E; B; the needed bounds]), the bounds needed those
+        # with a multiplier. It is {0} when the rows [E; B] on the other coordinates have full column
+        # rank (QR pivots tell); else its basis
+        others = size <= 1e-9 * (1.0 + top)
         F = EB[:, others]
         if not F.shape[1]:
             return v, np.zeros((n, 0))
         if F.shape[0] >= F.shape[1]:
             qr, _, _, info = lapack.dgeqrf(F)
             pivots = np.abs(qr.diagonal())
-            if info == 0 and not np.count_nonzero(pivots <= _RANK_RCOND * _top(pivots)):
+            if info == 0 and pivots.min() > _RANK_RCOND * pivots.max():
                 return v, np.zeros((n, 0))
         basis = _least_squares(F, np.zeros(F.shape[0]), need_null=True, scale=_top(np.abs(F)))[1]
         null = np.zeros((n, basis.shape[1]))
