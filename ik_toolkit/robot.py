@@ -239,12 +239,14 @@ class Robot:
             return arr if arr is not q else arr.copy()
         arr = arr.copy()
         for j, block in self._unit_blocks:
-            norm = np.sqrt(arr[block] @ arr[block])
-            if abs(norm - 1.0) > 1e-3:
+            b = arr[block]
+            norm2 = float(np.dot(b, b))
+            if abs(norm2 - 1.0) > 2e-3:  # (‖b‖ off 1 by more than 1e-3)
                 raise NonFiniteError(
-                    f"{what}: joint '{self.model.names[j]}' needs a unit quaternion / (cos, sin) pair, norm is {norm:.6g}"
+                    f"{what}: joint '{self.model.names[j]}' needs a unit quaternion / (cos, sin) pair, norm is {math.sqrt(norm2):.6g}"
                 )
-            arr[block] /= norm
+            if norm2 != 1.0:
+                b /= math.sqrt(norm2)
         return arr
 
     def check_v(self, v, what: str = "v") -> np.ndarray:
