@@ -41,7 +41,7 @@ def orientation_error(R: np.ndarray, R_target: np.ndarray, kind: str = "log") ->
       - ``euler``: e = rpy(R) − rpy(R_t) wrapped to (−π, π] (roll-pitch-yaw, Z-Y-X),
         E = T(rpy)^-1 mapping ω (world) to rpy rates; singular at pitch = ±π/2.
     """
-    if kind == "log":  # (np.dot: see FrameTask.set_target)
+    if kind == "log":  # (np.dot: on 3 x 3 arrays `@` costs about 1 µs more per call)
         R_e = np.dot(R, R_target.T)
         # Jlog3(R_e) R_eᵀ = J_r⁻¹(e) R_eᵀ = J_l⁻¹(e) = J_r⁻¹(e)ᵀ: one product fewer
         return pin.log3(R_e), pin.Jlog3(R_e).T

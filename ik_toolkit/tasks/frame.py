@@ -111,10 +111,10 @@ class FrameTask(_FrameBased):
     def set_target(self, target: pin.SE3) -> None:
         """Target pose (world, or `reference`, ← frame)."""
         self._target = as_se3(target, f"{self.name} target")
-        # numpy copies: reading SE3 attributes through the bindings costs ~1 µs each. The per-step
-        # products use np.dot and Rᵀ contiguous: on 3 x 3 arrays `@` costs about 1 µs more per call.
+        # numpy copies: reading SE3 attributes through the bindings costs ~1 µs each. R R_tᵀ is taken
+        # as an SE3 product (R_tᵀ, 0): in Pinocchio that costs less than np.dot on the rotation's view.
         self._p_target, self._R_target = self._target.translation.copy(), self._target.rotation.copy()
-        self._R_target_T = np.ascontiguousarray(self._R_target.T)
+        self._R_target_T_se3 = pin.SE3(np.ascontiguousarray(self._R_target.T), np.zeros(3))
 
     def set_target_from_configuration(self, robot, q) -> None:
         """Target = the frame's current pose at `q`."""
@@ -142,7 +142,7 @@ class FrameTask(_FrameBased):
         """r = [p − p_t; e_R] at `pose`, and what the orientation rows' Jacobian needs: R_e = R R_tᵀ
         for the log error, else the map E from ω to ė."""
         if self.orientation_error_kind == "log":
-            R_e = np.dot(pose.rotation, self._R_target_T)
+            R_e = (pose * self._R_target_T_se3).rotation
             e_o, M = pin.log3(R_e), R_e
         else:
             e_o, M = orientation_error(pose.rotation, self._R_target, self.orientation_error_kind)
