@@ -59,24 +59,21 @@ class GainRatioDamping:
         self.value = self.floor
         self._nu = 2.0
         self._expected = None  # what the previous step predicted (see expect)
-        self._merit = 0.0  # m at the configuration of the last update
-        self._targets = ()  # the target objects at the last update
         self._held = False  # the last ratio was not read (a stationary point): at rest, λ stays
 
     def update(self, q: np.ndarray, r: np.ndarray, w: np.ndarray) -> float:
         """λ for the step at q, whose stacked residuals are r and row weights w; returns λ."""
         expected, self._expected = self._expected, None
-        self._merit = m_now = float(np.dot(w * r, r))
-        self._targets = targets = tuple([t.target for t in self._target_tasks])
         if expected is None:
             return self.value
         q_next, targets_then, m, r0, w0, J, v, dt = expected
+        m_now = float(np.dot(w * r, r))
         if m_now < m and self.value <= self.floor:  # ρ > 0 at λ₀: nothing to change (the common case)
             return self.value
         if self._held and abs(m_now - m) <= _HOLD * m:  # still at rest where it was held: λ stays
             return self.value
         self._held = False
-        if not all(a is b for a, b in zip(targets_then, targets)):
+        if not all(a is b for a, b in zip(targets_then, [t.target for t in self._target_tasks])):
             self.reset()  # a new target: a new problem
             return self.value
         if np.abs(q - q_next).max(initial=0.0) > _FOLLOWED * dt * np.abs(v).max(initial=0.0):
@@ -97,6 +94,7 @@ class GainRatioDamping:
         return self.value
 
     def expect(self, q_next: np.ndarray, r: np.ndarray, w: np.ndarray, J: np.ndarray, v: np.ndarray, dt: float) -> None:
-        """Record the step just taken from the last update's q (residuals r, weights w, Jacobian J):
-        v over dt to q_next. m̂ is computed at the next update, only if needed."""
-        self._expected = (q_next.copy(), self._targets, self._merit, r, w, J, v, dt)
+        """Record the step just taken (residuals r, weights w, Jacobian J at its start): v over dt to
+        q_next. m̂ is computed at the next update, only if needed."""
+        targets = tuple([t.target for t in self._target_tasks])
+        self._expected = (q_next.copy(), targets, float(np.dot(w * r, r)), r, w, J, v, dt)
