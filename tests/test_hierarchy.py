@@ -334,15 +334,17 @@ def _talos_reach(talos, offset):
     return tasks
 
 
-@pytest.mark.parametrize("offset", [[0.3, -0.2, 0.2], [1.5, -1.0, 0.5]])
-def test_the_one_shot_qp_equals_the_cascade(talos, offset):
+@pytest.mark.parametrize("offset, beta", [([0.3, -0.2, 0.2], None), ([1.5, -1.0, 0.5], None), ([0.3, -0.2, 0.2], 0.8)])
+def test_the_one_shot_qp_equals_the_cascade(talos, offset, beta):
     """Once the soles and the CoM are met and the hand saturates the velocity limits, DAQP solves
     the hand's level (or the posture's) with the levels above as equalities in one QP: every step
-    equals the cascade's, and its levels match the independent cascade (a reachable and a far target)."""
+    equals the cascade's, and its levels match the independent cascade (a reachable and a far target,
+    and under a joint metric weighting the base against the arms)."""
     constraints = [ikt.JointLimits(), ikt.VelocityLimits()]
-    make = lambda one_shot: ikt.DifferentialIK(talos, _talos_reach(talos, offset), constraints, hierarchy="strict",
-                                               projection_iterations=0)
-    shot, cascade = make(True), make(False)
+    metric = None if beta is None else ikt.base_arm_metric(talos, beta)
+    make = lambda: ikt.DifferentialIK(talos, _talos_reach(talos, offset), constraints, hierarchy="strict",
+                                      projection_iterations=0, metric=metric)
+    shot, cascade = make(), make()
     cascade.cascade.one_shot = False
     q, used = talos.home, 0
     for i in range(40):
@@ -351,7 +353,7 @@ def test_the_one_shot_qp_equals_the_cascade(talos, offset):
         assert a.v == pytest.approx(b.v, abs=1e-6), f"step {i}"
         assert "one_shot" not in [lv.method for lv in b.levels]
         used += a.levels[0].method == "one_shot"
-        if i % 5 == 4:
+        if i % 5 == 4 and metric is None:  # (the reference cascade is the unweighted one)
             levels = level_data(shot.tasks, a.values)
             reference = reference_cascade(levels, *hard_bounds(talos, constraints, q), talos.nv)
             lexicographic_match([level_costs(lv, a.v) for lv in levels], reference, f"step {i}")
