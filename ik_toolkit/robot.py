@@ -335,7 +335,8 @@ class Robot:
         return self._q
 
     def frame_placement(self, frame: int | str) -> pin.SE3:
-        """oMf: pose of the frame in the world at the last update (live reference)."""
+        """oMf: pose of the frame in the world at the last update (a reference into the robot's
+        data, placed now: copy it, ``pin.SE3(...)``, to keep it past the next update)."""
         fid = frame if isinstance(frame, (int, np.integer)) else self.frame_id(frame)
         pin.updateFramePlacement(self.model, self.data, fid)
         return self.data.oMf[fid]
