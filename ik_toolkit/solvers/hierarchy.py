@@ -72,7 +72,7 @@ from ..tasks.inequality import InequalityTask
 from .differential import StepResult, StepStatus
 from .gain_ratio import GainRatioDamping
 from . import qp as qp_module
-from .qp import QProblem, make_backend
+from .qp import DAQP_EQUALITY, QProblem, daqp_active, make_backend
 
 # The per-step paths write products as np.dot: on arrays this small, `@` (the matmul ufunc)
 # costs about 1 µs more per call (numpy 2.4), tens of calls per step.
@@ -673,12 +673,12 @@ class TaskHierarchy:
                 A = np.zeros((m, n + p))
                 A[:, :n], A[m - p:, n:] = EB, -np.eye(p)
                 sense = np.zeros(hi.shape[0], dtype=np.int32)
-                sense[n:] = 5  # the rows above and the residual's definition: active and immutable (equalities)
+                sense[n:] = DAQP_EQUALITY  # the rows above and the residual's definition
                 previous = self._active.get(k)  # the cascade's level k at the previous step: its active bounds
                 if previous is not None:
                     ids, sides = previous
                     own = ids < n
-                    sense[ids[own]] = 2 - sides[own].astype(np.int32)
+                    sense[ids[own]] = daqp_active(sides[own])
                 model = daqp.Model()
                 model.setup(H, np.zeros(n + p), A, hi, lo, sense)
                 prox = 0.0 if lam >= _MU else _MU  # (the Hessian's largest entry is 1)
@@ -920,8 +920,8 @@ class TaskHierarchy:
             else:
                 sense = np.zeros(rows.lo.shape[0], dtype=np.int32)
                 previous = self._previous(k, rows)
-                if previous is not None:  # warm start: the previous step's active rows (1 active, +2 at the lower bound)
-                    sense[previous[0]] = 2 - previous[1].astype(np.int32)  # side +1 -> 1, -1 -> 3
+                if previous is not None:  # warm start: the previous step's active rows
+                    sense[previous[0]] = daqp_active(previous[1])
                 model = daqp.Model()
                 model.setup(H, f, D, rows.hi, rows.lo, sense)
                 model.settings = settings
@@ -1094,7 +1094,7 @@ class TaskHierarchy:
                 model.update(A=A, bupper=hi_all, blower=lo_all)
             else:
                 sense = np.zeros(n + m, dtype=np.int32)
-                sense[n:] = 5  # equalities: active and immutable
+                sense[n:] = DAQP_EQUALITY
                 model = daqp.Model()
                 model.setup(np.eye(n), np.zeros(n), A, hi_all, lo_all, sense)
                 model.settings = {"primal_tol": _QP_TOLERANCE}

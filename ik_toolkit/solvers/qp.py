@@ -223,6 +223,17 @@ _DAQP_STATUS = {1: "optimal", 2: "soft optimal", -1: "infeasible", -2: "cycling"
                 -4: "iteration limit", -5: "nonconvex", -6: "initial working set overdetermined"}
 
 
+# DAQP's constraint sense flags: 1 active, 2 at the lower bound, 4 immutable (a row that is
+# active and immutable is an equality)
+DAQP_EQUALITY = 5
+
+
+def daqp_active(sides: np.ndarray) -> np.ndarray:
+    """Sense flags that start DAQP's working set with these rows held, at their upper (side +1,
+    flag 1) or lower (side −1, flag 3) bound."""
+    return 2 - sides.astype(np.int32)
+
+
 def _daqp_status(exitflag: int) -> str:
     status = _DAQP_STATUS.get(exitflag)
     return status if status is not None else f"exitflag {exitflag}"
@@ -245,7 +256,7 @@ class DaqpBackend(Backend):
         fixed = self._cache.get(key)
         if fixed is None:  # per shape: sense flags, the -inf lower side of G v <= h, an empty A
             sense = np.zeros(n + m_in + m_eq, dtype=np.int32)
-            sense[n + m_in:] = 5  # 1 active + 4 immutable: equality rows
+            sense[n + m_in:] = DAQP_EQUALITY
             fixed = self._cache[key] = (sense, np.full(m_in, -np.inf), np.zeros((0, n)))
         sense, no_lower, empty = fixed
         lb = qp.lower if qp.lower is not None else np.full(n, -np.inf)  # DAQP takes ±inf bounds
