@@ -134,7 +134,7 @@ def panda_variants(robot, meshes_too: bool) -> dict:
         return Pink(robot, [hand, posture], hand, geometry)
 
     variants = {"ik_toolkit": ours(None), "ik_toolkit + 1 inactive row": ours("row"),
-                "ik_toolkit + CollisionAvoidance": ours("both"), "Pink": pink(None), "Pink + barrier, hulls": pink(scene_geometry(robot, robot.collision.robot_geometry))}
+                "ik_toolkit + CollisionAvoidance": ours("both"), "Pink": pink(None), "Pink + barrier, hulls": pink(scene_geometry(robot, ikt.CollisionModel.of(robot).robot_geometry))}
     if meshes_too:
         variants["Pink + barrier, raw meshes"] = pink(scene_geometry(robot, robot.collision_model))
     return variants
@@ -162,7 +162,7 @@ def talos_variants(robot, feet, com, meshes_too: bool) -> dict:
         return Pink(robot, [*tasks, hand, posture], hand, geometry)
 
     variants = {"ik_toolkit": ours(None), "ik_toolkit + CollisionAvoidance": ours("self"),
-                "Pink": pink(None), "Pink + barrier, hulls": pink(robot.collision.robot_geometry)}
+                "Pink": pink(None), "Pink + barrier, hulls": pink(ikt.CollisionModel.of(robot).robot_geometry)}
     if meshes_too:
         variants["Pink + barrier, raw meshes"] = pink(robot.collision_model)
     return variants
@@ -249,7 +249,7 @@ def main() -> None:
         stats = run(variants, robot.home, targets, reached, args.steps, args.mesh_targets, args.mesh_steps,
                     None if args.no_clearance else MeshClearance(robot))
         report(f"Panda, self-collision + 3 obstacles, {len(targets)} targets, up to {args.steps} steps "
-               f"({robot.collision.n_self_pairs} self pairs + {len(robot.collision.pair_names) - robot.collision.n_self_pairs} "
+               f"({ikt.CollisionModel.of(robot).n_self_pairs} self pairs + {len(ikt.CollisionModel.of(robot).pair_names) - ikt.CollisionModel.of(robot).n_self_pairs} "
                "obstacle pairs)", variants, stats)
 
     if "talos" in args.robots:
@@ -263,7 +263,7 @@ def main() -> None:
 
         variants = talos_variants(robot, feet, com, args.mesh_targets > 0)
         stats = run(variants, q0, targets, reached, args.steps, args.mesh_targets, args.mesh_steps)  # 887 mesh pairs: no clearance
-        report(f"Talos, self-collision ({robot.collision.n_self_pairs} pairs), {len(targets)} hand targets, "
+        report(f"Talos, self-collision ({ikt.CollisionModel.of(robot).n_self_pairs} pairs), {len(targets)} hand targets, "
                f"up to {args.steps} steps", variants, stats)
 
 

@@ -86,7 +86,7 @@ class Ours:
         ik = self.ik
         parts = {"tasks": (ik, "_stack_tasks"), "constraints": (ik, "_evaluate_constraints")}
         if ik.cascade is not None:
-            parts.update(cascade=(ik.cascade, "solve"), projection=(ik.cascade, "_project"))
+            parts.update(cascade=(ik.cascade, "solve"), projection=(ik.cascade.projection, "project"))
         for name, (owner, attr) in parts.items():
             call = getattr(owner, attr)
 

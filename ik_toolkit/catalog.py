@@ -12,40 +12,12 @@ import importlib
 import os
 import pkgutil
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import unknown_name
+from .robot_spec import RobotSpec  # noqa: F401 (the catalog's entries are RobotSpecs)
 
 _ERD_SUBDIR = Path("share") / "example-robot-data" / "robots"
-
-
-@dataclass(frozen=True)
-class RobotSpec:
-    """Static description of one catalog robot.
-
-    Attributes:
-        name: catalog name (``"ur5"``).
-        urdf: URDF path relative to example-robot-data's ``robots`` folder.
-        srdf: SRDF path (reference postures, disabled collision pairs), or None.
-        floating_base: add a free-flyer root joint.
-        end_effectors: role -> frame name, e.g. ``{"tool": "tool0"}``.
-        postures: name -> configuration (rad / m) overriding or adding to the SRDF ones.
-        home: name of the default posture in ``postures`` or the SRDF.
-        description: one line for ``ik-toolkit robots``.
-        collision_geometry: shapes for real-time collision avoidance: ``"convex"`` hulls
-            of the meshes, ``"capsule"`` or the raw ``"mesh"`` (ik_toolkit.collision.geometry).
-    """
-
-    name: str
-    urdf: str
-    srdf: str | None
-    floating_base: bool
-    end_effectors: dict[str, str]
-    postures: dict[str, list[float]] = field(default_factory=dict)
-    home: str = "home"
-    description: str = ""
-    collision_geometry: str = "convex"
 
 
 def example_robot_data_dir() -> Path:

@@ -10,6 +10,7 @@ import difflib
 from typing import Iterable
 
 import numpy as np
+import pinocchio as pin
 
 
 class IKToolkitError(ValueError):
@@ -65,6 +66,14 @@ def as_vector(value, size: int | None, what: str) -> np.ndarray:
     return arr
 
 
+def check_choice(value, choices: Iterable[str], what: str) -> str:
+    """`value` if it is one of `choices`, else an error naming `what` and the choices."""
+    choices = tuple(choices)
+    if not isinstance(value, str) or value not in choices:
+        raise InvalidSettingError(f"unknown {what} {value!r}; choose one of {', '.join(choices)}")
+    return value
+
+
 def check_positive(value: float, what: str, allow_zero: bool = False) -> float:
     """Return `value` as float after checking it is finite and > 0 (>= 0 with allow_zero)."""
     try:
@@ -87,3 +96,29 @@ def check_weight(value, size: int, what: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
         raise InvalidSettingError(f"{what} must be finite and >= 0, got {arr}")
     return arr
+
+
+def as_se3(target, what: str) -> pin.SE3:
+    """Validate an SE3 target (finite, proper rotation)."""
+    if isinstance(target, np.ndarray) and target.shape == (4, 4):
+        target = pin.SE3(target)
+    if not isinstance(target, pin.SE3):
+        raise DimensionError(f"{what} must be a pinocchio.SE3 or a 4x4 matrix, got {type(target).__name__}")
+    if not (np.all(np.isfinite(target.rotation)) and np.all(np.isfinite(target.translation))):
+        raise NonFiniteError(f"{what} contains NaN or inf")
+    R = target.rotation
+    if np.linalg.norm(R.T @ R - np.eye(3)) > 1e-6 or np.linalg.det(R) < 0:
+        raise InvalidSettingError(f"{what} rotation is not a proper rotation matrix")
+    return pin.SE3(target)
+
+
+def as_rotation(target, what: str) -> np.ndarray:
+    """A 3x3 rotation from an SE3, a pin.Quaternion or a matrix."""
+    if isinstance(target, pin.SE3):
+        return as_se3(target, what).rotation.copy()
+    if isinstance(target, pin.Quaternion):
+        target = target.matrix()
+    R = np.asarray(target, dtype=float)
+    if R.shape != (3, 3):
+        raise DimensionError(f"{what} must be a 3x3 rotation, SE3 or Quaternion, got shape {R.shape}")
+    return as_se3(pin.SE3(R, np.zeros(3)), what).rotation.copy()

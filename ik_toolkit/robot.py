@@ -16,6 +16,8 @@ import numpy as np
 import pinocchio as pin
 
 from . import catalog
+from .obstacles import ObstacleSet
+from .robot_spec import check_kind
 from .errors import DimensionError, NonFiniteError, as_vector, unknown_name
 
 _INFINITE = 1e300  # Pinocchio marks "no limit" with +-DBL_MAX
@@ -49,8 +51,9 @@ class Robot:
         postures: name -> configuration, added to those of the SRDF.
         end_effectors: role -> frame name.
         home: name of the default posture.
-        collision_geometry: shapes of ``robot.collision`` (``"convex"`` hulls, ``"capsule"``
-            or the original ``"mesh"``), see :mod:`ik_toolkit.collision.geometry`.
+        collision_geometry: the shapes of the real-time collision geometry that the collision
+            layer builds (``ik_toolkit.collision.CollisionModel.of(robot)``): ``"convex"`` hulls,
+            ``"capsule"`` or the original ``"mesh"`` (``ik_toolkit.robot_spec.GEOMETRY_KINDS``).
     """
 
     def __init__(
@@ -98,11 +101,8 @@ class Robot:
         self._placements_key: bytes | None = None  # q of the last update (placements valid)
         self._com_valid = False
         self._com_jacobian: np.ndarray | None = None
-        from .collision.geometry import check_kind
-
         self.collision_geometry = check_kind(collision_geometry)
-        self._collision = None  # ik_toolkit.collision.CollisionModel, built on first use
-        self._obstacles = None  # ik_toolkit.collision.ObstacleSet
+        self.obstacles = ObstacleSet()  # the robot's world, shared with its copies
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -233,7 +233,7 @@ class Robot:
         arr = np.asarray(q, dtype=float)
         if arr.shape != (self.nq,):
             raise DimensionError(f"{what} has shape {arr.shape}, expected ({self.nq},) = nq of robot '{self.name}'")
-        if not math.isfinite(np.dot(arr, arr)):  # (np.dot: see solvers/hierarchy.py)
+        if not math.isfinite(np.dot(arr, arr)):  # (np.dot: see solvers/cascade/numerics.py)
             raise NonFiniteError(f"{what} contains NaN or inf")
         if not self._unit_blocks:
             return arr if arr is not q else arr.copy()
@@ -372,31 +372,7 @@ class Robot:
         self.update(q)
         return pin.SE3(pin.updateFramePlacement(self.model, self.data, fid))
 
-    # ------------------------------------------------------------------ obstacles, real-time collision geometry
-    @property
-    def collision(self):
-        """Collision geometry for control rate (an ``ik_toolkit.collision.CollisionModel``).
-
-        Shapes enclosing ``collision_model``'s (kind ``collision_geometry``), with its pairs
-        (without an SRDF, minus those of adjacent links), plus the obstacles; built on first
-        use. ``collision_model`` keeps the original meshes.
-        """
-        if self._collision is None:
-            from .collision import CollisionModel
-
-            self._collision = CollisionModel(self.model, self.collision_model, self.collision_geometry,
-                                             ignore_adjacent=self.srdf is None)
-        return self._collision
-
-    @property
-    def obstacles(self):
-        """The obstacles by name (an ``ik_toolkit.collision.ObstacleSet``); shared with copies."""
-        if self._obstacles is None:
-            from .collision import ObstacleSet
-
-            self._obstacles = ObstacleSet()
-        return self._obstacles
-
+    # ------------------------------------------------------------------ obstacles (the robot's world)
     def add_obstacle(self, name: str, geometry, placement: pin.SE3) -> None:
         """Add a convex coal shape (Sphere, Box, Capsule, Cylinder, Convex...) at `placement` (world ← obstacle)."""
         self.obstacles.add(name, geometry, placement)

@@ -1,6 +1,6 @@
 """Franka Emika Panda (7 revolute joints + 2 prismatic fingers), from example-robot-data."""
 
-from ik_toolkit.catalog import RobotSpec
+from ik_toolkit.robot_spec import RobotSpec
 
 SPEC = RobotSpec(
     name="panda",

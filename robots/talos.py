@@ -1,6 +1,6 @@
 """PAL Talos humanoid (reduced model, free-flyer base), from example-robot-data."""
 
-from ik_toolkit.catalog import RobotSpec
+from ik_toolkit.robot_spec import RobotSpec
 
 SPEC = RobotSpec(
     name="talos",

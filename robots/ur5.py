@@ -1,6 +1,6 @@
 """Universal Robots UR5 (6 revolute joints), from example-robot-data."""
 
-from ik_toolkit.catalog import RobotSpec
+from ik_toolkit.robot_spec import RobotSpec
 
 SPEC = RobotSpec(
     name="ur5",

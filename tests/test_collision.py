@@ -84,7 +84,7 @@ def test_pair_distances_follow_the_conventions(panda_world):
             robot.move_obstacle("ball", se3(centre))
         else:
             robot.add_obstacle("ball", coal.Sphere(0.05), se3(centre))
-        near = robot.collision.distances(robot, q, pairs="environment")
+        near = ikt.CollisionModel.of(robot).distances(robot, q, pairs="environment")
         k = int(np.argmin(near.distance))
         d, pa, pb, n = near.distance[k], near.point_a[k], near.point_b[k], near.normal[k]
         assert near.name_b[k] == "ball" and near.environment[k]
@@ -94,7 +94,7 @@ def test_pair_distances_follow_the_conventions(panda_world):
         if offset < 0.05:
             assert d < 0
         # an independent coal call on the same shapes agrees
-        obj = robot.collision.geometry_model.geometryObjects[robot.collision.geometry_model.getGeometryId(near.name_a[k])]
+        obj = ikt.CollisionModel.of(robot).geometry_model.geometryObjects[ikt.CollisionModel.of(robot).geometry_model.getGeometryId(near.name_a[k])]
         placement = robot.data.oMi[obj.parentJoint] * obj.placement
         ref = coal.distance(obj.geometry, tf(placement), coal.Sphere(0.05), tf(se3(centre)), coal.DistanceRequest(), coal.DistanceResult())
         assert d == pytest.approx(ref, abs=1e-6)
@@ -116,7 +116,7 @@ def test_convex_hulls_enclose_and_match_the_meshes(request, name):
     """Each hull contains every vertex of the meshes (and boxes) it replaces and has the
     volume of scipy's hull of those vertices: enclosing and tight."""
     robot = request.getfixturevalue(name)
-    simplified, members = robot.collision.robot_geometry, robot.collision.members
+    simplified, members = ikt.CollisionModel.of(robot).robot_geometry, ikt.CollisionModel.of(robot).members
     originals = robot.collision_model.geometryObjects
     checked = 0
     for hull, group in zip(simplified.geometryObjects, members):
@@ -149,17 +149,17 @@ def test_capsules_enclose_the_meshes(panda):
 
 
 def test_self_pairs_are_the_srdf_enabled_pairs(panda, talos):
-    """The pairs of robot.collision are those of robot.collision_model (SRDF-disabled ones
+    """The pairs of ikt.CollisionModel.of(robot) are those of robot.collision_model (SRDF-disabled ones
     removed) mapped onto the per-link simplified objects."""
     for robot, count in ((panda, 20), (talos, 887)):
-        model = robot.collision
+        model = ikt.CollisionModel.of(robot)
         owner = {i: k for k, group in enumerate(model.members) for i in group}
         names = [o.name for o in model.robot_geometry.geometryObjects]
         expected = {tuple(sorted((names[owner[p.first]], names[owner[p.second]]))) for p in robot.collision_model.collisionPairs}
         got = [tuple(sorted(p)) for p in model.pair_names[: model.n_self_pairs]]
         assert set(got) == expected and len(got) == model.n_self_pairs == count
-    assert panda.collision.members[9] == [9, 10, 11, 12]  # the four boxes of the left finger: one hull
-    names = panda.collision.pair_names
+    assert ikt.CollisionModel.of(panda).members[9] == [9, 10, 11, 12]  # the four boxes of the left finger: one hull
+    names = ikt.CollisionModel.of(panda).pair_names
     assert ("panda_link0_0", "panda_link1_0") not in names  # "Adjacent" in the SRDF
     assert ("panda_link1_0", "panda_link7_0") in names
 
@@ -176,8 +176,8 @@ def test_distance_jacobian_matches_finite_differences_on_panda(panda_world, rng)
     for _ in range(6):
         q = robot.random_configuration(rng, margin=0.05)
         robot.update(q)
-        near = robot.collision.compute(robot, "both", 0.3)
-        J_fd = fd_distance_jacobian(robot, robot.collision, q, near.pair_index.tolist())
+        near = ikt.CollisionModel.of(robot).compute(robot, "both", 0.3)
+        J_fd = fd_distance_jacobian(robot, ikt.CollisionModel.of(robot), q, near.pair_index.tolist())
         # GJK ends exactly on polytopes, spheres and capsules (points, segments + radius); on a
         # cylinder's curved side it stops at the distance tolerance, leaving the witness points
         # (hence J) accurate to ~1e-5 only.
@@ -199,9 +199,9 @@ def test_distance_jacobian_with_capsules_and_on_talos(panda_world, talos, rng):
     # Talos: floating base and both arms; hull faces can switch within ±h, hence the looser bound
     q = talos.random_configuration(rng, margin=0.1)
     talos.update(q)
-    near = talos.collision.compute(talos, "self", 0.05)
+    near = ikt.CollisionModel.of(talos).compute(talos, "self", 0.05)
     assert len(near) > 5
-    J_fd = fd_distance_jacobian(talos, talos.collision, q, near.pair_index.tolist())
+    J_fd = fd_distance_jacobian(talos, ikt.CollisionModel.of(talos), q, near.pair_index.tolist())
     assert np.max(np.abs(near.jacobian - J_fd)) < 1e-4
 
 
@@ -219,7 +219,7 @@ def test_motion_bounds_never_miss_a_pair(panda_world, talos, rng):
             q = robot.integrate(q, v * 0.01)
             robot.move_obstacle("ball", se3([0.4, 0.1 + 0.3 * np.sin(0.05 * k), 0.5], (0.0, 0.0, 0.02 * k)))
             robot.update(q)
-            near = robot.collision.compute(robot, "both", 0.05)
+            near = ikt.CollisionModel.of(robot).compute(robot, "both", 0.05)
             every = exhaustive.compute(robot, "both", np.inf)
             expected = every.pair_index[every.distance < 0.05 - 1e-9]
             assert set(expected.tolist()) <= set(near.pair_index.tolist())
@@ -231,17 +231,17 @@ def test_far_pairs_cost_no_narrow_phase(panda_world, monkeypatch):
     robot = panda_world
     robot.add_obstacle("far", coal.Box(0.5, 0.5, 0.5), se3([10.0, 0.0, 0.0]))
     robot.update(robot.home)
-    robot.collision.compute(robot, "both", 0.05)
+    ikt.CollisionModel.of(robot).compute(robot, "both", 0.05)
     narrow = []
     original = pin.computeDistance
     monkeypatch.setattr(pin, "computeDistance", lambda gm, gd, k: narrow.append(k) or original(gm, gd, k))
     q = robot.integrate(robot.home, np.full(robot.nv, 1e-3))
     robot.update(q)
-    near = robot.collision.compute(robot, "both", 0.05)
+    near = ikt.CollisionModel.of(robot).compute(robot, "both", 0.05)
     assert len(near) == 0 and narrow == []  # every pair of the home posture is > 0.13 m apart
     robot.move_obstacle("far", se3([0.3, 0.0, 0.75]))  # right above the hand: its pairs come back
-    near = robot.collision.compute(robot, "both", 0.05)
-    assert "far" in near.name_b and 0 < len(narrow) < len(robot.collision.pair_names) / 2
+    near = ikt.CollisionModel.of(robot).compute(robot, "both", 0.05)
+    assert "far" in near.name_b and 0 < len(narrow) < len(ikt.CollisionModel.of(robot).pair_names) / 2
 
 
 # ---------------------------------------------------------------- the constraint
@@ -366,7 +366,7 @@ def test_start_in_penetration_is_pushed_apart_without_nan(panda_world):
     assert distances[0] < -0.01
     assert np.all(np.diff(distances) > -1e-6), np.diff(distances).min()  # only ever apart (to second order)
     # pushed out to d_s, or to the hold band just below it (5 % of d_i − d_s)
-    assert robot.collision.distances(robot, q, pairs="environment").min_distance > 0.01 - 0.05 * 0.04 - 1e-6
+    assert ikt.CollisionModel.of(robot).distances(robot, q, pairs="environment").min_distance > 0.01 - 0.05 * 0.04 - 1e-6
 
 
 def test_squeezed_and_deep_penetration_stay_finite_and_get_no_deeper(panda_world):
@@ -430,7 +430,7 @@ def test_penetration_task_is_seed_000_map_with_its_jacobian(panda_world, rng):
         q = robot.random_configuration(rng, margin=0.1)
         robot.update(q)
         value = task.compute(robot)
-        d = robot.collision.distances(robot, pairs="both").distance
+        d = ikt.CollisionModel.of(robot).distances(robot, pairs="both").distance
         assert value.residual[0] == pytest.approx(np.sum(np.maximum(0.1 - d, 0.0)) / 0.1, rel=1e-9, abs=1e-12)
         np.testing.assert_allclose(value.jacobian, fd_jacobian(robot, task, q), atol=1e-5)
     # as the only task it moves the arm out of the ball
@@ -460,20 +460,20 @@ def test_closest_pairs_are_available_after_each_step(panda_world):
 # ---------------------------------------------------------------- obstacles and bad input
 def test_obstacle_registry(panda_world):
     robot = panda_world
-    n_self = robot.collision.n_self_pairs
+    n_self = ikt.CollisionModel.of(robot).n_self_pairs
     robot.add_obstacle("ball", coal.Sphere(0.1), se3([0.5, 0.0, 0.5]))
-    movable = sum(1 for g in robot.collision.robot_geometry.geometryObjects if g.parentJoint > 0)
+    movable = sum(1 for g in ikt.CollisionModel.of(robot).robot_geometry.geometryObjects if g.parentJoint > 0)
     robot.update(robot.home)
-    d0 = robot.collision.distances(robot, pairs="environment", max_distance=1.0)
-    assert len(robot.collision.pair_names) == n_self + movable
+    d0 = ikt.CollisionModel.of(robot).distances(robot, pairs="environment", max_distance=1.0)
+    assert len(ikt.CollisionModel.of(robot).pair_names) == n_self + movable
     k = int(np.argmin(d0.distance))
     shift = 0.02 * d0.normal[k]  # moving the ball along the normal adds exactly its length
     robot.move_obstacle("ball", se3(np.array([0.5, 0.0, 0.5]) + shift))
-    d1 = robot.collision.distances(robot, pairs="environment", max_distance=1.0)
+    d1 = ikt.CollisionModel.of(robot).distances(robot, pairs="environment", max_distance=1.0)
     assert d1.distance[list(d1.pair_index).index(d0.pair_index[k])] == pytest.approx(d0.distance[k] + 0.02, abs=1e-6)
     robot.remove_obstacle("ball")
     assert len(robot.obstacles) == 0
-    assert len(robot.collision.distances(robot, pairs="environment")) == 0
+    assert len(ikt.CollisionModel.of(robot).distances(robot, pairs="environment")) == 0
 
 
 def test_bad_input_is_refused_before_any_change(panda_world):

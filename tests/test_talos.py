@@ -114,7 +114,7 @@ def test_the_projection_stops_unevaluated_only_where_its_error_bound_holds(talos
     """A chord step whose predicted error (_CHORD_RATE · e_k² / e_{k−1}) is below the tolerance ends
     the projection without evaluating its result: it does so on most reaching steps, and the
     soles at every returned configuration are still within twice that tolerance (0.1 µm)."""
-    from ik_toolkit.solvers import hierarchy
+    from ik_toolkit.solvers.cascade import projection
 
     evaluations = []
     residual = ikt.Task.residual
@@ -133,4 +133,4 @@ def test_the_projection_stops_unevaluated_only_where_its_error_bound_holds(talos
             talos.update(q)
             worst = max(worst, *(float(np.linalg.norm(ik.tasks[i].residual(talos))) for i in range(len(FEET))))
     assert stopped >= 0.5 * steps, (stopped, steps)
-    assert worst <= 2 * hierarchy._PROJECTION_TOL, worst
+    assert worst <= 2 * projection.PROJECTION_TOL, worst

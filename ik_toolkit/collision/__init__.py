@@ -1,16 +1,19 @@
 """Collision avoidance at control rate on coal.
 
 - :mod:`.geometry`: convex hulls or capsules enclosing the collision meshes;
-- :mod:`.obstacles`: the obstacle registry behind ``robot.add_obstacle`` / ``move_obstacle``;
-- :mod:`.distance`: pair filtering, signed distances, witness points, distance Jacobians;
+- :mod:`.distance`: the real-time geometry of a robot (``CollisionModel.of(robot)``), pair
+  filtering, signed distances, witness points, distance Jacobians;
 - :mod:`.avoidance`: the velocity-damper constraint ``CollisionAvoidance``;
 - :mod:`.penetration`: seed 000's collision-penetration map as a task.
+
+The obstacles they keep clear of are the robot's world, ``robot.obstacles`` (``ik_toolkit.obstacles``,
+below this package): the robot knows nothing of collision.
 """
 
 from .avoidance import CollisionAvoidance
 from .distance import CollisionModel, PairDistances
 from .geometry import convex_hull, fit_capsule, simplify
-from .obstacles import Obstacle, ObstacleSet
+from ..obstacles import Obstacle, ObstacleSet
 from .penetration import CollisionPenetrationTask
 
 __all__ = ["CollisionAvoidance", "CollisionPenetrationTask", "CollisionModel", "PairDistances", "Obstacle",

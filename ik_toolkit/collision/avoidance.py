@@ -33,14 +33,14 @@ from ..constraints.base import Constraint, Inequality
 from ..constraints.joint import JointLimits
 from ..errors import InvalidSettingError, check_positive
 from ..solvers.qp import QProblem, make_backend
-from .distance import PairDistances, check_pairs
+from .distance import CollisionModel, PairDistances, check_pairs
 
 _HOLD_BAND = 0.05  # fraction of d_i − d_s below d_s where a pair is held rather than pushed out
 _RATE_MARGIN = 0.9  # fraction of the jointly reachable separation rate that is required
 
 
 class CollisionAvoidance(Constraint):
-    """Keep the simplified geometries of ``robot.collision`` at least d_s apart.
+    """Keep the simplified geometries of ``CollisionModel.of(robot)`` at least d_s apart.
 
     Args:
         safety_distance: d_s ≥ 0 (m), the closest any pair may come.
@@ -71,12 +71,12 @@ class CollisionAvoidance(Constraint):
         self._joint_box: JointLimits | None = None  # the widest joint-limit box (gain 1), for separation
 
     def bind(self, robot) -> "CollisionAvoidance":
-        robot.collision  # build the simplified geometry now rather than in the first step
+        CollisionModel.of(robot)  # build the simplified geometry now rather than in the first step
         self._joint_box = JointLimits().bind(robot)
         return self
 
     def compute(self, robot, q, dt, v_prev) -> Inequality | None:
-        near = robot.collision.compute(robot, self.pairs, self.influence_distance)
+        near = CollisionModel.of(robot).compute(robot, self.pairs, self.influence_distance)
         self.last = near
         if len(near) == 0:
             return None

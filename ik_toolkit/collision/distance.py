@@ -21,15 +21,16 @@ the exact distance. Pairs far apart thus cost a few vectorised floating-point op
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
 
-from ..errors import InvalidSettingError
+from ..errors import InvalidSettingError, check_choice
 from .geometry import bounding_sphere, check_kind, simplify
 from .motion_bound import coordinate_levers, pair_weights, placement_displacement
-from .obstacles import ObstacleSet
+from ..obstacles import ObstacleSet
 
 PAIR_KINDS = ("self", "environment", "both")
 _LEVI_CIVITA = np.zeros((3, 3, 3))
@@ -43,9 +44,7 @@ _GJK_TOLERANCE = 1e-10
 
 
 def check_pairs(pairs: str) -> str:
-    if pairs not in PAIR_KINDS:
-        raise InvalidSettingError(f"unknown pair selection '{pairs}'; choose one of {', '.join(PAIR_KINDS)}")
-    return pairs
+    return check_choice(pairs, PAIR_KINDS, "pair selection")
 
 
 @dataclass(frozen=True)
@@ -97,6 +96,10 @@ class PairDistances:
         )
 
 
+# original collision geometry (pinocchio.GeometryModel) -> {(kind, ignore_adjacent): CollisionModel}
+_BUILT: "weakref.WeakKeyDictionary[pin.GeometryModel, dict]" = weakref.WeakKeyDictionary()
+
+
 class CollisionModel:
     """Simplified robot geometry, the robot's obstacles mirrored into it, and distance queries.
 
@@ -117,6 +120,19 @@ class CollisionModel:
         ignore_adjacent: drop the self pairs of bodies on a joint and its parent (what an
             SRDF marks "Adjacent"), for robots that come without an SRDF.
     """
+
+    @classmethod
+    def of(cls, robot) -> "CollisionModel":
+        """The real-time collision geometry of `robot`: shapes enclosing ``robot.collision_model``'s
+        (kind ``robot.collision_geometry``), with its pairs (without an SRDF, minus those of adjacent
+        links), plus ``robot.obstacles``. Built on first use and shared by the robot's copies (kept
+        per original geometry and kind, not on the robot: the robot knows nothing of collision)."""
+        original = robot.collision_model
+        key = (robot.collision_geometry, robot.srdf is None)
+        built = _BUILT.setdefault(original, {})
+        if key not in built:
+            built[key] = cls(robot.model, original, robot.collision_geometry, ignore_adjacent=robot.srdf is None)
+        return built[key]
 
     def __init__(self, model: pin.Model, collision_model: pin.GeometryModel, kind: str = "convex",
                  ignore_adjacent: bool = False):

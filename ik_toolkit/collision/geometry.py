@@ -28,21 +28,13 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InvalidSettingError
-
-GEOMETRY_KINDS = ("convex", "capsule", "mesh")
-
+from ..robot_spec import GEOMETRY_KINDS, check_kind  # noqa: F401 (the kinds built here)
 
 class BoundingSphere(NamedTuple):
     """A sphere containing a shape: centre (3,) in the shape's own frame and radius (m)."""
 
     centre: np.ndarray
     radius: float
-
-
-def check_kind(kind: str) -> str:
-    if kind not in GEOMETRY_KINDS:
-        raise InvalidSettingError(f"unknown collision geometry '{kind}'; choose one of {', '.join(GEOMETRY_KINDS)}")
-    return kind
 
 
 def mesh_vertices(geometry: coal.CollisionGeometry) -> np.ndarray | None:

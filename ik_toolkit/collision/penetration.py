@@ -3,7 +3,7 @@
     φ_col(q) = (1/m) Σ_k [m − d_k]⁺,        J_col = −(1/m) Σ_{k: d_k < m} J_{d_k}
 
 over the pairs (a_k, b_k) closer than the margin m (m). The seed writes |p_a − p_b| for
-d_k; we use the signed distance of ``robot.collision``, equal to it while the pair is
+d_k; we use the signed distance of ``CollisionModel.of(robot)``, equal to it while the pair is
 apart, so that φ keeps growing in penetration where |p_a − p_b| would shrink again. With
 J_d = nᵀ(J_{p_b} − J_{p_a}) and n = (p_b − p_a)/|p_b − p_a|, −J_d/m is the seed's
 (1/m) (−J_{p_a} + J_{p_b})ᵀ (p_a − p_b)/|p_a − p_b| term for term.
@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import check_positive
 from ..tasks.base import Task, TaskValue
-from .distance import check_pairs
+from .distance import CollisionModel, check_pairs
 
 
 class CollisionPenetrationTask(Task):
@@ -35,10 +35,10 @@ class CollisionPenetrationTask(Task):
         super().__init__(**kwargs)
 
     def _bind(self, robot) -> None:
-        robot.collision  # build the simplified geometry at bind time
+        CollisionModel.of(robot)  # build the simplified geometry at bind time
 
     def _compute(self, robot) -> TaskValue:
-        near = robot.collision.compute(robot, self.pairs, self.margin)
+        near = CollisionModel.of(robot).compute(robot, self.pairs, self.margin)
         m = self.margin
         phi = float(np.sum(m - near.distance)) / m
         J = -near.jacobian.sum(axis=0, keepdims=True) / m if len(near) else np.zeros((1, robot.nv))

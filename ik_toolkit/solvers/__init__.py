@@ -1,8 +1,8 @@
 """Solvers: the weighted differential-IK QP, QP backends, closed-form methods."""
 
-from .differential import DifferentialIK, StepResult, StepStatus
+from .differential import DifferentialIK
+from .result import HierarchicalStepResult, LevelReport, StepResult, StepStatus
 from .qp import Backend, QProblem, QPSolution, make_backend
-from .hierarchy import HierarchicalStepResult, LevelReport
 from .metric import base_arm_metric, joint_metric
 from .closed_form import (ClosedFormIK, adaptive_damping, damped_pseudo_inverse, dls_step, nested_priority_step,
                           null_space_projector, null_space_step, pseudo_inverse, recursive_priority_step, transpose_step,

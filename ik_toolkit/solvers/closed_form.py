@@ -31,7 +31,8 @@ import numpy as np
 from ..analysis import singular_values
 from ..errors import InvalidSettingError, check_positive
 from ..tasks.inequality import InequalityTask
-from .differential import DifferentialIK, StepResult, StepStatus
+from .differential import DifferentialIK
+from .result import StepResult, StepStatus
 from .metric import check_metric
 
 Level = tuple[np.ndarray, np.ndarray]  # (J, e) of one priority level, rows already weighted

@@ -10,9 +10,6 @@ that one product builds H. Then q_next = q ⊕ v·dt on the configuration manifo
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from enum import Enum
-
 import math
 
 import numpy as np
@@ -24,60 +21,9 @@ from ..tasks.base import Task, TaskValue
 from ..tasks.inequality import InequalityTask
 from .gain_ratio import GainRatioDamping
 from .metric import check_metric
+from .cascade import TaskHierarchy
 from .qp import Backend, QProblem, make_backend
-
-
-class StepStatus(str, Enum):
-    """Outcome of a step.
-
-    - ``ok``: the QP was solved.
-    - ``relaxed``: conflicting bounds (e.g. acceleration vs position limits) were resolved
-      by dropping the less important one on some coordinates; then solved.
-    - ``infeasible``: the hard constraints admit no v; the returned step is the bounded
-      best effort (closest to feasible the backend returned, else v = 0), inside the limits.
-    - ``solver_failed``: the backend returned no solution; v = 0 (always within the bounds).
-    """
-
-    OK = "ok"
-    RELAXED = "relaxed"
-    INFEASIBLE = "infeasible"
-    SOLVER_FAILED = "solver_failed"
-
-
-@dataclass
-class StepResult:
-    """What one differential-IK step returns.
-
-    Attributes:
-        q: next configuration q ⊕ v·dt (size nq), always within the joint limits.
-        v: joint velocity (size nv, rad/s or m/s).
-        status: a StepStatus.
-        values: task name -> TaskValue (residual, Jacobian) at the *input* configuration.
-        qp: the QProblem that was solved, for inspection.
-        backend_status: the backend's own status text.
-        errors: task name -> error summary at the input configuration (m, rad), computed on
-            first access from the residuals.
-    """
-
-    q: np.ndarray
-    v: np.ndarray
-    status: StepStatus
-    values: dict[str, TaskValue] = field(repr=False)
-    qp: QProblem | None = field(default=None, repr=False)
-    backend_status: str = ""
-    _tasks: tuple = field(default=(), repr=False)
-    _errors: dict = field(default_factory=dict, repr=False)
-
-    @property
-    def errors(self) -> dict[str, dict[str, float]]:
-        if len(self._errors) < len(self._tasks):
-            done = self._errors
-            self._errors = {t.name: done[t.name] if t.name in done else t.errors(None, self.values[t.name]) for t in self._tasks}
-        return self._errors
-
-    @property
-    def ok(self) -> bool:
-        return self.status in (StepStatus.OK, StepStatus.RELAXED)
+from .result import StepResult, StepStatus
 
 
 class DifferentialIK:
@@ -91,7 +37,7 @@ class DifferentialIK:
             ``"proxsuite"``, ``"osqp"``, ``"qpsolvers:<name>"`` or a Backend instance.
         damping: λ ≥ 0 on ‖v‖² (s²/rad²), keeps H positive definite at singularities.
         hierarchy: ``"weighted"`` (one QP; task priorities ignored) or ``"strict"`` (levels by
-            task priority, solved lexicographically: see ``solvers/hierarchy.py``). Inequality
+            task priority, solved lexicographically: see ``solvers/cascade/``). Inequality
             tasks (e.g. CoMRegionTask) are solved by that cascade, as one level when weighted.
         metric: diagonal M (nv,) of the joint-space metric; the damping becomes λ vᵀ M v and
             least norm becomes least M-norm (seed 003 eq. 74; see ``solvers/metric.py``).
@@ -152,8 +98,6 @@ class DifferentialIK:
         self.damping_control = None
         self.cascade = None
         if hierarchy == "strict" or any(isinstance(t, InequalityTask) for t in tasks):
-            from .hierarchy import TaskHierarchy
-
             self.cascade = TaskHierarchy(self, strict=hierarchy == "strict", projection_iterations=projection_iterations,
                                          adapt_damping=adapt_damping)
         elif adapt_damping:
@@ -237,7 +181,7 @@ class DifferentialIK:
         self.robot.update(q, copy=False)  # q is check_q's private copy
         values, J, e, w, r = self._stack_tasks(dt)
         WJ = J * w[:, None]
-        H = np.dot(J.T, WJ)  # one product over all tasks, never an nv x nv matrix per task (np.dot: see hierarchy.py)
+        H = np.dot(J.T, WJ)  # one product over all tasks, never an nv x nv matrix per task (np.dot: see cascade/numerics.py)
         damping = self._damping_diag
         if self.damping_control is not None:  # λ ≥ λ₀ from the previous step's gain ratio
             lam = self.damping_control.update(q, r, w)

@@ -15,7 +15,7 @@ import warnings
 import numpy as np
 import pinocchio as pin
 
-from ..errors import InvalidSettingError
+from ..errors import InvalidSettingError, as_rotation, as_se3, check_choice  # noqa: F401 (re-exported: the tasks' pose checks)
 
 ORIENTATION_ERRORS = ("log", "quaternion", "angle_axis", "euler")
 
@@ -26,9 +26,7 @@ def skew(w: np.ndarray) -> np.ndarray:
 
 
 def check_orientation_error(kind: str) -> str:
-    if kind not in ORIENTATION_ERRORS:
-        raise InvalidSettingError(f"unknown orientation error '{kind}'; choose one of {', '.join(ORIENTATION_ERRORS)}")
-    return kind
+    return check_choice(kind, ORIENTATION_ERRORS, "orientation error")
 
 
 def orientation_error(R: np.ndarray, R_target: np.ndarray, kind: str = "log") -> tuple[np.ndarray, np.ndarray]:
@@ -90,33 +88,3 @@ def relative_kinematics(robot, frame: int, reference: int) -> tuple[pin.SE3, np.
     J_lin = Jf[:3] - Jr[:3] + skew(oMf.translation - oMr.translation) @ Jr[3:]
     J6 = np.vstack((Rt @ J_lin, Rt @ (Jf[3:] - Jr[3:])))
     return oMr.actInv(oMf), J6
-
-
-def as_se3(target, what: str) -> pin.SE3:
-    """Validate an SE3 target (finite, proper rotation)."""
-    from ..errors import DimensionError, NonFiniteError
-
-    if isinstance(target, np.ndarray) and target.shape == (4, 4):
-        target = pin.SE3(target)
-    if not isinstance(target, pin.SE3):
-        raise DimensionError(f"{what} must be a pinocchio.SE3 or a 4x4 matrix, got {type(target).__name__}")
-    if not (np.all(np.isfinite(target.rotation)) and np.all(np.isfinite(target.translation))):
-        raise NonFiniteError(f"{what} contains NaN or inf")
-    R = target.rotation
-    if np.linalg.norm(R.T @ R - np.eye(3)) > 1e-6 or np.linalg.det(R) < 0:
-        raise InvalidSettingError(f"{what} rotation is not a proper rotation matrix")
-    return pin.SE3(target)
-
-
-def as_rotation(target, what: str) -> np.ndarray:
-    """A 3x3 rotation from an SE3, a pin.Quaternion or a matrix."""
-    if isinstance(target, pin.SE3):
-        return as_se3(target, what).rotation.copy()
-    if isinstance(target, pin.Quaternion):
-        target = target.matrix()
-    R = np.asarray(target, dtype=float)
-    if R.shape != (3, 3):
-        from ..errors import DimensionError
-
-        raise DimensionError(f"{what} must be a 3x3 rotation, SE3 or Quaternion, got shape {R.shape}")
-    return as_se3(pin.SE3(R, np.zeros(3)), what).rotation.copy()

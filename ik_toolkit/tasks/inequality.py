@@ -7,7 +7,7 @@ whole margin in one step) and the first-order prediction g(q ⊕ v·dt) ≈ g + 
 
 Inside the region the rows leave v free; a region that holds stays held (for linear g).
 A strict hierarchy minimises the weighted slack of violated rows at the task's level and
-keeps the achieved rows at the levels below (see ``solvers/hierarchy.py``).
+keeps the achieved rows at the levels below (see ``solvers/cascade/``).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import InvalidSettingError, check_positive
+from ..support_polygon import SupportPolygon
 from .base import Task
 from .frame import PositionTask
 from .joint_space import CoMTask
@@ -111,7 +112,7 @@ class CoMRegionTask(InequalityTask):
     """Centre of mass (x, y) inside a convex polygon shrunk by `margin`: ``N c_xy ≤ d − margin``.
 
     One row per polygon edge (unit outward normals, m). Use a fixed
-    :class:`ik_toolkit.constraints.SupportPolygon` (e.g. built from the soles at the start);
+    :class:`ik_toolkit.support_polygon.SupportPolygon` (e.g. built from the soles at the start);
     for a polygon that follows the contacts as hard constraint, see ``CoMInSupport``.
 
     Args:
@@ -121,8 +122,6 @@ class CoMRegionTask(InequalityTask):
     """
 
     def __init__(self, polygon, margin: float = 0.0, **kwargs):
-        from ..constraints.support import SupportPolygon
-
         self.polygon = polygon if isinstance(polygon, SupportPolygon) else SupportPolygon(polygon)
         self.margin = check_positive(margin, "CoMRegionTask margin (m)", allow_zero=True)
         self._normals, self._offsets = self.polygon.halfplanes(self.margin)

@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 from pinocchio.visualize import MeshcatVisualizer
 
-from ..constraints.support import convex_hull
+from ..support_polygon import convex_hull
 from . import collada
 
 AXIS_COLORS = (0xE8412C, 0x3CB44B, 0x2D6FE0)  # x red, y green, z blue

@@ -1,8 +1,10 @@
 """Obstacles of the environment: convex coal shapes at world poses, changeable at any rate.
 
-The registry is plain Python state kept on the Robot (``robot.obstacles``); the collision
-model mirrors it into its own geometry when the set of obstacles changes, and copies the
-poses when they change. Every call validates its input before changing anything.
+The registry is plain data of the robot's world, owned by the Robot (``robot.obstacles``, shared
+with its copies) and below every layer that reads it: the collision model
+(``ik_toolkit.collision``) mirrors it into its own geometry when the set of obstacles changes
+and copies the poses when they change; the viewer draws it. Every call validates its input
+before changing anything.
 """
 
 from __future__ import annotations
@@ -13,8 +15,7 @@ from typing import Iterator
 import coal
 import pinocchio as pin
 
-from ..errors import InvalidSettingError, unknown_name
-from ..tasks._geometry import as_se3
+from .errors import InvalidSettingError, as_se3, unknown_name
 
 # Shapes with a signed distance and witness points in coal's GJK/EPA: the convex ones.
 OBSTACLE_SHAPES = (coal.Sphere, coal.Box, coal.Capsule, coal.Cylinder, coal.Cone, coal.Ellipsoid, coal.ConvexBase)

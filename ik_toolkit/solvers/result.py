@@ -1,0 +1,108 @@
+"""What a differential-IK step returns: its status, the next configuration, and the level reports.
+
+Both solvers (the weighted QP of ``differential.py`` and the strict cascade of ``cascade/``)
+return these; they live below both so that neither imports the other for them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from ..tasks.base import TaskValue
+from .qp import QProblem
+
+
+class StepStatus(str, Enum):
+    """Outcome of a step.
+
+    - ``ok``: the QP was solved.
+    - ``relaxed``: conflicting bounds (e.g. acceleration vs position limits) were resolved
+      by dropping the less important one on some coordinates; then solved.
+    - ``infeasible``: the hard constraints admit no v; the returned step is the bounded
+      best effort (closest to feasible the backend returned, else v = 0), inside the limits.
+    - ``solver_failed``: the backend returned no solution; v = 0 (always within the bounds).
+    """
+
+    OK = "ok"
+    RELAXED = "relaxed"
+    INFEASIBLE = "infeasible"
+    SOLVER_FAILED = "solver_failed"
+
+
+@dataclass
+class StepResult:
+    """What one differential-IK step returns.
+
+    Attributes:
+        q: next configuration q ⊕ v·dt (size nq), always within the joint limits.
+        v: joint velocity (size nv, rad/s or m/s).
+        status: a StepStatus.
+        values: task name -> TaskValue (residual, Jacobian) at the *input* configuration.
+        qp: the QProblem that was solved, for inspection.
+        backend_status: the backend's own status text.
+        errors: task name -> error summary at the input configuration (m, rad), computed on
+            first access from the residuals.
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    status: StepStatus
+    values: dict[str, TaskValue] = field(repr=False)
+    qp: QProblem | None = field(default=None, repr=False)
+    backend_status: str = ""
+    _tasks: tuple = field(default=(), repr=False)
+    _errors: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def errors(self) -> dict[str, dict[str, float]]:
+        if len(self._errors) < len(self._tasks):
+            done = self._errors
+            self._errors = {t.name: done[t.name] if t.name in done else t.errors(None, self.values[t.name]) for t in self._tasks}
+        return self._errors
+
+    @property
+    def ok(self) -> bool:
+        return self.status in (StepStatus.OK, StepStatus.RELAXED)
+
+
+@dataclass(frozen=True)
+class LevelReport:
+    """One priority level of a strict step.
+
+    Attributes:
+        priority: the tasks' priority (0 highest).
+        tasks: names of its tasks.
+        residual: ‖√W (J v − ẋ*)‖ of its equality tasks at the returned v.
+        violation: ‖√W dist(C v, [lo, hi])‖ of its inequality rows at the returned v.
+        method: ``closed_form``, ``active_set``, ``qp``, ``one_shot`` (met exactly as equality rows
+            of the next QP level's problem, see ``TaskHierarchy.one_shot``), ``no_freedom``
+            (nothing left to move) or ``failed`` (the backend failed at this level or above; the
+            levels above stand).
+        free_dims: dimension of the null space left to it by the levels above.
+        seconds: wall time spent on the level (a run of closed forms is counted on its first level,
+            a one-shot QP on its QP level).
+    """
+
+    priority: int
+    tasks: tuple[str, ...]
+    residual: float
+    violation: float
+    method: str
+    free_dims: int
+    seconds: float
+
+
+@dataclass
+class HierarchicalStepResult(StepResult):
+    """A StepResult with one LevelReport per priority level (``levels``, made on first access)."""
+
+    _levels: object = field(default=(), repr=False)  # the reports, or the function that makes them
+
+    @property
+    def levels(self) -> tuple:
+        if callable(self._levels):
+            self._levels = tuple(self._levels())
+        return self._levels
