@@ -4,7 +4,8 @@
 - :mod:`.distance`: the real-time geometry of a robot (``CollisionModel.of(robot)``), pair
   filtering, signed distances, witness points, distance Jacobians;
 - :mod:`.avoidance`: the velocity-damper constraint ``CollisionAvoidance``;
-- :mod:`.penetration`: seed 000's collision-penetration map as a task.
+- :mod:`.penetration`: seed 000's collision-penetration map as a task;
+- :mod:`.validity`: valid configurations, motions and paths (real-time geometry, then the meshes).
 
 The obstacles they keep clear of are the robot's world, ``robot.obstacles`` (``ik_toolkit.obstacles``,
 below this package): the robot knows nothing of collision.
@@ -15,6 +16,7 @@ from .distance import CollisionModel, PairDistances
 from .geometry import convex_hull, fit_capsule, simplify
 from ..obstacles import Obstacle, ObstacleSet
 from .penetration import CollisionPenetrationTask
+from .validity import PathCheck, ValidityChecker, Verdict
 
 __all__ = ["CollisionAvoidance", "CollisionPenetrationTask", "CollisionModel", "PairDistances", "Obstacle",
-           "ObstacleSet", "convex_hull", "fit_capsule", "simplify"]
+           "ObstacleSet", "convex_hull", "fit_capsule", "simplify", "ValidityChecker", "Verdict", "PathCheck"]

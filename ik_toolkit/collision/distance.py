@@ -241,6 +241,16 @@ class CollisionModel:
             self._poses = obstacles.pose_version
             self._cache = None
 
+    def mirror(self, obstacles: ObstacleSet) -> pin.GeometryModel:
+        """``geometry_model`` with `obstacles` mirrored in (rebuilt or moved as needed), for direct coal queries."""
+        self._sync(obstacles)
+        return self.geometry_model
+
+    @property
+    def levers(self) -> np.ndarray:
+        """ρ (nv x G): how far (m) a point of robot object g can move per unit of coordinate i (see motion_bound)."""
+        return self._levers
+
     @property
     def pair_names(self) -> list[tuple[str, str]]:
         """(name_a, name_b) of every pair, self pairs first."""

@@ -1,0 +1,265 @@
+"""Whether configurations, motions and paths of a robot are free of collision.
+
+Two geometries, both with the robot's obstacles (``robot.add_obstacle``):
+
+- the *real-time* geometry ``CollisionModel.of(robot)`` (convex hulls, or capsules, enclosing the
+  URDF meshes): a configuration is valid when it is within the joint limits and every
+  enabled pair is at least ``margin`` apart there (coal's security margin). The hulls
+  contain the meshes, so valid here implies free on the meshes;
+- the *original* meshes of ``robot.collision_model`` (same pairs), for the final check of a
+  path and for exact clearances.
+
+Motions are checked at samples spaced by a *point displacement*: with ρ_ig the lever of
+coordinate i on robot object g (:mod:`.motion_bound`), no point of any collision object
+moves more than ``Σ_i ρ_ig |Δ_i|`` along a straight segment of tangent step Δ. A segment is
+cut into n pieces so that this bound is at most ``resolution`` (m) per piece and no
+coordinate moves more than ``angular_resolution`` (rad or m). Between two samples every
+point is then within resolution / 2 of its place at one of them, so a pair drops by at most
+``resolution`` (two moving bodies) or resolution / 2 (a body and an obstacle): with the
+default ``resolution = margin`` a motion whose samples are valid is free of collision all
+along, on the hulls and therefore on the meshes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import InvalidSettingError, check_positive
+from .distance import CollisionModel, _without_adjacent_pairs
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Whether a configuration is valid, and why not (``reason`` is "" when valid).
+
+    ``pair`` names the first colliding pair found (geometry or obstacle names), if any.
+    """
+
+    valid: bool
+    reason: str = ""
+    pair: tuple[str, str] | None = None
+
+    def __bool__(self) -> bool:
+        return self.valid
+
+
+@dataclass(frozen=True)
+class PathCheck:
+    """Result of a dense check of a path on the original meshes.
+
+    Attributes:
+        valid: every sample is within the limits and free of collision.
+        samples: how many configurations were checked.
+        segment: index i of the segment (waypoint i → i+1) holding the first failing sample (-1 if none).
+        q: (nq,) the first failing sample, or None.
+        reason: why it fails ("" when valid).
+    """
+
+    valid: bool
+    samples: int
+    segment: int = -1
+    q: np.ndarray | None = None
+    reason: str = ""
+
+    def __bool__(self) -> bool:
+        return self.valid
+
+
+class ValidityChecker:
+    """Configuration, motion and path validity of a robot among its obstacles.
+
+    The checker keeps its own copy of the robot (own Pinocchio data: the caller's robot is
+    never updated) and follows the caller's obstacle set, moves included.
+
+    Args:
+        robot: the robot; its obstacles are read at every query.
+        margin: distance (m) every pair keeps on the real-time geometry, ≥ 0.
+        resolution: largest point displacement (m) between two checked samples of a
+            motion; default `margin` (motions then certified, see the module docstring),
+            or 5 mm when the margin is 0.
+        angular_resolution: largest change of one coordinate (rad or m) between samples.
+    """
+
+    def __init__(self, robot, margin: float = 0.005, resolution: float | None = None,
+                 angular_resolution: float = 0.1) -> None:
+        self.margin = check_positive(margin, "margin (m)", allow_zero=True)
+        if resolution is None:
+            resolution = self.margin if self.margin > 0 else 0.005
+        self.resolution = check_positive(resolution, "resolution (m)")
+        self.angular_resolution = check_positive(angular_resolution, "angular_resolution (rad)")
+        self.robot = robot.copy()
+        self.model = robot.model
+        self.collision = CollisionModel.of(robot)
+        self._levers = self.collision.levers.T.copy()  # G x nv
+        self._linear = robot.nq == robot.nv  # every joint a vector space: samples by one product
+        self._hull_model = None
+        self._mesh_key = None
+        self.checks = 0  # configurations checked on the real-time geometry
+
+    # ---------------------------------------------------------------- geometries
+    def _hulls(self) -> tuple[pin.GeometryModel, pin.GeometryData]:
+        gm = self.collision.mirror(self.robot.obstacles)
+        if gm is not self._hull_model:  # rebuilt after obstacles were added or removed
+            self._hull_model, self._hull_data = gm, gm.createData()
+            for request in self._hull_data.collisionRequests:
+                request.security_margin = self.margin
+        return self._hull_model, self._hull_data
+
+    def _meshes(self) -> tuple[pin.GeometryModel, pin.GeometryData]:
+        """The URDF meshes, their enabled pairs, and one pair per (moving object, obstacle)."""
+        obstacles = self.robot.obstacles
+        key = (id(obstacles), obstacles.structure_version)
+        if key != self._mesh_key:
+            meshes = self.robot.collision_model
+            if self.robot.srdf is None:  # the pairs CollisionModel.of(robot) keeps
+                meshes = _without_adjacent_pairs(self.model, meshes)
+            gm = pin.GeometryModel(meshes)
+            moving = [g for g, obj in enumerate(meshes.geometryObjects) if obj.parentJoint > 0]
+            for obs in obstacles:
+                index = gm.addGeometryObject(pin.GeometryObject(obs.name, 0, 0, obs.placement, obs.geometry))
+                for g in moving:
+                    gm.addCollisionPair(pin.CollisionPair(g, index))
+            self._mesh_model, self._mesh_data, self._mesh_key = gm, gm.createData(), key
+            self._mesh_obstacles = meshes.ngeoms
+        for i, obs in enumerate(obstacles):  # poses may have moved since
+            self._mesh_model.geometryObjects[self._mesh_obstacles + i].placement = obs.placement
+        return self._mesh_model, self._mesh_data
+
+    @staticmethod
+    def _colliding_pair(gm: pin.GeometryModel, gd: pin.GeometryData) -> tuple[str, str]:
+        for k, result in enumerate(gd.collisionResults):
+            if result.isCollision():
+                pair = gm.collisionPairs[k]
+                return gm.geometryObjects[pair.first].name, gm.geometryObjects[pair.second].name
+        raise AssertionError("no colliding pair after a reported collision")
+
+    # ---------------------------------------------------------------- configurations
+    def _limits_reason(self, q: np.ndarray) -> str:
+        lim = self.robot.limits
+        x = q[lim.q_index]
+        outside = np.flatnonzero((x < lim.lower) | (x > lim.upper))
+        if not len(outside):
+            return ""
+        k = outside[0]
+        return (f"coordinate {lim.q_index[k]} = {x[k]:.6g} is outside its limits "
+                f"[{lim.lower[k]:.6g}, {lim.upper[k]:.6g}]")
+
+    def _free(self, q: np.ndarray) -> bool:
+        """Hull pairs all ≥ margin apart at q (q assumed finite and normalised)."""
+        gm, gd = self._hulls()
+        self.checks += 1
+        return not pin.computeCollisions(self.model, self.robot.data, gm, gd, q, True)
+
+    def is_valid(self, q) -> bool:
+        """q within the limits and every pair ≥ margin apart on the real-time geometry."""
+        q = self.robot.check_q(q)
+        return self.robot.within_limits(q) and self._free(q)
+
+    def check(self, q) -> Verdict:
+        """Like :meth:`is_valid`, with the reason: the first coordinate outside its limits or a colliding pair."""
+        q = self.robot.check_q(q)
+        reason = self._limits_reason(q)
+        if reason:
+            return Verdict(False, reason)
+        if self._free(q):
+            return Verdict(True)
+        pair = self._colliding_pair(*self._hulls())
+        return Verdict(False, f"'{pair[0]}' and '{pair[1]}' are closer than the margin ({self.margin:g} m)", pair)
+
+    def clearance(self, q) -> float:
+        """Smallest signed distance (m) over the pairs of the real-time geometry: a lower bound of the meshes'."""
+        q = self.robot.check_q(q)
+        self.robot.update(q)
+        return self.collision.compute(self.robot, "both").min_distance
+
+    def mesh_collision(self, q) -> tuple[str, str] | None:
+        """The first pair of original meshes (or mesh and obstacle) in contact at q, or None."""
+        q = self.robot.check_q(q)
+        gm, gd = self._meshes()
+        if pin.computeCollisions(self.model, self.robot.data, gm, gd, q, True):
+            return self._colliding_pair(gm, gd)
+        return None
+
+    def mesh_clearance(self, q) -> float:
+        """Smallest distance (m) between enabled pairs of the original meshes and the obstacles (ms per call)."""
+        q = self.robot.check_q(q)
+        gm, gd = self._meshes()
+        pin.computeDistances(self.model, self.robot.data, gm, gd, q)
+        return min((r.min_distance for r in gd.distanceResults), default=math.inf)
+
+    # ---------------------------------------------------------------- motions
+    def sample_count(self, q0: np.ndarray, q1: np.ndarray, resolution: float | None = None,
+                     angular_resolution: float | None = None) -> int:
+        """Pieces n ≥ 1 of the segment q0 → q1 so that each moves points ≤ resolution and coordinates ≤ angular_resolution."""
+        step = np.abs(pin.difference(self.model, q0, q1))
+        displacement = float(np.max(self._levers @ step)) if len(self._levers) else 0.0
+        n = max(displacement / (resolution or self.resolution),
+                float(np.max(step, initial=0.0)) / (angular_resolution or self.angular_resolution))
+        return max(1, math.ceil(n - 1e-12))
+
+    def _sample(self, q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
+        if self._linear:
+            return q0 + t * (q1 - q0)
+        return pin.interpolate(self.model, q0, q1, t)
+
+    def motion_valid(self, q0, q1) -> bool:
+        """The straight segment q0 → q1 (q0 assumed valid) is valid at every sample, q1 included.
+
+        Samples are visited q1 first, then by bisection, so a blocked motion fails early.
+        """
+        q0, q1 = self.robot.check_q(q0, "q0"), self.robot.check_q(q1, "q1")
+        return self._motion_free(q0, q1)
+
+    def _motion_free(self, q0: np.ndarray, q1: np.ndarray) -> bool:
+        if not (self.robot.within_limits(q1) and self._free(q1)):
+            return False
+        n = self.sample_count(q0, q1)
+        return all(self._free(self._sample(q0, q1, k / n)) for k in _bisection_order(n))
+
+    def check_path(self, path, resolution: float = 1e-3, angular_resolution: float = 0.01) -> PathCheck:
+        """Every sample of the piecewise-straight `path` (K x nq), on the original meshes.
+
+        Each segment is cut so that no point of the collision geometry moves more than
+        `resolution` (m) and no coordinate more than `angular_resolution` (rad or m) between
+        samples; the first sample out of the limits or in contact is reported.
+        """
+        res = check_positive(resolution, "resolution (m)")
+        ang = check_positive(angular_resolution, "angular_resolution (rad)")
+        path = [self.robot.check_q(q, f"path[{i}]") for i, q in enumerate(np.atleast_2d(np.asarray(path, dtype=float)))]
+        gm, gd = self._meshes()
+        data, samples = self.robot.data, 0
+        for i in range(len(path)):
+            if i == 0:
+                pieces = [path[0]]
+            else:
+                n = self.sample_count(path[i - 1], path[i], res, ang)
+                pieces = (self._sample(path[i - 1], path[i], k / n) for k in range(1, n + 1))
+            for q in pieces:
+                samples += 1
+                reason = self._limits_reason(q)
+                if not reason and pin.computeCollisions(self.model, data, gm, gd, q, True):
+                    pair = self._colliding_pair(gm, gd)
+                    reason = f"'{pair[0]}' touches '{pair[1]}'"
+                if reason:
+                    return PathCheck(False, samples, max(i - 1, 0), q.copy(), reason)
+        return PathCheck(True, samples)
+
+
+@lru_cache(maxsize=256)
+def _bisection_order(n: int) -> tuple[int, ...]:
+    """Sample indices 1..n-1 of a segment in n pieces, midpoints of ever finer halves first."""
+    order, spans = [], deque([(1, n - 1)])
+    while spans:
+        lo, hi = spans.popleft()
+        if lo > hi:
+            continue
+        mid = (lo + hi) // 2
+        order.append(mid)
+        spans.extend(((lo, mid - 1), (mid + 1, hi)))
+    return tuple(order)
