@@ -122,3 +122,11 @@ def as_rotation(target, what: str) -> np.ndarray:
     if R.shape != (3, 3):
         raise DimensionError(f"{what} must be a 3x3 rotation, SE3 or Quaternion, got shape {R.shape}")
     return as_se3(pin.SE3(R, np.zeros(3)), what).rotation.copy()
+
+
+class OutsideLimitsError(IKToolkitError):
+    """A configuration outside the joint position limits where the caller asked to refuse one."""
+
+
+class ConventionWarning(UserWarning):
+    """A valid setting that reads like another library's convention (e.g. Pink's per-step gains)."""

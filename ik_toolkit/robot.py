@@ -282,6 +282,42 @@ class Robot:
                 q[iq:iq + nq] = rng.uniform(lo + margin * span, hi - margin * span)
         return q
 
+    def configuration(self, joints: dict[str, object], base=None) -> np.ndarray:
+        """A configuration q (size nq) from joint names: ``{"elbow_joint": 1.2, ...}``.
+
+        Joints not named keep their value in `base` (default: the home posture). A joint's value
+        is read by its type, from its sizes: a 1-dof joint takes a number (rad or m); a joint whose
+        q is not a vector space (continuous, planar, spherical, free flyer) takes either its nq
+        coordinates as Pinocchio stores them (cos/sin, a unit quaternion x y z w) or nv numbers
+        with its rotation as an angle or a rotation vector (rad): the angle of a continuous joint,
+        (x, y, θ) of a planar one, (x, y, z, rotation vector) of a free flyer. A free flyer also
+        takes a pinocchio.SE3. Unknown names are answered with the closest joint names.
+        """
+        q = self.home if base is None else self.check_q(base, "base configuration")
+        model = self.model
+        units = dict(self._unit_blocks)
+        for name, value in dict(joints).items():
+            j = self.joint_id(name)
+            jm = model.joints[j]
+            what = f"value of joint '{name}'"
+            if isinstance(value, pin.SE3):
+                if jm.shortname() != "JointModelFreeFlyer":
+                    raise DimensionError(f"{what} is an SE3, but the joint is not a free flyer ({jm.shortname()})")
+                value = pin.SE3ToXYZQUAT(value)
+            arr = as_vector(value, None, what) if np.ndim(value) else as_vector([value], 1, what)
+            if arr.size == jm.nq:
+                q[jm.idx_q:jm.idx_q + jm.nq] = arr
+            elif arr.size == jm.nv and j in units:  # linear coordinates, then an angle or a rotation vector
+                lead = jm.nv - (units[j].stop - units[j].start - 1)
+                q[jm.idx_q:jm.idx_q + lead] = arr[:lead]
+                angle = arr[lead:]
+                q[units[j]] = [math.cos(angle[0]), math.sin(angle[0])] if angle.size == 1 \
+                    else pin.Quaternion(pin.exp3(angle)).coeffs()
+            else:
+                sizes = f"{jm.nq}" if jm.nq == jm.nv else f"{jm.nq} (coordinates) or {jm.nv} (with angles)"
+                raise DimensionError(f"{what} has {arr.size} numbers; the joint ({jm.shortname()}) takes {sizes}")
+        return self.check_q(q, "configuration")
+
     def clip_to_limits(self, q: np.ndarray) -> np.ndarray:
         """Project the bounded coordinates of `q` onto their limits (in place, returned)."""
         lim = self.limits
@@ -292,6 +328,16 @@ class Robot:
         lim = self.limits
         x = q[lim.q_index]
         return bool(np.all(x >= lim.lower - tol) and np.all(x <= lim.upper + tol))
+
+    def limit_violations(self, q: np.ndarray, tol: float = 0.0) -> list[str]:
+        """The coordinates of `q` outside their position limits by more than `tol` (rad or m), as
+        ``"joint = value not in [lower, upper]"`` texts (empty when q is within the limits)."""
+        lim = self.limits
+        x = q[lim.q_index]
+        out = np.flatnonzero((x < lim.lower - tol) | (x > lim.upper + tol))
+        joint_of_q = np.repeat(np.arange(self.model.njoints), list(self.model.nqs))
+        names = [self.model.names[int(joint_of_q[i])] for i in lim.q_index[out]]
+        return [f"{n} = {x[k]:.6g} not in [{lim.lower[k]:.6g}, {lim.upper[k]:.6g}]" for n, k in zip(names, out)]
 
     def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """q ⊕ dq on the configuration manifold (dq in the tangent space, rad or m)."""

@@ -16,10 +16,11 @@ import numpy as np
 import pinocchio as pin
 
 from ..constraints.base import Bounds, Constraint, Equality, Inequality
-from ..errors import InvalidSettingError, check_positive
+from ..errors import InvalidSettingError, OutsideLimitsError, check_positive
 from ..tasks.base import Task, TaskValue
 from ..tasks.inequality import InequalityTask
 from .gain_ratio import GainRatioDamping
+from .conventions import warn_ignored_priorities, warn_pink_gains
 from .metric import check_metric
 from .cascade import TaskHierarchy
 from .qp import Backend, QProblem, make_backend
@@ -50,13 +51,19 @@ class DifferentialIK:
             stay exact). It stops an arm from swinging between its velocity limits at a singular
             boundary when the target is out of reach; where the linear model holds it leaves
             λ = `damping`.
+        start_outside_limits: what a step does from a q outside the joint position limits:
+            ``"recover"`` (default) moves back inside (never further out; status as usual);
+            ``"raise"`` refuses it with OutsideLimitsError naming the joints (Pink's safety break).
     """
 
     def __init__(self, robot, tasks: list[Task], constraints: list[Constraint] | None = None,
                  backend: str | Backend = "daqp", damping: float = 1e-6, hierarchy: str = "weighted",
-                 tolerance: float = 1e-9, metric=None, projection_iterations: int = 4, adapt_damping: bool = True):
+                 tolerance: float = 1e-9, metric=None, projection_iterations: int = 4, adapt_damping: bool = True,
+                 start_outside_limits: str = "recover"):
         if hierarchy not in ("weighted", "strict"):
             raise InvalidSettingError(f"unknown hierarchy '{hierarchy}'; choose 'weighted' or 'strict'")
+        if start_outside_limits not in ("recover", "raise"):
+            raise InvalidSettingError(f"unknown start_outside_limits '{start_outside_limits}'; choose 'recover' or 'raise'")
         if not isinstance(projection_iterations, (int, np.integer)) or projection_iterations < 0:
             raise InvalidSettingError(f"projection_iterations must be an integer >= 0, got {projection_iterations!r}")
         tasks = list(tasks)
@@ -88,6 +95,11 @@ class DifferentialIK:
         self._task_tuple = tuple(tasks)
         self._robot_error_tasks = [t for t in tasks if t.errors_need_robot]
         self._target_tasks = [t for t in tasks if hasattr(t, "target")]
+        self._previous_velocity_tasks = [t for t in tasks if getattr(t, "uses_previous_velocity", False)]
+        self.start_outside_limits = start_outside_limits
+        self._gains_checked_dt = None  # the dt at which the task gains were last checked (see _check_gains)
+        if hierarchy == "weighted":
+            warn_ignored_priorities(tasks)
         self._static_results = [c.compute(robot, None, None, None) if c.static else None for c in self.constraints]
         metric = check_metric(metric, robot.nv)
         self._metric_scale = None if metric is None else 1.0 / np.sqrt(metric)
@@ -112,6 +124,8 @@ class DifferentialIK:
         values = {}
         blocks_J, blocks_w, blocks_r = [], [], []
         robot = self.robot
+        for task in self._previous_velocity_tasks:
+            task.set_previous_velocity(self.v_prev)
         first = self.tasks[0]
         one_law = True  # every task has the first one's gain and no feed-forward: one ẋ*(r) for the stack
         for task in self.tasks:
@@ -210,6 +224,14 @@ class DifferentialIK:
         if v_prev is not None:
             v_prev = self.robot.check_v(v_prev, "v_prev")
         self._check_targets()
+        if self.start_outside_limits == "raise":
+            outside = self.robot.limit_violations(q)
+            if outside:
+                raise OutsideLimitsError(f"q is outside the joint limits ({'; '.join(outside)}) and this "
+                                         "DifferentialIK was made with start_outside_limits='raise'")
+        if dt != self._gains_checked_dt:
+            warn_pink_gains(self.tasks, dt)
+            self._gains_checked_dt = dt
         if v_prev is not None:
             self.v_prev = v_prev
         if self.cascade is not None:

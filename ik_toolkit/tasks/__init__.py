@@ -4,7 +4,9 @@ from .base import Task, TaskValue
 from .dual_arm import DualArmAbsoluteTask, DualArmRelativeTask, dual_arm_kinematics
 from .inequality import CoMRegionTask, InequalityTask, InequalityValue, PositionRangeTask
 from .frame import FrameTask, OrientationTask, PositionTask, RelativeFrameTask, RelativePositionTask
-from .joint_space import CoMTask, JointLimitPenetrationTask, PostureTask
+from .joint_space import CoMTask, JointCouplingTask, JointLimitPenetrationTask, PostureTask
+from .manipulability import ManipulabilityTask
+from .velocity import JointVelocityTask, LowAccelerationTask
 from .vector import AlignmentTask, RelativeAlignmentTask, RelativeVectorTask, VectorTask
 
 __all__ = [
@@ -12,4 +14,5 @@ __all__ = [
     "RelativePositionTask", "VectorTask", "RelativeVectorTask", "AlignmentTask", "RelativeAlignmentTask",
     "CoMTask", "PostureTask", "JointLimitPenetrationTask", "DualArmAbsoluteTask", "DualArmRelativeTask",
     "dual_arm_kinematics", "InequalityTask", "InequalityValue", "CoMRegionTask", "PositionRangeTask",
+    "JointCouplingTask", "ManipulabilityTask", "JointVelocityTask", "LowAccelerationTask",
 ]

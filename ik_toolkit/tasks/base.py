@@ -39,6 +39,8 @@ class Task:
     dim: int = 0
     #: errors() reads the robot's kinematics, not only the residual (so it is taken at step time)
     errors_need_robot: bool = False
+    #: a cost on v with no position-level map (r ≡ 0): nothing for a projection after integration to correct
+    velocity_level: bool = False
 
     def __init__(self, *, weight=1.0, gain: float | None = None, feedforward=None, priority: int = 0, name: str | None = None):
         self._weight_arg = weight
@@ -95,6 +97,24 @@ class Task:
 
     def jacobian(self, robot) -> np.ndarray:
         return self.compute(robot).jacobian
+
+    # -------------------------------------------------------------- targets
+    def _current_value(self, robot):
+        """What the task's map is at the robot's last update, in the form ``set_target`` takes.
+
+        Tasks with a target override it; the default says the task has none."""
+        raise InvalidSettingError(f"{self.name} has no target to set from a configuration")
+
+    def set_target_from_configuration(self, robot, q) -> None:
+        """Target = the task's own value at configuration `q` (size nq), so that r(q) = 0.
+
+        For example the pose of a frame, the CoM, or q itself for a posture task.
+        """
+        q = robot.check_q(q, f"{self.name}: q")
+        self.bind(robot)
+        robot.update(q)
+        value = self._current_value(robot)
+        self.set_target(value)
 
     @property
     def weights(self) -> np.ndarray:

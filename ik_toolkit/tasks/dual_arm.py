@@ -69,8 +69,11 @@ class _DualArmTask(Task):
         self.target = as_se3(target, f"{self.name} target")
 
     def current(self, robot) -> pin.SE3:
-        """The current absolute / relative frame (use it as a target to hold it)."""
+        """The absolute / relative frame at the robot's last update (use it as a target to hold it)."""
         self.bind(robot)
+        return self._current_value(robot)
+
+    def _current_value(self, robot) -> pin.SE3:
         return self._select(dual_arm_kinematics(robot, self._f1, self._f2))[0]
 
     def _compute(self, robot) -> TaskValue:

@@ -116,11 +116,8 @@ class FrameTask(_FrameBased):
         self._p_target, self._R_target = self._target.translation.copy(), self._target.rotation.copy()
         self._R_target_T_se3 = pin.SE3(np.ascontiguousarray(self._R_target.T), np.zeros(3))
 
-    def set_target_from_configuration(self, robot, q) -> None:
-        """Target = the frame's current pose at `q`."""
-        robot.update(robot.check_q(q))
-        self.bind(robot)
-        self.set_target(self._kinematics(robot)[0])
+    def _current_value(self, robot) -> pin.SE3:
+        return pin.SE3(self._kinematics(robot)[0])  # a copy: the placement is live
 
     def _compute(self, robot) -> TaskValue:
         if self._target is None:
@@ -205,6 +202,10 @@ class PositionTask(_FrameBased):
     def set_target(self, target) -> None:
         self.target = as_vector(target.translation if isinstance(target, pin.SE3) else target, 3, f"{self.name} target")
 
+    def _current_value(self, robot) -> np.ndarray:
+        pose = self._kinematics(robot)[0]
+        return pose.translation + pose.rotation @ self.offset
+
     def _compute(self, robot) -> TaskValue:
         self._require_target()
         pose, J6 = self._kinematics(robot)
@@ -240,6 +241,9 @@ class OrientationTask(_FrameBased):
 
     def set_target(self, target) -> None:
         self.target = as_rotation(target, f"{self.name} target")
+
+    def _current_value(self, robot) -> np.ndarray:
+        return self._kinematics(robot)[0].rotation.copy()
 
     def _compute(self, robot) -> TaskValue:
         self._require_target()

@@ -1,12 +1,27 @@
-"""Joint-space maps: posture (homing) and joint-limit penetration (seed 000)."""
+"""Joint-space maps: posture (homing), joint coupling, joint-limit penetration (seed 000), CoM."""
 
 from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
 
-from ..errors import check_positive, unknown_name
+from ..errors import DimensionError, InvalidSettingError, as_vector, check_positive
 from .base import Task, TaskValue
+
+
+def joint_ids(robot, joints: list[str] | None, include_floating_base: bool) -> list[int]:
+    """Joint indices of `joints` (unknown names answered with close ones); None: every joint,
+    without the floating base unless `include_floating_base` (found by joint type)."""
+    if joints is None:
+        return [j for j in range(1, robot.model.njoints) if include_floating_base or j not in robot.floating_base_joints]
+    return [robot.joint_id(n) for n in joints]
+
+
+def dof_indices(model, ids: list[int]) -> np.ndarray:
+    """Indices in v (size nv) of the coordinates of the joints `ids`."""
+    if not ids:
+        return np.zeros(0, int)
+    return np.concatenate([np.arange(model.idx_vs[j], model.idx_vs[j] + model.nvs[j]) for j in ids]).astype(int)
 
 
 class PostureTask(Task):
@@ -29,16 +44,8 @@ class PostureTask(Task):
 
     def _bind(self, robot) -> None:
         model = robot.model
-        if self.joints is None:
-            ids = [j for j in range(1, model.njoints) if self.include_floating_base or j not in robot.floating_base_joints]
-        else:
-            names = list(model.names)
-            ids = []
-            for n in self.joints:
-                if n not in names[1:]:
-                    raise unknown_name(f"joint of robot '{robot.name}'", n, names[1:])
-                ids.append(names.index(n))
-        self._idx = np.concatenate([np.arange(model.idx_vs[j], model.idx_vs[j] + model.nvs[j]) for j in ids]).astype(int) if ids else np.zeros(0, int)
+        ids = joint_ids(robot, self.joints, self.include_floating_base)
+        self._idx = dof_indices(model, ids)
         # Joints whose difference is not the identity in the tangent space (free flyer, spherical)
         self._lie = any(model.nvs[j] > 1 and model.nqs[j] != model.nvs[j] for j in ids)
         self.dim = len(self._idx)
@@ -51,6 +58,9 @@ class PostureTask(Task):
         """New posture target (size nq); checked against the bound robot at the next bind."""
         self._target_arg = np.array(q, dtype=float)
         self._bound_model = None
+
+    def _current_value(self, robot) -> np.ndarray:
+        return robot.q.copy()
 
     def _compute(self, robot) -> TaskValue:
         diff = pin.difference(robot.model, self.target, robot.q)
@@ -106,7 +116,66 @@ class CoMTask(Task):
 
         self.target = as_vector(target, 3, "CoMTask target")
 
+    def _current_value(self, robot) -> np.ndarray:
+        return robot.com().copy()
+
     def _compute(self, robot) -> TaskValue:
         if self.target is None:
             raise ValueError(f"{self.name} has no target: call set_target(...) first")
         return TaskValue(robot.com() - self.target, robot.com_jacobian())
+
+
+class JointCouplingTask(Task):
+    """A linear holonomic coupling of 1-dof joints: r = Σ_i a_i q_i − b (1 row), J_1,v(i) = a_i.
+
+    E.g. ``JointCouplingTask({"finger_1": 1.0, "finger_2": -1.0})`` keeps two fingers equal;
+    ``{"a": 1.0, "b": -0.5}`` with b = 0 makes q_a = 0.5 q_b (a gear ratio). As a task of
+    priority 0 in a strict hierarchy it holds like the mimic joints of a URDF.
+
+    Args:
+        coefficients: joint name -> a_i (units of b per rad or m); revolute or prismatic joints
+            (nq = nv = 1; continuous joints have no linear coordinate).
+        target: b (rad or m when the a_i are unitless); set_target_from_configuration takes
+            the current Σ a_i q_i.
+        weight: 1/rad² · s².
+    """
+
+    dim = 1
+
+    def __init__(self, coefficients: dict[str, float], target: float = 0.0, **kwargs):
+        if not isinstance(coefficients, dict) or not coefficients:
+            raise InvalidSettingError("JointCouplingTask needs a non-empty dict joint name -> coefficient")
+        self.coefficients = dict(coefficients)
+        self._a = as_vector(list(self.coefficients.values()), len(self.coefficients), "JointCouplingTask coefficients")
+        if not np.any(self._a):
+            raise InvalidSettingError("JointCouplingTask coefficients are all zero")
+        self.target = None
+        super().__init__(**kwargs)
+        self.set_target(target)
+
+    def _default_name(self) -> str:
+        return f"JointCouplingTask({','.join(self.coefficients)})"
+
+    def set_target(self, target: float) -> None:
+        """b, the value of Σ a_i q_i to hold."""
+        self.target = float(as_vector([target], 1, f"{self.name} target")[0])
+
+    def _bind(self, robot) -> None:
+        model = robot.model
+        iq, iv = [], []
+        for name in self.coefficients:
+            jm = model.joints[robot.joint_id(name)]
+            if jm.nq != 1 or jm.nv != 1:
+                raise DimensionError(f"{self.name}: joint '{name}' ({jm.shortname()}) is not a 1-dof revolute or "
+                                     "prismatic joint: a linear coupling needs one linear coordinate")
+            iq.append(jm.idx_q)
+            iv.append(jm.idx_v)
+        self._iq = np.array(iq, dtype=int)
+        self._J = np.zeros((1, model.nv))
+        np.add.at(self._J[0], np.array(iv, dtype=int), self._a)
+
+    def _current_value(self, robot) -> float:
+        return float(self._a @ robot.q[self._iq])
+
+    def _compute(self, robot) -> TaskValue:
+        return TaskValue(np.array([self._a @ robot.q[self._iq] - self.target]), self._J)

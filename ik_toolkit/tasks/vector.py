@@ -23,6 +23,14 @@ def _unit(v, what: str) -> np.ndarray:
     return v / n
 
 
+def _alignment(target, what: str) -> float:
+    """A target cosine in [-1, 1]."""
+    value = float(as_vector([target], 1, what)[0])
+    if abs(value) > 1:
+        raise InvalidSettingError(f"{what} must lie in [-1, 1], got {target}")
+    return value
+
+
 class VectorTask(_FrameBased):
     """Direction `vector` (frame axes) of `frame`, compared with `target` (world or `reference` axes).
 
@@ -40,6 +48,9 @@ class VectorTask(_FrameBased):
 
     def set_target(self, target) -> None:
         self.target = _unit(target, f"{self.name} target")
+
+    def _current_value(self, robot) -> np.ndarray:
+        return self._kinematics(robot)[0].rotation @ self.vector
 
     def _compute(self, robot) -> TaskValue:
         self._require_target()
@@ -67,10 +78,15 @@ class AlignmentTask(_FrameBased):
                  reference: str | None = None, **kwargs):
         self.axis = _unit(axis, "AlignmentTask axis")
         self.direction = _unit(direction, "AlignmentTask direction")
-        self.target = float(as_vector([target], 1, "AlignmentTask target")[0])
-        if abs(self.target) > 1:
-            raise InvalidSettingError(f"alignment target must lie in [-1, 1], got {target}")
+        self.target = _alignment(target, "AlignmentTask target")
         super().__init__(frame, reference, **kwargs)
+
+    def set_target(self, target: float) -> None:
+        """Target cosine in [-1, 1]."""
+        self.target = _alignment(target, f"{self.name} target")
+
+    def _current_value(self, robot) -> float:
+        return float(self.direction @ (self._kinematics(robot)[0].rotation @ self.axis))
 
     def _compute(self, robot) -> TaskValue:
         pose, J6 = self._kinematics(robot)
@@ -87,10 +103,17 @@ class RelativeAlignmentTask(_FrameBased):
     def __init__(self, frame: str, other: str, axis=(0.0, 0.0, 1.0), other_axis=(0.0, 0.0, 1.0), target: float = 1.0, **kwargs):
         self.axis = _unit(axis, "RelativeAlignmentTask axis")
         self.other_axis = _unit(other_axis, "RelativeAlignmentTask other_axis")
-        self.target = float(as_vector([target], 1, "RelativeAlignmentTask target")[0])
-        if abs(self.target) > 1:
-            raise InvalidSettingError(f"alignment target must lie in [-1, 1], got {target}")
+        self.target = _alignment(target, "RelativeAlignmentTask target")
         super().__init__(frame, other, **kwargs)
+
+    def set_target(self, target: float) -> None:
+        """Target cosine in [-1, 1]."""
+        self.target = _alignment(target, f"{self.name} target")
+
+    def _current_value(self, robot) -> float:
+        wi = robot.frame_placement(self._fid).rotation @ self.axis
+        wj = robot.frame_placement(self._rid).rotation @ self.other_axis
+        return float(wj @ wi)
 
     def _compute(self, robot) -> TaskValue:
         wi = robot.frame_placement(self._fid).rotation @ self.axis

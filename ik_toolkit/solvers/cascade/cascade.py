@@ -121,7 +121,7 @@ class TaskHierarchy:
         # What the projection corrects: the contacts' tasks, then the top level's equality tasks (split
         # after the first group: the contacts, else the top level); the rows of the stack (the next
         # level's) that it must leave unchanged
-        groups = [g for g in ([c.task for c in self._contacts], list(self.levels[0].equality)) if g]
+        groups = [g for g in ([c.task for c in self._contacts], [t for t in self.levels[0].equality if not t.velocity_level]) if g]
         below = self.levels[1:2]
         keep_rows = as_slice([r for lvl in below for r in np.concatenate((all_rows[lvl.eq_rows], all_rows[lvl.ineq_rows])).tolist()])
         self.projection = Projection(ik, [t for group in groups for t in group], sum(t.dim for t in groups[0]) if groups else 0,
