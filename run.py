@@ -1,11 +1,15 @@
 #!/usr/bin/env python3
 """Set up and run ik_toolkit on a fresh machine that has only Python 3 and pip.
 
-    python3 run.py demo     # headline demo (creates .venv on first use)
-    python3 run.py test     # the whole test suite (creates .venv on first use)
-    python3 run.py bench    # the benchmarks (installs Pink for the side-by-side runs)
+    python3 run.py demo [NAME] [--record x.html]   a demo (default the headline one, reach)
+    python3 run.py test [PYTEST ARGS]              the whole test suite
+    python3 run.py bench [SCRIPT ...]              the benchmarks (installs Pink for the side-by-side runs)
+    python3 run.py COMMAND ...                     any other `ik-toolkit` command: robots, ik, screenshot, --version
 
-The environment is a virtualenv in ./.venv with the package installed in editable mode.
+The environment is a virtualenv in ./.venv with the package installed in editable mode (creates it
+on first use). Commands run in the directory run.py is called from, so relative paths (--record
+x.html) are the caller's. To call `ik-toolkit` itself, activate the environment:
+`source .venv/bin/activate` (Windows: `.venv\\Scripts\\activate`).
 """
 
 from __future__ import annotations
@@ -38,19 +42,25 @@ def ensure_env(extras: str) -> None:
 
 
 def main(argv: list[str]) -> int:
-    if not argv or argv[0] not in ("demo", "test", "bench"):
+    if not argv or argv[0] in ("-h", "--help", "help"):
         print(__doc__)
-        return 2
+        return 0 if argv else 2
     cmd, rest = argv[0], argv[1:]
-    if cmd == "demo":
-        ensure_env("test")
-        return subprocess.call([str(PY), "-m", "ik_toolkit.cli", "demo", "reach", *rest], cwd=ROOT)
     if cmd == "test":
         ensure_env("test")
         return subprocess.call([str(PY), "-m", "pytest", "-q", *rest], cwd=ROOT)
-    ensure_env("test,bench")
-    return subprocess.call([str(PY), "-m", "ik_toolkit.cli", "bench", *rest], cwd=ROOT)
+    if cmd == "bench":
+        ensure_env("test,bench")
+        return subprocess.call([str(PY), "-m", "ik_toolkit.cli", "bench", *rest])
+    ensure_env("test")
+    if cmd == "demo" and (not rest or rest[0].startswith("-")):
+        rest = ["reach", *rest]  # the headline demo
+    return subprocess.call([str(PY), "-m", "ik_toolkit.cli", cmd, *rest])
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    try:
+        sys.exit(main(sys.argv[1:]))
+    except BrokenPipeError:  # `python3 run.py | head`: the reader went away
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.exit(141)

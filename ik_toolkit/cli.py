@@ -5,14 +5,16 @@
     ik-toolkit bench [SCRIPT ...] [--list]         run benchmarks/*.py (from a repository checkout)
     ik-toolkit ik ROBOT FRAME x y z [qx qy qz qw]  solve a position (or pose) and print q
     ik-toolkit screenshot REC.html OUT.png         render a recording in headless Chromium
+    ik-toolkit --version
 
-Wrong names (robots, frames, demos, scripts) are reported with the closest known ones.
+Frames can be named by their catalog role (``tool``) too. Wrong names (robots, frames, demos, scripts) are reported with the closest known ones.
 """
 
 from __future__ import annotations
 
 import argparse
 import ast
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -147,6 +149,7 @@ def _screenshot(args, out) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ik-toolkit", description="Task-space control of robots on Pinocchio")
+    parser.add_argument("--version", action="version", version=f"ik-toolkit {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     robots = sub.add_parser("robots", help="list the robot catalog, or all frames of one robot")
     robots.add_argument("name", nargs="?", help="a catalog robot: list all its frames")
@@ -173,6 +176,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _version() -> str:
+    """The installed distribution's version (the package's own when run from a bare checkout)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("ik_toolkit")
+    except metadata.PackageNotFoundError:
+        from . import __version__
+
+        return __version__
+
+
 COMMANDS = {"robots": _robots, "demo": _demo, "bench": _bench, "ik": _ik, "screenshot": _screenshot}
 
 
@@ -190,6 +205,11 @@ def main(argv: list[str] | None = None, out=None) -> int:
     except (IKToolkitError, FileNotFoundError) as exc:
         print(f"ik-toolkit {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # The reader went away (`ik-toolkit robots panda | head`): stop quietly, and point stdout at
+        # /dev/null so that the interpreter's final flush does not raise again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, as a shell reports it
 
 
 if __name__ == "__main__":

@@ -36,12 +36,18 @@ class InvalidSettingError(IKToolkitError):
     """A setting outside its admissible range (negative weight, dt <= 0, ...)."""
 
 
-def unknown_name(kind: str, name: str, candidates: Iterable[str]) -> UnknownNameError:
-    """Build an error naming `name` and suggesting the closest of `candidates`."""
-    candidates = list(candidates)
+def unknown_name(kind: str, name: str, candidates: Iterable[str], aliases: dict[str, str] | None = None) -> UnknownNameError:
+    """Build an error naming `name` and suggesting the closest of `candidates`.
+
+    aliases: other accepted names -> what they stand for (e.g. a robot's role ``tool`` -> its
+    frame), suggested as ``tool (= panda_hand_tcp)``.
+    """
+    aliases = aliases or {}
+    candidates = list(candidates) + [a for a in aliases if a not in candidates]
     close = difflib.get_close_matches(name, candidates, n=5, cutoff=0.4)
     if not close:  # substring matches help for long URDF names ("gripper" -> "gripper_right_base_link")
         close = [c for c in candidates if name.lower() in c.lower()][:5]
+    close = [f"{c} (= {aliases[c]})" if c in aliases else c for c in close]
     hint = f"; closest: {', '.join(close)}" if close else f"; known: {', '.join(candidates[:20])}"
     return UnknownNameError(f"unknown {kind} '{name}'{hint}")
 

@@ -84,9 +84,10 @@ class Robot:
             self.postures.update(_srdf_postures(model, self.srdf))
         for key, value in (postures or {}).items():
             self.postures[key] = self.check_q(value, f"posture '{key}'")
-        self.end_effectors = dict(end_effectors or {})
-        for frame in self.end_effectors.values():
+        self.end_effectors: dict[str, str] = {}
+        for frame in (end_effectors or {}).values():
             self.frame_id(frame)
+        self.end_effectors = dict(end_effectors or {})
         if home is None:
             home = "home" if "home" in self.postures else None
         self._home_name = home
@@ -175,7 +176,8 @@ class Robot:
         return list(self._frame_names)
 
     def frame_id(self, name: str | int) -> int:
-        """Index of frame `name`; unknown names raise UnknownNameError with suggestions."""
+        """Index of frame `name`, or of the frame of an end-effector role (``"tool"``); unknown
+        names raise UnknownNameError with the closest frames and roles."""
         if isinstance(name, (int, np.integer)):
             if not 0 <= name < len(self._frame_names):
                 raise unknown_name("frame index", str(name), [str(i) for i in range(len(self._frame_names))])
@@ -183,7 +185,10 @@ class Robot:
         try:
             return self._frame_ids[name]
         except (KeyError, TypeError):
-            raise unknown_name(f"frame of robot '{self.name}'", str(name), self._frame_names) from None
+            pass
+        if isinstance(name, str) and name in self.end_effectors:
+            return self._frame_ids[self.end_effectors[name]]
+        raise unknown_name(f"frame of robot '{self.name}'", str(name), self._frame_names, self.end_effectors)
 
     def joint_id(self, name: str) -> int:
         """Index of joint `name` (UnknownNameError with suggestions otherwise)."""

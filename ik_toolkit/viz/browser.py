@@ -56,6 +56,10 @@ def chromium(width: int = 1200, height: int = 800, log_network: bool = False):
             options.set_capability("goog:loggingPrefs", {"performance": "ALL"})
         driver = webdriver.Chrome(service=Service(driver_path), options=options)
         try:
+            # --window-size sizes the window, not the page: fix the viewport (and one pixel per
+            # CSS pixel) so that a screenshot is width x height
+            driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride",
+                                   {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False})
             yield driver
         finally:
             driver.quit()
