@@ -13,7 +13,7 @@ support polygon, which geometry is shown) and draws it on any meshcat node:
 Scene layout (meshcat paths under ``/meshcat``): ``robot/visuals/<joint>/<geometry>`` and
 ``robot/collisions/<joint>/<geometry>``, where only the ``<joint>`` nodes move (rigid
 transforms, so they animate exactly); ``robot/com``, ``robot/com_ground``,
-``robot/support``; ``targets/<name>``; ``obstacles/<name>``.
+``robot/support``; ``targets/<name>``; ``obstacles/<name>``; ``ground/grid`` (meshcat's own 20 m grid is hidden).
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from pathlib import Path
 import meshcat
 import numpy as np
 import pinocchio as pin
+import meshcat.geometry as mg
 from meshcat.animation import Animation, AnimationClip, AnimationTrack
 
 from ..errors import DimensionError, InvalidSettingError, NonFiniteError, check_positive
@@ -241,7 +242,7 @@ class Viewer:
         extra = _named_targets(targets, 0.1) if targets is not None else {}
         window = RecordingWindow()
         vis = meshcat.Visualizer(window=window)
-        look_at = self._draw_scene(vis, qs, live=False)
+        look_at = self._draw_scene(vis, qs, live=False, extra_targets=extra.values())
         for name, (pose, size) in extra.items():
             _draw_target(vis, name, pose, size)
         frames = [self._poses(q) for q in qs]
@@ -291,8 +292,9 @@ class Viewer:
     def _group_models(self) -> dict[str, pin.GeometryModel]:
         return {"visuals": self.robot.visual_model, "collisions": self.robot.collision_model}
 
-    def _draw_scene(self, vis: meshcat.Visualizer, frames: np.ndarray, live: bool) -> np.ndarray:
-        """Everything static, for the motion `frames` (the first one places the support polygon).
+    def _draw_scene(self, vis: meshcat.Visualizer, frames: np.ndarray, live: bool, extra_targets=()) -> np.ndarray:
+        """Everything static, for the motion `frames` (the first one places the support polygon);
+        `extra_targets`: (pose, scale) of targets drawn besides the viewer's, framed too.
 
         Returns the point the camera looks at.
         """
@@ -314,9 +316,18 @@ class Viewer:
         for name, (pose, scale) in self._targets.items():
             _draw_target(vis, name, pose, scale)
         self._draw_com(vis, frames[0])
-        camera = self._camera or _auto_camera(self._state, frames)
+        points = [pose.translation + scale * d for pose, scale in list(self._targets.values()) + list(extra_targets)
+                  for d in (np.zeros(3), *np.eye(3))]  # the target triads: origin and axis tips
+        points += [ob.placement.translation for ob in (getattr(self.robot, "obstacles", None) or ())]
+        center, radius = _scene_sphere(self._state, self._framing_model(), frames, np.array(points).reshape(-1, 3))
+        _draw_grid(vis, center, radius)
+        camera = self._camera or _auto_camera(center, radius)
         _place_camera(vis, *camera)
         return camera[0]
+
+    def _framing_model(self) -> pin.GeometryModel:
+        """The geometry shown (visuals unless only the collision geometry is), whose extent the camera frames."""
+        return self.robot.collision_model if self._groups["collisions"] and not self._groups["visuals"] else self.robot.visual_model
 
     def _draw_obstacles(self, vis: meshcat.Visualizer) -> tuple[str, ...]:
         """The robot's obstacles (``robot.obstacles``), red and translucent; returns their names."""
@@ -427,20 +438,63 @@ def _thin(times: np.ndarray, min_gap: float) -> np.ndarray:
     return np.array(keep)
 
 
-def _auto_camera(state: Robot, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Look at the box spanned by the joints over the motion, from the front-right, above."""
+def _scene_sphere(state: Robot, geometry: pin.GeometryModel, frames: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre and radius (m) of a sphere holding the shown geometry over the motion and `points` (k, 3).
+
+    Each geometry's box (its local AABB, placed at up to 20 frames of the motion) counts with its
+    8 corners; geometry without a box (none loaded) counts with the joint origins.
+    """
     picks = frames[np.linspace(0, len(frames) - 1, min(len(frames), 20)).astype(int)]
-    pts = []
+    boxes = []
+    for g in geometry.geometryObjects:
+        shape = g.geometry
+        try:
+            shape.computeLocalAABB()
+            lo, hi = shape.aabb_local.min_, shape.aabb_local.max_
+        except (AttributeError, RuntimeError):
+            continue
+        if np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi >= lo) and np.max(hi - lo) < 1e3:
+            corners = np.array([[(lo, hi)[(k >> a) & 1][a] for a in range(3)] for k in range(8)])
+            boxes.append((g, corners))
+    data = geometry.createData()
+    pts = [points]
     for q in picks:
         state.update(q)
-        pts += [state.data.oMi[j].translation.copy() for j in range(1, state.model.njoints)]
-    pts = np.array(pts) if pts else np.zeros((1, 3))
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    target = 0.5 * (lo + hi)
-    radius = 0.5 * float(np.linalg.norm(hi - lo)) + 0.15  # joint origins; meshes stick out ~0.15 m
-    direction = np.array([1.0, 0.6, 0.65])  # front-right, ~30 degrees above
-    # meshcat's camera has a 75 degree vertical field of view: 1.35 r keeps a sphere of radius r (mostly) in view.
-    return target, target + 1.35 * radius * direction / np.linalg.norm(direction)
+        if boxes:
+            pin.updateGeometryPlacements(state.model, state.data, geometry, data)
+            for g, corners in boxes:
+                M = data.oMg[geometry.getGeometryId(g.name)]
+                pts.append(corners @ M.rotation.T + M.translation)
+        else:
+            pts.append(np.array([state.data.oMi[j].translation for j in range(1, state.model.njoints)]).reshape(-1, 3))
+    pts = np.vstack(pts)
+    if not len(pts):
+        return np.zeros(3), 0.5
+    center = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    return center, max(float(np.sqrt(np.max(np.sum((pts - center) ** 2, axis=1)))), 0.05)
+
+
+def _auto_camera(center: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Look at the sphere (centre, radius in m) from the front-right, ~30 degrees above."""
+    direction = np.array([1.0, 0.6, 0.65])
+    # meshcat's camera has a 75 degree vertical field of view: at r / sin(37.5°) = 1.64 r the sphere fits.
+    return center, center + 1.7 * radius * direction / np.linalg.norm(direction)
+
+
+def _draw_grid(vis: meshcat.Visualizer, center: np.ndarray, radius: float) -> None:
+    """A ground grid (z = 0) under the scene, about twice its size, instead of meshcat's 20 m one
+    (whose far lines fan out across headless renders)."""
+    vis["/Grid"].set_property("visible", False)
+    cell = 0.1 if radius < 1.0 else 0.25
+    n = int(np.ceil(1.2 * radius / cell))
+    cx, cy = (np.round(center[:2] / cell) * cell).tolist()
+    ticks = np.arange(-n, n + 1) * cell
+    half = n * cell
+    segments = []
+    for t in ticks:
+        segments += [[cx + t, cy - half, 0.0], [cx + t, cy + half, 0.0], [cx - half, cy + t, 0.0], [cx + half, cy + t, 0.0]]
+    vis["ground/grid"].set_object(mg.LineSegments(mg.PointsGeometry(np.array(segments, dtype=np.float32).T),
+                                                  mg.LineBasicMaterial(color=0xB4B8C0)))
 
 
 def _place_camera(vis: meshcat.Visualizer, target: np.ndarray, position: np.ndarray) -> None:
