@@ -177,15 +177,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _version() -> str:
-    """The installed distribution's version (the package's own when run from a bare checkout)."""
+    """The installed distribution's version."""
     from importlib import metadata
 
     try:
         return metadata.version("ik_toolkit")
-    except metadata.PackageNotFoundError:
-        from . import __version__
-
-        return __version__
+    except metadata.PackageNotFoundError:  # imported from a checkout that was never installed
+        return "(not installed)"
 
 
 COMMANDS = {"robots": _robots, "demo": _demo, "bench": _bench, "ik": _ik, "screenshot": _screenshot}
