@@ -28,7 +28,7 @@ from .profiles import Profile, Trapezoidal, get_profile
 __all__ = ["Trajectory", "track", "joint_trajectory", "segment_durations", "time_scale"]
 
 
-@dataclass
+@dataclass(repr=False)
 class Trajectory:
     """A sampled joint motion, with what tracking measured along it.
 
@@ -72,6 +72,22 @@ class Trajectory:
 
     def __len__(self) -> int:
         return len(self.times)
+
+    def __repr__(self) -> str:
+        """A summary: sizes, time span, the largest error per task and metric, and what else it holds."""
+        parts = [f"{len(self)} samples", f"t = {self.times[0]:g}..{self.times[-1]:g} s", f"nq = {self.q.shape[1]}"]
+        for task, metrics in self.errors.items():
+            worst = ", ".join(f"{m} {np.max(x):.3g}" for m, x in metrics.items() if len(x))
+            parts.append(f"max error {task}: {worst}")
+        if self.status is not None:
+            bad = sorted({str(s) for s in self.status if s not in ("", "ok")})
+            parts.append(f"status: {'all ok' if not bad else ', '.join(bad)}")
+        held = [name for name in ("iterations", "targets") if getattr(self, name) is not None]
+        if held:
+            parts.append(f"with {', '.join(held)}")
+        if self.info:
+            parts.append(f"info keys: {', '.join(self.info)}")
+        return f"Trajectory({'; '.join(parts)})"
 
     @property
     def duration(self) -> float:

@@ -21,10 +21,11 @@ from ..tasks.base import Task, TaskValue
 from ..tasks.inequality import InequalityTask
 from .gain_ratio import GainRatioDamping
 from .conventions import warn_ignored_priorities, warn_pink_gains
+from .convergence import Convergence, converge
 from .metric import check_metric
 from .cascade import TaskHierarchy
 from .qp import Backend, QProblem, make_backend
-from .result import StepResult, StepStatus
+from .result import ByTask, StepResult, StepStatus
 
 
 class DifferentialIK:
@@ -120,8 +121,8 @@ class DifferentialIK:
         """Evaluate every task; stack J (M x nv), ẋ* (M,), W (M,) and the residuals r (M,) over all of them."""
         if not self.tasks:
             empty = np.zeros(0)
-            return {}, np.zeros((0, self.robot.nv)), empty, empty, empty
-        values = {}
+            return ByTask(), np.zeros((0, self.robot.nv)), empty, empty, empty
+        values = ByTask()
         blocks_J, blocks_w, blocks_r = [], [], []
         robot = self.robot
         for task in self._previous_velocity_tasks:
@@ -256,7 +257,19 @@ class DifferentialIK:
         self._warm = v
         # Errors that need the robot at the input configuration are taken now, the rest on demand.
         eager = {t.name: t.errors(self.robot, values[t.name]) for t in self._robot_error_tasks}
-        return StepResult(q_next, v, status, values, qp, sol.status, self._task_tuple, eager)
+        return StepResult(q_next, v, status, values, qp, sol.status, self._task_tuple, eager, _robot=self.robot)
+
+    def converge(self, q, dt: float, **options) -> Convergence:
+        """Step from q until the tasks are met at the returned q, the motion stalls, or max_steps:
+        the "reach this" loop. Options: tolerance, tasks, max_steps, stall_velocity, record (see
+        :func:`ik_toolkit.solvers.convergence.converge`)."""
+        return converge(self, q, dt, **options)
+
+    def __repr__(self) -> str:
+        tasks = ", ".join(f"{t.name}" + (f" p{t.priority}" if self.hierarchy == "strict" else "") for t in self.tasks)
+        constraints = ", ".join(c.name for c in self.constraints)
+        return (f"DifferentialIK(robot='{self.robot.name}', hierarchy='{self.hierarchy}', backend='{self.backend.name}', "
+                f"damping={self.damping:g}, tasks=[{tasks}], constraints=[{constraints}])")
 
     def _integrate(self, q: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
         """q ⊕ v·dt, with bounded coordinates kept inside [min(q_low, q), max(q_high, q)]."""

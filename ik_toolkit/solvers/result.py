@@ -11,8 +11,26 @@ from enum import Enum
 
 import numpy as np
 
-from ..tasks.base import TaskValue
+from ..errors import InvalidSettingError
+from ..tasks.base import Task, TaskValue
 from .qp import QProblem
+
+
+class ByTask(dict):
+    """A dict keyed by task name that also takes the Task object itself: ``d[task] == d[task.name]``."""
+
+    @staticmethod
+    def _key(key):
+        return key.name if isinstance(key, Task) else key
+
+    def __getitem__(self, key):
+        return dict.__getitem__(self, self._key(key))
+
+    def __contains__(self, key) -> bool:
+        return dict.__contains__(self, self._key(key))
+
+    def get(self, key, default=None):
+        return dict.get(self, self._key(key), default)
 
 
 class StepStatus(str, Enum):
@@ -40,11 +58,16 @@ class StepResult:
         q: next configuration q ⊕ v·dt (size nq), always within the joint limits.
         v: joint velocity (size nv, rad/s or m/s).
         status: a StepStatus.
-        values: task name -> TaskValue (residual, Jacobian) at the *input* configuration.
+        values: task -> TaskValue (residual, Jacobian) at the *input* configuration.
         qp: the QProblem that was solved, for inspection.
         backend_status: the backend's own status text.
-        errors: task name -> error summary at the input configuration (m, rad), computed on
-            first access from the residuals.
+        errors: task -> error summary (m, rad) at the step's *input* configuration: what this
+            step set out to correct (computed on first access from the residuals).
+        errors_after: task -> error summary at the *returned* q: what is left after the step
+            (evaluated on first access; see its docstring).
+
+    ``values``, ``errors`` and ``errors_after`` are keyed by task name and also take the task
+    object: ``step.errors[task]``.
     """
 
     q: np.ndarray
@@ -55,13 +78,39 @@ class StepResult:
     backend_status: str = ""
     _tasks: tuple = field(default=(), repr=False)
     _errors: dict = field(default_factory=dict, repr=False)
+    _robot: object = field(default=None, repr=False)  # the solver's robot, for errors_after
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.values, ByTask):
+            self.values = ByTask(self.values)
+        # the targets the step worked towards (errors_after refuses to read others)
+        self._targets = tuple([getattr(t, "target", None) for t in self._tasks])
+        self._errors_after = None
 
     @property
     def errors(self) -> dict[str, dict[str, float]]:
-        if len(self._errors) < len(self._tasks):
+        if len(self._errors) < len(self._tasks) or not isinstance(self._errors, ByTask):
             done = self._errors
-            self._errors = {t.name: done[t.name] if t.name in done else t.errors(None, self.values[t.name]) for t in self._tasks}
+            self._errors = ByTask({t.name: done[t.name] if t.name in done else t.errors(None, self.values[t.name])
+                                   for t in self._tasks})
         return self._errors
+
+    @property
+    def errors_after(self) -> dict[str, dict[str, float]]:
+        """Task -> error summary (m, rad) at the returned q, with the targets of this step.
+
+        Evaluated on first access (it updates the solver's robot at q, which the next step from q
+        reuses); a target replaced since the step (``set_target``) raises InvalidSettingError.
+        """
+        if self._errors_after is None:
+            if self._robot is None:
+                raise InvalidSettingError("this StepResult was made without its robot: errors_after is not available")
+            if any(now is not then for now, then in zip([getattr(t, "target", None) for t in self._tasks], self._targets)):
+                raise InvalidSettingError("a task's target changed after this step: read errors_after before set_target")
+            robot = self._robot
+            robot.update(self.q)
+            self._errors_after = ByTask({t.name: t.errors(robot, t.compute(robot)) for t in self._tasks})
+        return self._errors_after
 
     @property
     def ok(self) -> bool:
