@@ -1,4 +1,4 @@
-"""Singularity and manipulability analysis of a frame Jacobian (seed 001, seed 003 §3).
+"""Singularity and manipulability analysis of a frame Jacobian (Mellodge, Chiaverini et al., §3).
 
 For J (m x nv) at a frame with SVD J = U Σ Vᵀ:
 - singular values σ_1 ≥ … ≥ σ_m (units of the task per rad);

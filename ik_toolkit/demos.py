@@ -110,7 +110,7 @@ def whole_body(n_targets: int = 3, dt: float = 0.01, steps: int = 400, seed: int
                record: str | None = None, out=print) -> dict:
     """Talos reaches with its right hand while both soles and the centre of mass hold still.
 
-    The stack of BENCHMARKS.md §2: soles (priority 0), CoM (1), hand (2; position 1,
+    The stack of docs/benchmarks.md §2: soles (priority 0), CoM (1), hand (2; position 1,
     orientation 0.01), posture (3); with ``hierarchy="weighted"`` the same tasks are
     weighted instead (Pink's costs squared: soles 1e4, CoM 100, hand 1 / 0.01, posture
     1e-4). Targets are offsets of U([-0.1, -0.2, -0.2], [0.3, 0.2, 0.3]) m from the hand's
@@ -121,11 +121,12 @@ def whole_body(n_targets: int = 3, dt: float = 0.01, steps: int = 400, seed: int
     q = robot.home
     feet = [robot.end_effectors["left_foot"], robot.end_effectors["right_foot"]]
     hand = robot.end_effectors["right_hand"]
-    soles = [FrameTask(f, robot.frame_pose(q, f), weight=1e4, priority=0) for f in feet]
+    level = (lambda p: p) if hierarchy == "strict" else (lambda p: 0)  # weighted: one level, the weights trade
+    soles = [FrameTask(f, robot.frame_pose(q, f), weight=1e4, priority=level(0)) for f in feet]
     robot.update(q)
     com0 = robot.com().copy()
-    hand_task = FrameTask(hand, robot.frame_pose(q, hand), orientation_weight=0.01, priority=2)
-    tasks = [*soles, CoMTask(com0, weight=100.0, priority=1), hand_task, PostureTask(q, weight=1e-4, priority=3)]
+    hand_task = FrameTask(hand, robot.frame_pose(q, hand), orientation_weight=0.01, priority=level(2))
+    tasks = [*soles, CoMTask(com0, weight=100.0, priority=level(1)), hand_task, PostureTask(q, weight=1e-4, priority=level(3))]
     ik = DifferentialIK(robot, tasks, [JointLimits(), VelocityLimits()], hierarchy=hierarchy)
     rng = np.random.default_rng(seed)
     home_hand = robot.frame_pose(q, hand)

@@ -1,8 +1,8 @@
 """The sources' experiments, reproduced as data: tests assert on it, notebooks plot it.
 
-- :func:`tzafestas_triangle`, :func:`tzafestas_circle`: seed 002 §5, the 7-dof two-elbow arm.
-- :func:`iterating_ik`: seed 000 slide 30, "iterating IK to follow a trajectory".
-- :func:`dual_arm_coordinated_motion`: seed 003 §5, the absolute frame of Talos's hands moves
+- :func:`tzafestas_triangle`, :func:`tzafestas_circle`: Tzafestas et al., §5, the 7-dof two-elbow arm.
+- :func:`iterating_ik`: Toussaint, slide 30, "iterating IK to follow a trajectory".
+- :func:`dual_arm_coordinated_motion`: Chiaverini et al., §5, the absolute frame of Talos's hands moves
   while their relative pose is held.
 """
 
@@ -45,8 +45,8 @@ def frame_positions(robot: Robot, q: np.ndarray, frame: str) -> np.ndarray:
     return np.array([robot.frame_pose(qk, frame).translation for qk in q])
 
 
-# ---------------------------------------------------------------------------- seed 002
-#: DH twists α1..α7 (rad) chosen for seed 002's arm, which the paper does not give. Joint 1 is
+# ---------------------------------------------------------------------------- Tzafestas et al.
+#: DH twists α1..α7 (rad) chosen for Tzafestas et al.'s arm, which the paper does not give. Joint 1 is
 #: vertical, joints 2 and 3 are the two parallel elbows, d4 = 1 m is a forearm along joint 4's
 #: axis, and joints 4-7 form a wrist with consecutive axes at right angles at one point.
 #: The arm is far from singular on both paths (smallest singular value of the 6x7 Jacobian
@@ -55,7 +55,7 @@ TZAFESTAS_TWISTS = (np.pi / 2, 0.0, np.pi / 2, -np.pi / 2, np.pi / 2, -np.pi / 2
 
 
 def tzafestas_arm(twists=TZAFESTAS_TWISTS) -> Robot:
-    """Seed 002's 7-dof two-elbow all-revolute arm: d1 = a2 = a3 = d4 = 1 m, d5 = a6 = a7 = 0.
+    """Tzafestas et al.'s 7-dof two-elbow all-revolute arm: d1 = a2 = a3 = d4 = 1 m, d5 = a6 = a7 = 0.
 
     Standard DH rows (a, α, d, θ_offset) with every other length 0 and no offsets; the
     frame ``ee`` is the wrist centre with the wrist's orientation.
@@ -89,7 +89,7 @@ def _horizontal_frame(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def tzafestas_triangle(direction: str = "counterclockwise", side: float = 0.3, segment_time: float = 2.0,
                        dt: float = 0.025, iterations: int = 2, tolerance: float = 1e-5,
                        posture_weight: float | None = None, robot: Robot | None = None) -> Reproduction:
-    """Seed 002: trace a triangle from q0 = 0.2 rad on every joint, at 25 ms samples.
+    """Tzafestas et al.: trace a triangle from q0 = 0.2 rad on every joint, at 25 ms samples.
 
     The paper gives neither the vertices nor the orientation: here an equilateral triangle
     of `side` m in the horizontal plane, starting at the wrist position at q0, first edge
@@ -118,7 +118,7 @@ def tzafestas_triangle(direction: str = "counterclockwise", side: float = 0.3, s
 
 def tzafestas_circle(radius: float = 0.1, period: float = 3.0, dt: float = 0.025, iterations: int = 2,
                      tolerance: float = 1e-5, posture_weight: float | None = 1e-6, robot: Robot | None = None) -> Reproduction:
-    """Seed 002: a 0.1 m horizontal circle from q0 = (0.4, 0.4, 0.4, 0.2, 0.2, 0.2, 0.2), wrist orientation constant.
+    """Tzafestas et al.: a 0.1 m horizontal circle from q0 = (0.4, 0.4, 0.4, 0.2, 0.2, 0.2, 0.2), wrist orientation constant.
 
     The paper centres it at (2.165, 0.958, −0.566); with :data:`TZAFESTAS_TWISTS` the wrist
     at q0 is at (2.151, 0.909, 1.410), which is not on that circle (the twists are ours),
@@ -142,15 +142,15 @@ def tzafestas_circle(radius: float = 0.1, period: float = 3.0, dt: float = 0.025
     return Reproduction("tzafestas_circle", robot, path, traj, summary)
 
 
-# ---------------------------------------------------------------------------- seed 000
+# ---------------------------------------------------------------------------- Toussaint
 def planar_arm(lengths=(1.0, 1.5, 0.5)) -> Robot:
-    """A planar arm of revolute joints about z (seed 001's 3-link example: l = 1, 1.5, 0.5 m)."""
+    """A planar arm of revolute joints about z (Mellodge's 3-link example: l = 1, 1.5, 0.5 m)."""
     return Robot.from_dh([(float(l), 0.0, 0.0, 0.0) for l in lengths], name="planar_arm")
 
 
 @dataclass
 class IteratingIK:
-    """Seed 000's loop ``q_t = q_t−1 + J♯(y_t − φ(q_t−1))``, ``y_t = y0 + (t/T)(y* − y0)``, for several T.
+    """Toussaint's loop ``q_t = q_t−1 + J♯(y_t − φ(q_t−1))``, ``y_t = y0 + (t/T)(y* − y0)``, for several T.
 
     Attributes:
         robot: the arm.
@@ -183,7 +183,7 @@ class IteratingIK:
 
 
 def iterating_ik(steps=(1, 2, 5, 10, 100), target=(1.5, 1.0, 0.0), q0=None, robot: Robot | None = None) -> IteratingIK:
-    """Seed 000 slide 30: follow the straight line to y* in T steps, one pseudo-inverse step each.
+    """Toussaint, slide 30: follow the straight line to y* in T steps, one pseudo-inverse step each.
 
     Each step is one linearisation of φ at q_t−1: the step lands on y_t only up to the
     second-order term, so φ(q_t) ≠ y_t; the feedback (y_t − φ(q_t−1)) then stops the errors
@@ -191,7 +191,7 @@ def iterating_ik(steps=(1, 2, 5, 10, 100), target=(1.5, 1.0, 0.0), q0=None, robo
     T = 1 and y* far the single linear step misses by a large fraction of the distance;
     iterating it (Gauss-Newton, slide 32) converges.
 
-    The robot is seed 001's planar 3-link arm (l = 1, 1.5, 0.5 m; q0 = 45°, 60°, −20°);
+    The robot is Mellodge's planar 3-link arm (l = 1, 1.5, 0.5 m; q0 = 45°, 60°, −20°);
     J♯ is the pseudo-inverse (the QP with damping 1e-6, no constraints); dt = 1 per step.
     """
     robot = robot or planar_arm()
@@ -206,7 +206,7 @@ def iterating_ik(steps=(1, 2, 5, 10, 100), target=(1.5, 1.0, 0.0), q0=None, robo
     return IteratingIK(robot, y0, y_star, runs, gauss_newton)
 
 
-# ---------------------------------------------------------------------------- seed 003
+# ---------------------------------------------------------------------------- Chiaverini et al.
 _ARM_JOINTS = [f"arm_{side}_{i}_joint" for side in ("left", "right") for i in range(1, 8)]
 #: Left arm joints 1-7 (rad) of the start posture: elbows bent, wrists away from the
 #: singular straight wrist of half_sitting; the right arm mirrors it.
@@ -232,7 +232,7 @@ def talos_arms(talos: Robot | None = None) -> Robot:
 
 def dual_arm_coordinated_motion(segment_time: float = 1.5, dt: float = 0.01, posture_weight: float = 1e-6,
                                 robot: Robot | None = None) -> Reproduction:
-    """Seed 003 §5: move the absolute frame of the two hands, hold their relative pose (a grasped object).
+    """Chiaverini et al., §5: move the absolute frame of the two hands, hold their relative pose (a grasped object).
 
     Stack: DualArmAbsoluteTask (tracked: the path below), DualArmRelativeTask held at its
     start value (the object does not deform), PostureTask to the start (weight

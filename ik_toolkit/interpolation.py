@@ -1,4 +1,4 @@
-"""Interpolation in joint space and in task space (seed 000 slides 44-45, seed 002 §2.1).
+"""Interpolation in joint space and in task space (Toussaint, slides 44-45, Tzafestas et al., §2.1).
 
 Joint space (slide 44): first optimise the final configuration,
 
@@ -6,7 +6,7 @@ Joint space (slide 44): first optimise the final configuration,
 
 by Gauss-Newton, then interpolate ``q_t = q0 ⊕ MP(t/T)·(q_T ⊖ q0)`` with a motion profile.
 
-Task space (seed 002's drive transformation, after Paul): a straight line for the position and
+Task space (Tzafestas et al.'s drive transformation, after Paul): a straight line for the position and
 a rotation about one fixed axis for the orientation,
 
     p(s) = p0 + MP(s) (p1 − p0),    R(s) = R0 exp(MP(s) log(R0ᵀ R1)),
@@ -110,7 +110,7 @@ def driving(task) -> Iterator:
 # ---------------------------------------------------------------------------- joint space
 def final_configuration(robot, q0, task, horizon: int = 1, joint_weight: float = 1e-6, constraints=None,
                         iterations: int = 100, tolerance: float = 1e-10, backend: str = "daqp") -> np.ndarray:
-    """Seed 000 slide 44, step 1: q_T = argmin ‖q ⊖ q0‖²_{W/T} + ‖r(q)‖²_C, by Gauss-Newton.
+    """Toussaint, slide 44, step 1: q_T = argmin ‖q ⊖ q0‖²_{W/T} + ‖r(q)‖²_C, by Gauss-Newton.
 
     Each Gauss-Newton step is one DifferentialIK step with dt = 1 s over the stack
     [task (weights C = task.weights, gain 1/dt), PostureTask(q0, weight W/T)], under
@@ -145,7 +145,7 @@ def final_configuration(robot, q0, task, horizon: int = 1, joint_weight: float =
 
 
 def interpolate_joints(robot, q0, target, n_or_times, profile: Profile | str = "sine", **optimise) -> np.ndarray:
-    """Joint-space interpolation ``q_t = q0 ⊕ MP(s_t)·(q_T ⊖ q0)`` (seed 000 slide 44).
+    """Joint-space interpolation ``q_t = q0 ⊕ MP(s_t)·(q_T ⊖ q0)`` (Toussaint, slide 44).
 
     Args:
         q0: start configuration (nq,).
@@ -180,7 +180,7 @@ _METHODS = ("drive", "screw")
 def interpolate_poses(T0, T1, n_or_times, profile: Profile | str = "sine", method: str = "drive") -> list[pin.SE3]:
     """Poses from T0 to T1 (pinocchio.SE3 or 4x4, world ← frame) along a profile.
 
-    ``method="drive"`` (default, seed 002): straight line and rotation about the fixed axis
+    ``method="drive"`` (default, Tzafestas et al.): straight line and rotation about the fixed axis
     of R0ᵀR1 (see module docstring); ``"screw"``: the SE(3) exponential path.
     """
     T0, T1 = as_se3(T0, "T0"), as_se3(T1, "T1")
@@ -235,7 +235,7 @@ def pose_path(waypoints: Sequence, durations, dt: float, profile: Profile | str 
 
     Each segment starts and ends at rest for profiles with MP'(0) = MP'(1) = 0 (sine,
     quintic, trapezoidal); ``linear`` moves at constant speed through each segment, as
-    seed 002's r = t/T.
+    Tzafestas et al.'s r = t/T.
 
     Args:
         waypoints: at least 2 poses (SE3 or 4x4).

@@ -1,4 +1,4 @@
-"""Motion profiles MP: [0, 1] → [0, 1] with MP(0) = 0 and MP(1) = 1 (seed 000, slides 41-43).
+"""Motion profiles MP: [0, 1] → [0, 1] with MP(0) = 0 and MP(1) = 1 (Toussaint, slides 41-43).
 
 An interpolation between x0 and x_T over a duration T reads ``x(t) = x0 + MP(t/T) (x_T − x0)``,
 so ``ẋ = MP'(s)/T · (x_T − x0)`` and ``ẍ = MP''(s)/T² · (x_T − x0)``. Each profile gives MP,
@@ -9,7 +9,7 @@ the fastest duration under |ẋ| ≤ v and |ẍ| ≤ a is ``max(MP'_max |Δ|/v, 
 Outside [0, 1], s is clipped: the motion rests at its end values (zero derivatives).
 
 - :data:`linear` (ramp) MP = s: constant velocity, infinite acceleration at both ends.
-- :data:`sine` MP = ½[1 − cos πs]: seed 000's compromise between peak velocity and acceleration.
+- :data:`sine` MP = ½[1 − cos πs]: Toussaint's compromise between peak velocity and acceleration.
 - :data:`quintic` MP = 10s³ − 15s⁴ + 6s⁵: minimum jerk, zero velocity and acceleration at the ends.
 - :class:`Trapezoidal`: constant acceleration, cruise, constant deceleration (bang-coast-bang);
   :meth:`Trapezoidal.fastest` picks the shape that is fastest under velocity and

@@ -1,12 +1,12 @@
 """Joint trajectories: the Trajectory record, time scaling under joint limits, and tracking.
 
-Tracking is the closed-loop inverse kinematics of seed 003 (eq. 5), ``q̇ = J†(ẋ_d + K e)``,
+Tracking is the closed-loop inverse kinematics of Chiaverini et al. (eq. 5), ``q̇ = J†(ẋ_d + K e)``,
 run through any DifferentialIK stack: at sample k the tracked task asks
 
     J v = ẋ_d,k − K r(q_k; P_k),     ẋ_d,k = (P_k+1 ⊖ P_k)/Δt_k   (feed-forward),
 
-and q_k+1 = q_k ⊕ v Δt_k. With K = 1/Δt this is one Gauss-Newton step onto P_k+1 (seed 000,
-"iterating IK to follow a trajectory"). Seed 002 then corrects at position level: up to
+and q_k+1 = q_k ⊕ v Δt_k. With K = 1/Δt this is one Gauss-Newton step onto P_k+1 (Toussaint,
+"iterating IK to follow a trajectory"). Tzafestas et al. then correct at position level: up to
 ``iterations − 1`` further Newton steps onto P_k+1, each with a step size h ∈ {1, ½, ¼, ...}
 that makes the error decrease (its eq. 18), until ‖r‖ ≤ tolerance.
 """
@@ -370,9 +370,9 @@ def track(robot_or_ik, q0, frame, poses, dt=None, *, iterations: int = 1, tolera
         iterations: IK iterations allowed per sample (≥ 1): the CLIK step and then position
             corrections (these ignore velocity limits over the sample: each step respects
             them, their sum may not).
-        tolerance: stop correcting once ‖r‖ of the tracked task (m and rad, like seed 002's
+        tolerance: stop correcting once ‖r‖ of the tracked task (m and rad, like Tzafestas et al.'s
             error index) is at most this; None runs all `iterations`.
-        feedforward: add ẋ_d (seed 003 eq. 5); without it the motion lags unless K = 1/dt.
+        feedforward: add ẋ_d (Chiaverini et al., eq. 5); without it the motion lags unless K = 1/dt.
         gain: K (1/s) of the FrameTask built for a Robot; None is 1/dt. For a stack, set the
             task's own gain.
         posture_weight: weight of a PostureTask to q0 built for a Robot (keeps the
@@ -460,7 +460,7 @@ def _run(ik, task, q0: np.ndarray, path: PosePath, iterations: int, tolerance: f
                     worst = corr.status
                 trial, scale = corr.q, 1.0
                 e_trial = residual_norm(trial)
-                while e_trial >= err and scale > 1.0 / 16:  # seed 002 eq. 18: h such that G decreases
+                while e_trial >= err and scale > 1.0 / 16:  # Tzafestas et al., eq. 18: h such that G decreases
                     scale *= 0.5
                     trial = robot.integrate(q_next, scale * h * corr.v)
                     e_trial = residual_norm(trial)

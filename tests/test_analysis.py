@@ -1,4 +1,4 @@
-"""Manipulability analysis: seed 001's 3-link planar arm and UR5 singularities."""
+"""Manipulability analysis: Mellodge's 3-link planar arm and UR5 singularities."""
 
 import numpy as np
 import pytest

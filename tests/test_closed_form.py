@@ -1,4 +1,4 @@
-"""Closed-form differential IK: agreement with the QP where the math says so, seed 001's arm, singularities."""
+"""Closed-form differential IK: agreement with the QP where the math says so, Mellodge's arm, singularities."""
 
 import numpy as np
 import pinocchio as pin
@@ -7,7 +7,7 @@ import pytest
 import ik_toolkit as ikt
 
 DT = 0.01
-L1, L2, L3 = 1.0, 1.5, 0.5  # seed 001's 3-link planar arm
+L1, L2, L3 = 1.0, 1.5, 0.5  # Mellodge's 3-link planar arm
 
 
 def frame_task_at(robot, q, frame, rng, scale=0.05):
@@ -51,7 +51,7 @@ def test_pseudo_inverse_is_the_least_norm_qp_and_null_space_projection_the_neare
 
 
 def test_weighted_pseudo_inverse_is_the_least_metric_norm_qp(talos, rng):
-    """Seed 003 eq. 74 with eq. 75's base/arm metric."""
+    """Chiaverini et al., eq. 74 with eq. 75's base/arm metric."""
     q = talos.home
     J, e = task_rows(talos, q, frame_task_at(talos, q, "gripper_right_base_link", rng))
     M = ikt.base_arm_metric(talos, 0.2)
@@ -59,7 +59,7 @@ def test_weighted_pseudo_inverse_is_the_least_metric_norm_qp(talos, rng):
     assert ikt.weighted_pseudo_inverse(J, M) @ e == pytest.approx(qp, abs=1e-8)
 
 
-# ---------------------------------------------------------------------------- seed 001's planar arm
+# ---------------------------------------------------------------------------- Mellodge's planar arm
 def planar_jacobian(theta):
     """The seed's J(Θ), written out: rows ẋ, ẏ of the tip of links 1, 1.5, 0.5."""
     t1, t12, t123 = theta[0], theta[0] + theta[1], theta.sum()
@@ -119,7 +119,7 @@ def test_seed_001_svd_example_is_reproduced(arm):
 
 
 def test_toward_the_stretched_singularity_pinv_grows_without_bound_and_dls_stays_bounded():
-    """ẋ = (5, 5) drives the arm out to θ2 = θ3 = 0 (seed 001); there the radial direction is lost."""
+    """ẋ = (5, 5) drives the arm out to θ2 = θ3 = 0 (Mellodge); there the radial direction is lost."""
     lam = 0.05
     xdot = np.array([5.0, 5.0])
     pinv_rates, dls_rates = [], []

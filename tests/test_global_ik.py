@@ -1,6 +1,6 @@
-"""Global IK: solve_ik (TRAC-IK protocol), all_solutions (seed 001's branches), bad input.
+"""Global IK: solve_ik (TRAC-IK protocol), all_solutions (DeMers & Kreutz-Delgado's branches), bad input.
 
-The TRAC-IK protocol (BENCHMARKS.md §3) is run with an iteration budget instead of its
+The TRAC-IK protocol (docs/benchmarks.md §3) is run with an iteration budget instead of its
 5 ms timeout so that the test does not depend on the machine's load; the timed figures
 are in benchmarks/global_ik.py.
 """
@@ -350,7 +350,7 @@ def test_bad_targets(ur5):
         ikt.all_solutions(ur5, {"tool0": T}, attempts=0)
 
 
-# ---------------------------------------------------------------------- branches (seed 001)
+# ---------------------------------------------------------------------- branches (DeMers & Kreutz-Delgado)
 UR5_D = [0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823]
 UR5_A = [0.0, -0.425, -0.39225, 0.0, 0.0, 0.0]
 UR5_ALPHA = [np.pi / 2, 0.0, 0.0, np.pi / 2, -np.pi / 2, 0.0]

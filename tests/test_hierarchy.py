@@ -610,7 +610,7 @@ def test_support_polygon_geometry():
 
 
 def test_metric_gives_the_weighted_pseudo_inverse(talos, rng):
-    """One task, no limits, tiny damping: v = M⁻¹Jᵀ(JM⁻¹Jᵀ)⁻¹ ẋ* (seed 003, eq. 74).
+    """One task, no limits, tiny damping: v = M⁻¹Jᵀ(JM⁻¹Jᵀ)⁻¹ ẋ* (Chiaverini et al., eq. 74).
 
     (1e-9: the weighted QP of a 3-row task in 38 variables is only as definite as its damping.)"""
     q = talos.home

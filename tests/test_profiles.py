@@ -51,7 +51,7 @@ def test_peaks_are_the_maxima(mp):
 
 
 def test_closed_forms():
-    # seed 000: MP_sin(s) = ½[1 − cos πs]
+    # Toussaint: MP_sin(s) = ½[1 − cos πs]
     np.testing.assert_allclose(profiles.sine(S), 0.5 * (1 - np.cos(np.pi * S)))
     np.testing.assert_allclose(profiles.linear(S), S)
     assert profiles.sine.velocity(0.5) == pytest.approx(np.pi / 2)

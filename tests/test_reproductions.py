@@ -32,7 +32,7 @@ def test_tzafestas_arm_geometry(arm):
 
 @pytest.mark.parametrize("direction", ["counterclockwise", "clockwise"])
 def test_tzafestas_triangle(arm, direction):
-    """Seed 002: the tip returns to the start within 0.5 mm, 1-2 iterations per 25 ms sample."""
+    """Tzafestas et al.: the tip returns to the start within 0.5 mm, 1-2 iterations per 25 ms sample."""
     rep = ex.tzafestas_triangle(direction, robot=arm)
     s = rep.summary
     assert s["samples"] == 241 and np.allclose(np.diff(rep.trajectory.times), 0.025)
@@ -59,7 +59,7 @@ def test_tzafestas_triangle_direction_is_checked(arm):
 
 
 def test_tzafestas_circle(arm):
-    """Seed 002: 0.1 m circle, wrist orientation constant, error ≤ 0.5 mm, back within 0.05 rad."""
+    """Tzafestas et al.: 0.1 m circle, wrist orientation constant, error ≤ 0.5 mm, back within 0.05 rad."""
     rep = ex.tzafestas_circle(robot=arm)
     s = rep.summary
     centre = np.array([s["centre_x"], s["centre_y"], s["centre_z"]])
@@ -82,7 +82,7 @@ def test_tzafestas_circle(arm):
 
 
 def test_iterating_ik_does_not_follow_the_line_exactly():
-    """Seed 000 slide 30: one linearised step per sample leaves a second-order error."""
+    """Toussaint, slide 30: one linearised step per sample leaves a second-order error."""
     res = ex.iterating_ik()
     s = res.summary
     for T in (1, 2, 5, 10, 100):
@@ -105,7 +105,7 @@ def test_iterating_ik_does_not_follow_the_line_exactly():
 
 
 def test_dual_arm_coordinated_motion(talos):
-    """Seed 003 §5: the absolute frame moves while the relative pose is held (≤ 1e-4 m)."""
+    """Chiaverini et al., §5: the absolute frame moves while the relative pose is held (≤ 1e-4 m)."""
     rep = ex.dual_arm_coordinated_motion(robot=ex.talos_arms(talos))
     s = rep.summary
     assert rep.robot.nq == 14 and not rep.robot.has_floating_base

@@ -1,4 +1,4 @@
-"""Talos whole body with strict priorities: soles 0, CoM 1, right hand 2, posture 3 (BENCHMARKS.md §2).
+"""Talos whole body with strict priorities: soles 0, CoM 1, right hand 2, posture 3 (docs/benchmarks.md §2).
 
 Must hold: over 400 steps at dt = 0.01 s the soles drift ≤ 1e-6 m, a hand target far out of
 reach never moves the feet, the joint position and velocity limits are never exceeded; on

@@ -95,7 +95,7 @@ def test_interpolate_joints_between_configurations(ur5, talos, rng):
 
 
 def test_interpolate_joints_optimises_the_final_configuration(panda, rng):
-    """Seed 000 slide 44: q_T = argmin ‖q − q0‖²_{W/T} + ‖y_T − φ(q)‖²_C, then a profile."""
+    """Toussaint, slide 44: q_T = argmin ‖q − q0‖²_{W/T} + ‖y_T − φ(q)‖²_C, then a profile."""
     q0 = panda.home
     q_other = panda.random_configuration(rng, margin=0.2)
     frame = "panda_hand_tcp"
@@ -165,7 +165,7 @@ def _line(robot, q0, frame, offset, n, dt):
 
 
 def test_clik_feedforward_removes_the_lag(ur5):
-    """Seed 003 eq. 5: with K < 1/dt, the feed-forward ẋ_d is what keeps the error small."""
+    """Chiaverini et al., eq. 5: with K < 1/dt, the feed-forward ẋ_d is what keeps the error small."""
     path = _line(ur5, UR5_HOME, "tool0", [0.1, 0.1, -0.1], 101, 0.01)
     with_ff = ikt.track(ur5, UR5_HOME, "tool0", path, gain=20.0)
     without = ikt.track(ur5, UR5_HOME, "tool0", path, gain=20.0, feedforward=False)
@@ -261,7 +261,7 @@ def test_trajectory_save_load_and_plot(ur5, tmp_path):
 def test_track_bad_input(ur5):
     T = ur5.frame_pose(UR5_HOME, "tool0")
     with pytest.raises(UnknownNameError, match="closest: tool0"):
-        ikt.track(ur5, UR5_HOME, "tool", [T, T], 0.01)
+        ikt.track(ur5, UR5_HOME, "tool9", [T, T], 0.01)  # ("tool" is the UR5's role for tool0: a frame name)
     with pytest.raises(InvalidSettingError, match="empty path"):
         ikt.track(ur5, UR5_HOME, "tool0", [], 0.01)
     with pytest.raises(InvalidSettingError, match="strictly increasing"):

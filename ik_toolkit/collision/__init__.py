@@ -4,7 +4,7 @@
 - :mod:`.distance`: the real-time geometry of a robot (``CollisionModel.of(robot)``), pair
   filtering, signed distances, witness points, distance Jacobians;
 - :mod:`.avoidance`: the velocity-damper constraint ``CollisionAvoidance``;
-- :mod:`.penetration`: seed 000's collision-penetration map as a task;
+- :mod:`.penetration`: Toussaint's collision-penetration map as a task;
 - :mod:`.validity`: valid configurations, motions and paths (real-time geometry, then the meshes).
 
 The obstacles they keep clear of are the robot's world, ``robot.obstacles`` (``ik_toolkit.obstacles``,

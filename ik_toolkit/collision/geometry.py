@@ -1,6 +1,6 @@
 """Collision geometry fit for control rate: convex hulls or capsules enclosing the meshes.
 
-Distances between raw triangle meshes cost milliseconds (BENCHMARKS.md §4); between
+Distances between raw triangle meshes cost milliseconds (docs/benchmarks.md §4); between
 convex shapes coal's GJK/EPA takes about a microsecond. Each simplified shape *encloses*
 its mesh (every vertex is inside), so keeping the simplified shapes apart keeps the
 original meshes apart.

@@ -1,4 +1,4 @@
-"""Seed 000's collision-penetration map as a soft task (p. 65).
+"""Toussaint's collision-penetration map as a soft task (p. 65).
 
     φ_col(q) = (1/m) Σ_k [m − d_k]⁺,        J_col = −(1/m) Σ_{k: d_k < m} J_{d_k}
 

@@ -1,4 +1,4 @@
-"""All solution branches of an IK problem (seed 001: the inverse is not unique).
+"""All solution branches of an IK problem (DeMers & Kreutz-Delgado: the inverse is not unique).
 
 A non-redundant arm reaches a pose in finitely many ways: two for a planar 2-link arm
 (elbow up / down), four "postures" of a PUMA for a wrist position (shoulder left /

@@ -2,11 +2,11 @@
 
 ``targets`` (a dict frame -> SE3 / position, or a list of Task objects) become *goals*
 (tasks at priority 0, which must be met) and *preferences* (tasks at priority ≥ 1,
-minimised in the null space of the goals: seed 000's ``‖q − q0‖²_W`` term). The problem
+minimised in the null space of the goals: Toussaint's ``‖q − q0‖²_W`` term). The problem
 evaluates the stacked goal residual r, the weighted ``e = W^½ r`` and its Jacobian over
 the active joints (those that move a goal or a preference, see ``joints.py``).
 
-Success test (TRAC-IK's, BENCHMARKS.md §3): every goal row with a non-zero weight has
+Success test (TRAC-IK's, docs/benchmarks.md §3): every goal row with a non-zero weight has
 ``|r_i| ≤ tol``, unweighted. For a pose these rows are the Cartesian components of
 ``r = [p − p_t; log3(R R_tᵀ)]`` in world axes: x, y, z (m) and the rotation vector of
 the error rotation ``R R_tᵀ`` (about the world x, y, z axes, rad; KDL's ``diff``).
@@ -287,7 +287,7 @@ class IKProblem:
 
         With the goal Jacobian J (weighted, dim x n), ``N = I − J⁺J`` and the weighted
         preference stack (e2, J2): ``z = argmin ‖J2 N z + e2‖² + λ‖z‖²``; the step ``N z``
-        (seed 000's ``(I − J♯J) h``) leaves the goals' linearisation unchanged.
+        (Toussaint's ``(I − J♯J) h``) leaves the goals' linearisation unchanged.
         """
         self.scratch.update(q)
         rows_e, rows_J = [], []

@@ -1,12 +1,12 @@
 """Position-level IK: Levenberg-Marquardt descents with random restarts in a time budget.
 
-IK as optimisation (seed 000): ``q* = argmin_q ‖r(q)‖²_W`` over the joint limits, solved
+IK as optimisation (Toussaint): ``q* = argmin_q ‖r(q)‖²_W`` over the joint limits, solved
 by damped Gauss-Newton steps on the stacked weighted goal residual ``e = W^½ r``::
 
     dq = −Jᵀ (J Jᵀ + λ I)⁻¹ e        (m ≤ n; else −(JᵀJ + λ I)⁻¹ Jᵀ e)
     λ = μ ‖e‖                        (error-scaled damping: Gauss-Newton near the goal)
 
-A step is kept only if the error index ``G = ‖e‖²`` decreases (seed 002's rule for the
+A step is kept only if the error index ``G = ‖e‖²`` decreases (Tzafestas et al.'s rule for the
 step size h); otherwise μ grows, which shortens and turns the step towards the gradient.
 Joint limits hold at every iterate: a revolute coordinate that leaves its range is
 turned by 2π back inside where possible (same pose; always for a full-turn range);

@@ -1,4 +1,4 @@
-"""Closed-form differential IK (seed 003 §1–3, seed 000 "hierarchical IK & nullspace motion").
+"""Closed-form differential IK (Chiaverini et al., §1–3, Toussaint "hierarchical IK & nullspace motion").
 
 Each method maps a Jacobian J (m x n) and a desired rate e = ẋ* = ẋ_d − K r (m,) to a
 velocity v (n,), with no inequality constraints (joint limits are only clipped after
@@ -6,7 +6,7 @@ integration by :class:`ClosedFormIK`):
 
 - pseudo-inverse (SVD): v = J† e, the least-norm least-squares solution;
 - damped least squares: v = Jᵀ (J Jᵀ + λ² I)⁻¹ e, bounded by ‖e‖ / (2λ) at any singularity;
-  λ² may follow the smallest singular value (Chiaverini 1993, the estimate seed 003 cites):
+  λ² may follow the smallest singular value (Chiaverini 1993, the estimate Chiaverini et al. cite):
   λ² = (1 − (σ_min/ε)²) λ²_max when σ_min < ε, else 0;
 - weighted pseudo-inverse (eq. 74): J_M† = M⁻¹ Jᵀ (J M⁻¹ Jᵀ)⁻¹ for a diagonal metric M;
 - Jacobian transpose (eq. 6): v = α Jᵀ e;
@@ -14,7 +14,7 @@ integration by :class:`ClosedFormIK`):
 - task priority: the recursive solution v_k = v_{k−1} + (J_k N_{k−1})† (e_k − J_k v_{k−1})
   (Siciliano & Slotine 1991; the strict QP cascade when no inequality is active), eq. 39
   v = J_1† e_1 + (I − J_1† J_1) J_2^# e_2 with J_2^# the DLS inverse, eq. 40 with J_2ᵀ e_2 in
-  its place, and seed 000's nesting q = J_1^# y_1 + (I − J_1^# J_1)[J_2^# y_2 + (I − J_2^# J_2) a]
+  its place, and Toussaint's nesting q = J_1^# y_1 + (I − J_1^# J_1)[J_2^# y_2 + (I − J_2^# J_2) a]
   with J_i^# = W⁻¹ J_iᵀ (J_i W⁻¹ J_iᵀ + I/ρ_i)⁻¹ (ρ_i → ∞: the exact hierarchy).
 
 Eq. 39 and the nesting equal the recursive solution when the levels are decoupled
@@ -77,25 +77,25 @@ def dls_step(J: np.ndarray, e: np.ndarray, damping: float | None = None, epsilon
 
 
 def weighted_pseudo_inverse(J: np.ndarray, metric) -> np.ndarray:
-    """Seed 003 eq. 74: J_M† = M⁻¹ Jᵀ (J M⁻¹ Jᵀ)† for a diagonal metric M (vector of its entries)."""
+    """Chiaverini et al., eq. 74: J_M† = M⁻¹ Jᵀ (J M⁻¹ Jᵀ)† for a diagonal metric M (vector of its entries)."""
     J = np.atleast_2d(J)
     Minv = 1.0 / check_metric(metric, J.shape[1])
     return (Minv[:, None] * J.T) @ pseudo_inverse(J @ (Minv[:, None] * J.T))
 
 
 def transpose_step(J: np.ndarray, e: np.ndarray, gain: float = 1.0) -> np.ndarray:
-    """Seed 003 eq. 6: v = α Jᵀ e (the gain K of the task is already inside e)."""
+    """Chiaverini et al., eq. 6: v = α Jᵀ e (the gain K of the task is already inside e)."""
     return check_positive(gain, "transpose gain α") * (np.atleast_2d(J).T @ e)
 
 
 def null_space_projector(J: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
-    """I − J† J: projects a joint velocity on the null space of J (seed 003 eq. 31)."""
+    """I − J† J: projects a joint velocity on the null space of J (Chiaverini et al., eq. 31)."""
     J = np.atleast_2d(J)
     return np.eye(J.shape[1]) - pseudo_inverse(J, rcond) @ J
 
 
 def null_space_step(J: np.ndarray, e: np.ndarray, v0: np.ndarray) -> np.ndarray:
-    """Seed 003 eq. 31: v = J† e + (I − J† J) v0 — the task plus the part of v0 that does not disturb it."""
+    """Chiaverini et al., eq. 31: v = J† e + (I − J† J) v0 — the task plus the part of v0 that does not disturb it."""
     Jp = pseudo_inverse(J)
     return Jp @ e + v0 - Jp @ (np.atleast_2d(J) @ v0)
 
@@ -118,7 +118,7 @@ def recursive_priority_step(levels: Sequence[Level], damping: float = 0.0, rcond
 
 def nested_priority_step(levels: Sequence[Level], precisions: Sequence[float] | None = None, metric=None,
                          a: np.ndarray | None = None, transpose_last: float | None = None) -> np.ndarray:
-    """Seed 000's hierarchical nesting (and seed 003 eqs. 39–40).
+    """Toussaint's hierarchical nesting (and Chiaverini et al., eqs. 39–40).
 
     q = J_1^# y_1 + (I − J_1^# J_1)[J_2^# y_2 + (I − J_2^# J_2)[ … a]] with
     J_i^# = W⁻¹ J_iᵀ (J_i W⁻¹ J_iᵀ + I/ρ_i)⁻¹.
@@ -162,7 +162,7 @@ class ClosedFormIK:
         tasks: equality tasks (an InequalityTask needs the QP solvers).
         method: ``pinv``, ``dls``, ``adaptive_dls``, ``transpose`` (all tasks stacked as one
             weighted level), or by priority level ``priority`` (recursive, exact), ``eq39``,
-            ``eq40``, ``nested`` (seed 000, precisions ρ = 1/damping² below the first level).
+            ``eq40``, ``nested`` (Toussaint, precisions ρ = 1/damping² below the first level).
         damping: λ of the DLS methods (units of the weighted task rows); note that
             DifferentialIK's damping is λ² (on ‖v‖²).
         epsilon, lambda_max: singular region and largest damping of ``adaptive_dls``.

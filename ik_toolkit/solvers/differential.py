@@ -42,7 +42,7 @@ class DifferentialIK:
             task priority, solved lexicographically: see ``solvers/cascade/``). Inequality
             tasks (e.g. CoMRegionTask) are solved by that cascade, as one level when weighted.
         metric: diagonal M (nv,) of the joint-space metric; the damping becomes λ vᵀ M v and
-            least norm becomes least M-norm (seed 003 eq. 74; see ``solvers/metric.py``).
+            least norm becomes least M-norm (Chiaverini et al., eq. 74; see ``solvers/metric.py``).
         projection_iterations: strict hierarchy only: iterations, at most (a Gauss–Newton step,
             then chord steps on its Jacobian), that remove the second-order drift of the top level's equality tasks and the contacts (0: off).
         adapt_damping: raise λ above `damping` after a step whose first-order prediction of the

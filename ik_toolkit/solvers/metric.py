@@ -1,4 +1,4 @@
-"""Joint-space metric: how much each velocity coordinate costs (seed 003, eqs. 74–75).
+"""Joint-space metric: how much each velocity coordinate costs (Chiaverini et al., eqs. 74–75).
 
 A diagonal M (one positive entry per velocity coordinate, size nv) makes the solvers
 regularise with ``λ vᵀ M v`` instead of ``λ ‖v‖²``: among the velocities that achieve a
@@ -6,7 +6,7 @@ task, the one of least M-norm, i.e. the weighted pseudo-inverse (eq. 74)
 
     J_M† = M⁻¹ Jᵀ (J M⁻¹ Jᵀ)⁻¹.
 
-Seed 003's vehicle–arm weighting (eq. 75) is ``M⁻¹ = diag((1 − β) I_base, β I_arm)``:
+Chiaverini et al.'s vehicle–arm weighting (eq. 75) is ``M⁻¹ = diag((1 − β) I_base, β I_arm)``:
 β → 0 moves only the base, β → 1 only the arm. M stays a vector: the solvers scale the
 columns of the Jacobians by M^{-1/2} and never build an nv × nv matrix.
 """
@@ -46,7 +46,7 @@ def joint_metric(robot, weights: Mapping[str, float] | None = None, default: flo
 
 
 def base_arm_metric(robot, beta: float, base_joints: list[str] | None = None) -> np.ndarray:
-    """Seed 003 eq. 75: M = W with W⁻¹ = diag((1 − β) I_base, β I_rest), β in (0, 1).
+    """Chiaverini et al., eq. 75: M = W with W⁻¹ = diag((1 − β) I_base, β I_rest), β in (0, 1).
 
     base_joints: joint names forming the base; default the free-flyer root (by joint type).
     """

@@ -32,7 +32,7 @@ def check_orientation_error(kind: str) -> str:
 def orientation_error(R: np.ndarray, R_target: np.ndarray, kind: str = "log") -> tuple[np.ndarray, np.ndarray]:
     """Orientation residual e (3,) and E (3 x 3) with ė = E ω (ω in reference axes, rad/s).
 
-    kinds (seed 003 §2), with R_e = R R_t^T = exp(θ u):
+    kinds (Chiaverini et al., §2), with R_e = R R_t^T = exp(θ u):
       - ``log``: e = θ u (rad), E = Jlog3(R_e) R_e^T.
       - ``quaternion``: e = 2 ε of the unit quaternion (η ≥ 0, ε) of R_e (≈ θ u), E = η I − S(ε).
       - ``angle_axis``: e = sin θ u = vee(R_e − R_e^T)/2, E = (tr(R_e) I − R_e)/2.
@@ -78,7 +78,7 @@ def relative_kinematics(robot, frame: int, reference: int) -> tuple[pin.SE3, np.
 
     Returns ``(refMf, J6)`` with ``J6 = [R_ref^T (J_f − J_ref − S(p_f − p_ref) ... )]``:
     linear rows: rate of ``R_ref^T (p_f − p_ref)``; angular rows: ``R_ref^T (ω_f − ω_ref)``
-    (seed 000, relative position / vector maps).
+    (Toussaint, relative position / vector maps).
     """
     oMf = robot.frame_placement(frame)
     oMr = robot.frame_placement(reference)

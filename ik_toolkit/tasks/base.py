@@ -1,6 +1,6 @@
 """The Task abstraction: a residual r(q) and its Jacobian J = ∂r/∂q.
 
-One sign convention for every task (DESIGN.md): ``r = current ⊖ target`` (zero at the
+One sign convention for every task (the whole toolkit's): ``r = current ⊖ target`` (zero at the
 goal) and ``J`` is its derivative along the tangent space, ``r(q ⊕ δ) ≈ r(q) + J δ``.
 A task asks the velocity ``v`` (size nv) to satisfy ``J v = ẋ_d − K r``, with ``ẋ_d`` an
 optional feed-forward rate (units of r per second) and ``K`` a gain in 1/s. The weighted

@@ -1,4 +1,4 @@
-"""Cooperative dual-arm task space (seed 003, eqs. 44-64).
+"""Cooperative dual-arm task space (Chiaverini et al., eqs. 44-64).
 
 Absolute frame: p_a = (p1 + p2)/2, R_a = R1 exp(½ log(R1ᵀ R2)) (eq. 45).
 Relative frame: ᵃp_r = R_aᵀ (p2 − p1) (eq. 48) and ¹R_2 = R1ᵀ R2 (eq. 47).

@@ -67,7 +67,7 @@ class FrameTask(_FrameBased):
 
     ``pose_error="decoupled"`` (default): r = [p − p_t; e_R] in reference axes (world-aligned,
     or the reference frame's), e_R chosen by `orientation_error`; the origin heads for its
-    target along a straight line (seed 003's position + orientation error).
+    target along a straight line (Chiaverini et al.'s position + orientation error).
     ``pose_error="se3"``: r = log6(T_t⁻¹ T), the twist from the target to the frame in the
     frame's own axes, J = Jlog6 · J^LOCAL (Pink's error); the frame moves along a screw.
 
@@ -214,7 +214,7 @@ class PositionTask(_FrameBased):
 
 
 class RelativePositionTask(PositionTask):
-    """Position of a point of `frame` in `reference` axes: ``R_ref^T (p − p_ref)`` (seed 000)."""
+    """Position of a point of `frame` in `reference` axes: ``R_ref^T (p − p_ref)`` (Toussaint)."""
 
     def __init__(self, frame: str, reference: str, target=None, offset=(0.0, 0.0, 0.0), **kwargs):
         super().__init__(frame, target, offset=offset, reference=reference, **kwargs)

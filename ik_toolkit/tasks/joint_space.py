@@ -1,4 +1,4 @@
-"""Joint-space maps: posture (homing), joint coupling, joint-limit penetration (seed 000), CoM."""
+"""Joint-space maps: posture (homing), joint coupling, joint-limit penetration (Toussaint), CoM."""
 
 from __future__ import annotations
 
@@ -72,7 +72,7 @@ class PostureTask(Task):
 
 
 class JointLimitPenetrationTask(Task):
-    """Seed 000's joint-limit map: φ = (1/m) Σ_i [m − q_i + q_low]⁺ + [m + q_i − q_hi]⁺ (1 row).
+    """Toussaint's joint-limit map: φ = (1/m) Σ_i [m − q_i + q_low]⁺ + [m + q_i − q_hi]⁺ (1 row).
 
     Zero while every bounded joint is more than the margin m (rad or m) inside its limits;
     J_1i = −[m − q_i + q_low > 0]/m + [m + q_i − q_hi > 0]/m.

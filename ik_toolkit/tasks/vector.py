@@ -1,4 +1,4 @@
-"""Vector and alignment maps of seed 000: a direction attached to a link.
+"""Vector and alignment maps (from Toussaint's list of task variables): a direction attached to a link.
 
 ``VectorTask``: φ = R v (3 rows, dimensionless), in world axes or in `reference` axes.
 ``AlignmentTask``: φ = v*ᵀ R v (1 row): 1 aligned, −1 anti-aligned, 0 orthogonal.
@@ -60,7 +60,7 @@ class VectorTask(_FrameBased):
 
 
 class RelativeVectorTask(VectorTask):
-    """Direction of `frame` expressed in `reference` axes: R_ref^T R v (seed 000)."""
+    """Direction of `frame` expressed in `reference` axes: R_ref^T R v (Toussaint)."""
 
     def __init__(self, frame: str, reference: str, vector=(0.0, 0.0, 1.0), target=None, **kwargs):
         super().__init__(frame, vector, target, reference=reference, **kwargs)

@@ -50,7 +50,7 @@ After integration, Newton-chord iterations within the limits bring the contacts 
 top level back to their predicted position-level outcome (``projection.py``).
 
 Metric: with M = diag(m), the cascade runs in ṽ = M^{1/2} v (Jacobian columns scaled by
-m^{-1/2}), where least norm is least M-norm (seed 003, eq. 74).
+m^{-1/2}), where least norm is least M-norm (Chiaverini et al., eq. 74).
 
 The parts, one file each:
 
