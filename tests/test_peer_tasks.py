@@ -275,3 +275,17 @@ def test_start_outside_limits_raise_or_recover(ur5):
     assert strict.step(ur5.home, 0.01).ok  # inside: steps as usual
     with pytest.raises(InvalidSettingError, match="start_outside_limits"):
         ikt.DifferentialIK(ur5, [], start_outside_limits="clip")
+
+
+@pytest.mark.parametrize("hierarchy", ["weighted", "strict"])
+def test_velocity_rows_stay_out_of_the_gain_ratio(ur5, hierarchy):
+    """Their residual is 0 at every step: the damping's merit and its prediction leave them out."""
+    goal = ur5.frame_pose(ur5.home, "tool0")
+    goal.translation += [0.05, 0.0, 0.0]
+    smooth = ikt.LowAccelerationTask(weight=0.1, priority=1)
+    ik = ikt.DifferentialIK(ur5, [ikt.FrameTask("tool0", goal, priority=1), smooth], hierarchy=hierarchy)
+    step = ik.step(ur5.home, 0.01)
+    control = ik.damping_control or ik.cascade.damping_control
+    w = control._expected[4]  # the row weights of the recorded prediction
+    assert np.array_equal(w[:6], np.ones(6)) and np.array_equal(w[6:], np.zeros(6))
+    assert step.ok

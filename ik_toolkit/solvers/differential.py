@@ -97,6 +97,11 @@ class DifferentialIK:
         self._robot_error_tasks = [t for t in tasks if t.errors_need_robot]
         self._target_tasks = [t for t in tasks if hasattr(t, "target")]
         self._previous_velocity_tasks = [t for t in tasks if getattr(t, "uses_previous_velocity", False)]
+        # The gain ratio's merit leaves out velocity-level rows: their r is 0 at every step, so the
+        # prediction r + J v·dt says nothing about the next one (None: no such rows)
+        self._merit_mask = None
+        if any(t.velocity_level for t in tasks):
+            self._merit_mask = np.concatenate([np.full(t.dim, 0.0 if t.velocity_level else 1.0) for t in tasks])
         self.start_outside_limits = start_outside_limits
         self._gains_checked_dt = None  # the dt at which the task gains were last checked (see _check_gains)
         if hierarchy == "weighted":
@@ -199,13 +204,17 @@ class DifferentialIK:
         H = np.dot(J.T, WJ)  # one product over all tasks, never an nv x nv matrix per task (np.dot: see cascade/numerics.py)
         damping = self._damping_diag
         if self.damping_control is not None:  # λ ≥ λ₀ from the previous step's gain ratio
-            lam = self.damping_control.update(q, r, w)
+            lam = self.damping_control.update(q, r, self.merit_weights(w))
             if lam != self.damping:
                 damping = lam * self._damping_unit
         H.ravel()[:: H.shape[0] + 1] += damping  # (a view: H is contiguous; cheaper than H.flat)
         c = -np.dot(e, WJ)
         lower, upper, G, h, A, b, relaxed = self._evaluate_constraints(q, dt)
         return QProblem(H, c, lower, upper, G, h, A, b), values, relaxed, (J, r, w)
+
+    def merit_weights(self, w: np.ndarray) -> np.ndarray:
+        """The stacked row weights w with the velocity-level tasks' rows at 0 (for the gain ratio)."""
+        return w if self._merit_mask is None else w * self._merit_mask
 
     def _check_targets(self) -> None:
         for t in self._target_tasks:
@@ -252,7 +261,7 @@ class DifferentialIK:
         q_next = self._integrate(q, v, dt)
         if self.damping_control is not None:
             J, r, w = stack
-            self.damping_control.expect(q_next, r, w, J, v, dt)
+            self.damping_control.expect(q_next, r, self.merit_weights(w), J, v, dt)
         self.v_prev = v
         self._warm = v
         # Errors that need the robot at the input configuration are taken now, the rest on demand.

@@ -121,11 +121,15 @@ class TaskHierarchy:
         # What the projection corrects: the contacts' tasks, then the top level's equality tasks (split
         # after the first group: the contacts, else the top level); the rows of the stack (the next
         # level's) that it must leave unchanged
-        groups = [g for g in ([c.task for c in self._contacts], [t for t in self.levels[0].equality if not t.velocity_level]) if g]
+        # (velocity-level tasks have no position-level error to correct: r ≡ 0)
+        top = [t for t in self.levels[0].equality if not t.velocity_level]
+        groups = [g for g in ([c.task for c in self._contacts], top) if g]
         below = self.levels[1:2]
         keep_rows = as_slice([r for lvl in below for r in np.concatenate((all_rows[lvl.eq_rows], all_rows[lvl.ineq_rows])).tolist()])
+        index = {id(t): i for i, t in enumerate(ik.tasks)}
+        top_rows = as_slice([r for t in top for r in range(offsets[index[id(t)]], offsets[index[id(t)] + 1])])
         self.projection = Projection(ik, [t for group in groups for t in group], sum(t.dim for t in groups[0]) if groups else 0,
-                                     bool(self._contacts), self.levels[0].eq_rows, keep_rows, self.projection_iterations)
+                                     bool(self._contacts), top_rows, keep_rows, self.projection_iterations)
         # Level QPs stop at a primal tolerance of 1e-8 at the finest: at the degenerate vertex of a
         # saturated level (more active bounds than free dimensions) DAQP reports feasible problems
         # infeasible below that.
@@ -166,7 +170,7 @@ class TaskHierarchy:
         control, damping = self.damping_control, None
         if control is not None:  # the last level's rows
             rows = self.levels[-1].eq_rows
-            r_last, w_last = r[rows], w[rows]
+            r_last, w_last = r[rows], ik.merit_weights(w)[rows]
             damping = control.update(q, r_last, w_last)
         lower, upper, G, h, A, b, relaxed = ik._evaluate_constraints(q, dt)
         v, status, reports, qp, backend_status = self.solve(J, e, w, values, dt, lower, upper, G, h, A, b, damping)
