@@ -14,6 +14,7 @@ x.html) are the caller's. To call `ik-toolkit` itself, activate the environment:
 
 from __future__ import annotations
 
+import hashlib
 import os
 import subprocess
 import sys
@@ -27,18 +28,21 @@ STAMP = VENV / ".ik_toolkit-installed"
 
 
 def ensure_env(extras: str) -> None:
-    """Create .venv and install the package with `extras` unless already done for them."""
+    """Create .venv and install the package with `extras` unless already done for them, with
+    this pyproject.toml (a changed one, e.g. a new dependency, installs again)."""
     if not PY.exists():
         print(f"[run.py] creating {VENV}", flush=True)
         venv.EnvBuilder(with_pip=True).create(VENV)
-    done = set(STAMP.read_text().split(",")) if STAMP.exists() else set()
+    project = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()[:16]
+    stamp = STAMP.read_text().split(";") if STAMP.exists() else []
+    done = set(stamp[0].split(",")) if len(stamp) == 2 and stamp[1] == project else set()
     wanted = set(extras.split(","))
     if wanted <= done:
         return
     print(f"[run.py] installing ik_toolkit[{extras}] into {VENV}", flush=True)
     subprocess.check_call([str(PY), "-m", "pip", "install", "--quiet", "--upgrade", "pip"])
     subprocess.check_call([str(PY), "-m", "pip", "install", "--quiet", "-e", f"{ROOT}[{extras}]"])
-    STAMP.write_text(",".join(sorted(done | wanted)))
+    STAMP.write_text(",".join(sorted(done | wanted)) + ";" + project)
 
 
 def main(argv: list[str]) -> int:

@@ -47,7 +47,8 @@ def unknown_name(kind: str, name: str, candidates: Iterable[str], aliases: dict[
     close = difflib.get_close_matches(name, candidates, n=5, cutoff=0.4)
     if not close:  # substring matches help for long URDF names ("gripper" -> "gripper_right_base_link")
         close = [c for c in candidates if name.lower() in c.lower()][:5]
-    close = [f"{c} (= {aliases[c]})" if c in aliases else c for c in close]
+    close = [f"{c} (= {aliases[c]})" if c in aliases else c for c in close
+             if not (c in aliases and aliases[c] in close)]  # (a role next to its own frame says nothing more)
     hint = f"; closest: {', '.join(close)}" if close else f"; known: {', '.join(candidates[:20])}"
     return UnknownNameError(f"unknown {kind} '{name}'{hint}")
 

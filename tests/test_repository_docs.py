@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-OUTSIDE = re.compile(r"DESIGN\.md|BENCHMARKS\.md|\.\./shared|/work/shared")
+OUTSIDE = re.compile("|".join((r"DESIGN\.md", r"BENCHMARKS\.md", r"\.\./shared", "/work/" + "shared")))
 SEED_LABEL = re.compile(r"\bseeds? 00[0-3]", re.I)
 
 

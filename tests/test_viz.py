@@ -118,7 +118,7 @@ def test_recording_holds_the_whole_animation(ur5, ur5_page):
             assert np.allclose(pin.Quaternion(w, x, y, z).toRotationMatrix(), M.rotation, atol=1e-9)
     transforms = {c["path"]: np.array(c["matrix"]).reshape(4, 4).T for c in by_type(commands, "set_transform")}
     assert np.allclose(transforms["/meshcat/targets/goal"], target.homogeneous)
-    assert len(by_type(commands, "set_object")) == 7 + 4  # 7 meshes, triad (3 axes + origin)
+    assert len(by_type(commands, "set_object")) == 7 + 4 + 1  # 7 meshes, triad (3 axes + origin), the ground grid
 
 
 def test_mirrored_meshes_keep_their_scale_outside_the_animation(talos):
@@ -307,5 +307,5 @@ def test_inline_output_embeds_the_recording(ur5):
     start = out.data.index('srcdoc="') + len('srcdoc="')
     page = html.unescape(out.data[start:out.data.index('"', start)])
     commands = commands_of(page)
-    assert len(by_type(commands, "set_object")) == len(ur5.visual_model.geometryObjects)
+    assert len(by_type(commands, "set_object")) == len(ur5.visual_model.geometryObjects) + 1  # and the ground grid
     assert not by_type(commands, "set_animation")  # one configuration: nothing to animate
