@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -18,7 +18,7 @@ import pinocchio as pin
 from . import catalog
 from .obstacles import ObstacleSet
 from .robot_spec import check_kind
-from .errors import DimensionError, NonFiniteError, as_vector, unknown_name
+from .errors import DimensionError, InvalidSettingError, NonFiniteError, as_vector, unknown_name
 
 _INFINITE = 1e300  # Pinocchio marks "no limit" with +-DBL_MAX
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -298,6 +298,8 @@ class Robot:
         (x, y, θ) of a planar one, (x, y, z, rotation vector) of a free flyer. A free flyer also
         takes a pinocchio.SE3. Unknown names are answered with the closest joint names.
         """
+        if not isinstance(joints, Mapping):
+            raise InvalidSettingError(f"configuration takes a dict joint name -> value, got {type(joints).__name__}")
         q = self.home if base is None else self.check_q(base, "base configuration")
         model = self.model
         units = dict(self._unit_blocks)
@@ -340,6 +342,8 @@ class Robot:
         lim = self.limits
         x = q[lim.q_index]
         out = np.flatnonzero((x < lim.lower - tol) | (x > lim.upper + tol))
+        if not out.size:
+            return []
         joint_of_q = np.repeat(np.arange(self.model.njoints), list(self.model.nqs))
         names = [self.model.names[int(joint_of_q[i])] for i in lim.q_index[out]]
         return [f"{n} = {x[k]:.6g} not in [{lim.lower[k]:.6g}, {lim.upper[k]:.6g}]" for n, k in zip(names, out)]

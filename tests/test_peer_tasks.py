@@ -56,6 +56,8 @@ def test_configuration_from_joint_names(ur5):
         ur5.configuration({"elbo_joint": 1.0})
     with pytest.raises(DimensionError, match="takes 1"):
         ur5.configuration({"elbow_joint": [1.0, 2.0]})
+    with pytest.raises(InvalidSettingError, match="dict joint name"):
+        ur5.configuration([("elbow_joint", 1.0)])
 
 
 def test_configuration_by_joint_type(talos):

@@ -22,7 +22,8 @@ def warn_pink_gains(tasks, dt: float) -> None:
     """Warn once per task whose gain (1/s) looks like a fraction per step at this dt (s)."""
     for task in tasks:
         gain = task.gain
-        if gain is None or not 0.0 < gain <= 1.0 or gain * dt > _SLOW_STEP or getattr(task, "_gain_warned", False):
+        if gain is None or not 0.0 < gain <= 1.0 or gain * dt > _SLOW_STEP or task.velocity_level \
+                or getattr(task, "_gain_warned", False):  # (a velocity-level task's r is 0: its gain does nothing)
             continue
         task._gain_warned = True
         warnings.warn(

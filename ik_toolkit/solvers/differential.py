@@ -103,7 +103,7 @@ class DifferentialIK:
         if any(t.velocity_level for t in tasks):
             self._merit_mask = np.concatenate([np.full(t.dim, 0.0 if t.velocity_level else 1.0) for t in tasks])
         self.start_outside_limits = start_outside_limits
-        self._gains_checked_dt = None  # the dt at which the task gains were last checked (see _check_gains)
+        self._gains_checked_dt = None  # the dt at which the task gains were last checked (conventions.warn_pink_gains)
         if hierarchy == "weighted":
             warn_ignored_priorities(tasks)
         self._static_results = [c.compute(robot, None, None, None) if c.static else None for c in self.constraints]

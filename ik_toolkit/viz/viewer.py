@@ -448,7 +448,7 @@ def _scene_sphere(state: Robot, geometry: pin.GeometryModel, frames: np.ndarray,
     boxes = []
     for g in geometry.geometryObjects:
         shape = g.geometry
-        try:
+        try:  # (computeLocalAABB fills coal's cached box of the shape; the geometry itself is unchanged)
             shape.computeLocalAABB()
             lo, hi = shape.aabb_local.min_, shape.aabb_local.max_
         except (AttributeError, RuntimeError):
