@@ -24,6 +24,7 @@ import pinocchio as pin
 from .errors import DimensionError, InvalidSettingError, as_vector, check_positive
 from .interpolation import PosePath, _per_segment, driving, sample_times, segment_times
 from .profiles import Profile, Trapezoidal, get_profile
+from .solvers.result import ByTask
 
 __all__ = ["Trajectory", "track", "joint_trajectory", "segment_durations", "time_scale"]
 
@@ -37,8 +38,8 @@ class Trajectory:
         q: (N, nq) configurations.
         v: (N, nv) joint velocity at each sample (rad/s or m/s); for tracking, the velocity
             held over [t_k, t_k+1] (the last sample is at rest).
-        errors: task name -> metric -> (N,) values at each sample (m, rad), e.g.
-            ``errors["FrameTask(ee)"]["position"]``.
+        errors: task name (or the task itself) -> metric -> (N,) values at each sample (m, rad),
+            e.g. ``errors["FrameTask(ee)"]["position"]``.
         iterations: (N,) IK iterations used at each sample (0 at the start), or None.
         status: (N,) worst step status at each sample ("" at the start), or None.
         targets: (N, 4, 4) poses the tracked task was asked to reach, or None.
@@ -62,7 +63,7 @@ class Trajectory:
         for name, arr in (("q", self.q), ("v", self.v)):
             if arr.ndim != 2 or arr.shape[0] != n:
                 raise DimensionError(f"Trajectory {name} has shape {arr.shape}, expected ({n}, ·) for {n} times")
-        self.errors = {t: {m: np.asarray(x, dtype=float) for m, x in e.items()} for t, e in self.errors.items()}
+        self.errors = ByTask({t: {m: np.asarray(x, dtype=float) for m, x in e.items()} for t, e in self.errors.items()})
         if self.iterations is not None:
             self.iterations = np.asarray(self.iterations, dtype=int)
         if self.status is not None:
@@ -94,9 +95,9 @@ class Trajectory:
         """t_N − t_0 (s)."""
         return float(self.times[-1] - self.times[0])
 
-    def error(self, metric: str = "position", task: str | None = None) -> np.ndarray:
-        """(N,) error `metric` of `task` (default: the tracked task, ``info["task"]``)."""
-        task = task or self.info.get("task")
+    def error(self, metric: str = "position", task=None) -> np.ndarray:
+        """(N,) error `metric` of `task`, a name or the task itself (default: the tracked task, ``info["task"]``)."""
+        task = getattr(task, "name", task) or self.info.get("task")
         if task not in self.errors:
             raise InvalidSettingError(f"no errors recorded for task {task!r}; recorded: {', '.join(self.errors) or 'none'}")
         if metric not in self.errors[task]:

@@ -83,3 +83,12 @@ def test_reprs_are_summaries(ur5):
     assert len(text) < 1000 and text.startswith(f"Trajectory({len(trajectory)} samples; t = 0..")
     worst = trajectory.errors[next(iter(trajectory.errors))]["position"].max()
     assert f"position {worst:.3g}" in text
+
+
+def test_trajectory_errors_by_task(ur5):
+    goal = ur5.frame_pose(ur5.home, "tool0")
+    task = ikt.FrameTask("tool0", goal)
+    ik = ikt.DifferentialIK(ur5, [task, ikt.PostureTask(weight=1e-6)])
+    trajectory = ikt.track(ik, ur5.home, task, [goal, goal], 0.01)
+    assert trajectory.errors[task] is trajectory.errors[task.name]
+    assert np.array_equal(trajectory.error("position", task), trajectory.error("position", task.name))
