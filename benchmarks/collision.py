@@ -2,7 +2,7 @@
 
     python benchmarks/collision.py [--targets 8] [--seed 0] [--steps 200] [--mesh-targets 2] [--mesh-steps 20]
 
-Panda: the reach of BENCHMARKS.md §1 (bent home; targets = panda_hand_tcp poses of random
+Panda: the reach of docs/benchmarks.md §1 (bent home; targets = panda_hand_tcp poses of random
 configurations; full pose, weights 1/1, posture 1e-6 = Pink's cost 1e-3; joint position +
 velocity limits; dt = 0.01 s) among three obstacles (a ball, a table top, a post), with
 self-collision and obstacle avoidance (d_s = 1 cm, d_i = 5 cm).

@@ -1,4 +1,4 @@
-"""BENCHMARKS.md §1: one differential-IK step (QP build + solve + integration), side by side with Pink.
+"""docs/benchmarks.md §1: one differential-IK step (QP build + solve + integration), side by side with Pink.
 
     python benchmarks/diff_ik.py [--targets 50] [--seed 0]
 

@@ -1,4 +1,4 @@
-"""BENCHMARKS.md §3: global IK on the TRAC-IK protocol, side by side with roboticstoolbox's ik_LM,
+"""docs/benchmarks.md §3: global IK on the TRAC-IK protocol, side by side with roboticstoolbox's ik_LM,
 and solve_many throughput against the number of workers.
 
     python benchmarks/global_ik.py [--samples 10000] [--repeats 3] [--robots ur5 panda xarm7] [--throughput 2000]

@@ -1,4 +1,4 @@
-"""BENCHMARKS.md §2: Talos whole-body step, strict priorities vs Pink's weighted stack, same run.
+"""docs/benchmarks.md §2: Talos whole-body step, strict priorities vs Pink's weighted stack, same run.
 
     python benchmarks/talos_wholebody.py [--targets 10] [--seed 0] [--steps 400] [--repeats 1] [--all-backends] [--sections]
 

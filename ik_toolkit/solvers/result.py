@@ -19,18 +19,17 @@ from .qp import QProblem
 class ByTask(dict):
     """A dict keyed by task name that also takes the Task object itself: ``d[task] == d[task.name]``."""
 
-    @staticmethod
-    def _key(key):
-        return key.name if isinstance(key, Task) else key
-
-    def __getitem__(self, key):
-        return dict.__getitem__(self, self._key(key))
+    # Names are looked up at dict speed; a task object reaches its name through __missing__.
+    def __missing__(self, key):
+        if isinstance(key, Task):
+            return dict.__getitem__(self, key.name)
+        raise KeyError(key)
 
     def __contains__(self, key) -> bool:
-        return dict.__contains__(self, self._key(key))
+        return dict.__contains__(self, key.name if isinstance(key, Task) else key)
 
     def get(self, key, default=None):
-        return dict.get(self, self._key(key), default)
+        return self[key] if key in self else default
 
 
 class StepStatus(str, Enum):
