@@ -16,8 +16,9 @@ from ik_toolkit.viz.recording import decode_scene, scene_payload
 
 # The only URLs a recording may contain: XML namespace names, which are never fetched.
 NAMESPACES = {"http://www.w3.org/1999/xhtml", "http://www.collada.org/2005/11/COLLADASchema"}
-# Absolute URLs, and protocol-relative ones ("//cdn.example.org/...") as they start a string or url(.
-URL = re.compile(r"https?://[^\s\"'<>)]+|[\"'(=]\s*//(?:[a-z0-9-]+\.)+[a-z]{2,}[^\s\"'<>)]*|//cdn[^\s\"'<>)]*", re.I)
+# Absolute URLs, and protocol-relative ones ("//cdn.example.org/...") as they start a string or url(,
+# or a CDN host anywhere ("//cdn." + a name: base64 text, which holds no dot, never matches it).
+URL = re.compile(r"https?://[^\s\"'<>)]+|[\"'(=]\s*//(?:[a-z0-9-]+\.)+[a-z]{2,}[^\s\"'<>)]*|//cdn\.[a-z][^\s\"'<>)]*", re.I)
 
 
 def motion(robot, n=12, seed=0):

@@ -242,7 +242,10 @@ class Viewer:
         extra = _named_targets(targets, 0.1) if targets is not None else {}
         window = RecordingWindow()
         vis = meshcat.Visualizer(window=window)
-        look_at = self._draw_scene(vis, qs, live=False, extra_targets=extra.values())
+        framed = list(extra.values())
+        if reference is not None:  # the path of the moving reference triad (at most 40 of its poses)
+            framed += [(pin.SE3(M), 0.08) for M in reference[keep][:: max(1, len(keep) // 40)]]
+        look_at = self._draw_scene(vis, qs, live=False, extra_targets=framed)
         for name, (pose, size) in extra.items():
             _draw_target(vis, name, pose, size)
         frames = [self._poses(q) for q in qs]
