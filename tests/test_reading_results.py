@@ -38,14 +38,6 @@ def test_errors_before_and_after_the_step(ur5, hierarchy):
         assert table[task] is table[task.name] and task in table and table.get(posture) is table[posture.name]
 
 
-def test_errors_after_refuses_a_changed_target(ur5):
-    goal, task, _, ik = reach_setup(ur5)
-    step = ik.step(ur5.home, 0.01)
-    task.set_target(ur5.frame_pose(ur5.home, "tool0"))
-    with pytest.raises(InvalidSettingError, match="target changed"):
-        step.errors_after
-
-
 def test_converge_reaches_or_says_why_not(ur5):
     goal, task, posture, ik = reach_setup(ur5)
     result = ik.converge(ur5.home, 0.01, tolerance={"position": 1e-4, "orientation": 1e-3}, record=True)

@@ -225,4 +225,4 @@ class ClosedFormIK:
         q = self.robot.check_q(q)
         q_next = self.robot.clip_to_limits(self.robot.integrate(q, v * dt))
         eager = {t.name: t.errors(self.robot, values[t.name]) for t in self._ik._robot_error_tasks}
-        return StepResult(q_next, v, StepStatus.OK, values, None, self.method, self._ik._task_tuple, eager, _robot=self._ik.robot)
+        return StepResult(q_next, v, StepStatus.OK, values, None, self.method, self._ik._task_tuple, eager, self._ik.robot)

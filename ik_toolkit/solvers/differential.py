@@ -266,7 +266,7 @@ class DifferentialIK:
         self._warm = v
         # Errors that need the robot at the input configuration are taken now, the rest on demand.
         eager = {t.name: t.errors(self.robot, values[t.name]) for t in self._robot_error_tasks}
-        return StepResult(q_next, v, status, values, qp, sol.status, self._task_tuple, eager, _robot=self.robot)
+        return StepResult(q_next, v, status, values, qp, sol.status, self._task_tuple, eager, self.robot)
 
     def converge(self, q, dt: float, **options) -> Convergence:
         """Step from q until the tasks are met at the returned q, the motion stalls, or max_steps:

@@ -63,7 +63,7 @@ class StepResult:
         errors: task -> error summary (m, rad) at the step's *input* configuration: what this
             step set out to correct (computed on first access from the residuals).
         errors_after: task -> error summary at the *returned* q: what is left after the step
-            (evaluated on first access; see its docstring).
+            (evaluated on first access, with the targets then: read it before set_target).
 
     ``values``, ``errors`` and ``errors_after`` are keyed by task name and also take the task
     object: ``step.errors[task]``.
@@ -79,13 +79,6 @@ class StepResult:
     _errors: dict = field(default_factory=dict, repr=False)
     _robot: object = field(default=None, repr=False)  # the solver's robot, for errors_after
 
-    def __post_init__(self) -> None:
-        if not isinstance(self.values, ByTask):
-            self.values = ByTask(self.values)
-        # the targets the step worked towards (errors_after refuses to read others)
-        self._targets = tuple([getattr(t, "target", None) for t in self._tasks])
-        self._errors_after = None
-
     @property
     def errors(self) -> dict[str, dict[str, float]]:
         if len(self._errors) < len(self._tasks) or not isinstance(self._errors, ByTask):
@@ -96,20 +89,19 @@ class StepResult:
 
     @property
     def errors_after(self) -> dict[str, dict[str, float]]:
-        """Task -> error summary (m, rad) at the returned q, with the targets of this step.
+        """Task -> error summary (m, rad) at the returned q.
 
-        Evaluated on first access (it updates the solver's robot at q, which the next step from q
-        reuses); a target replaced since the step (``set_target``) raises InvalidSettingError.
+        Evaluated on first access, with the tasks' targets at that time: read it before giving a
+        task a new target. It updates the solver's robot at q, which the next step from q reuses.
         """
-        if self._errors_after is None:
+        after = self.__dict__.get("_errors_after")  # (an attribute of its own, not a field: a cheaper __init__)
+        if after is None:
             if self._robot is None:
                 raise InvalidSettingError("this StepResult was made without its robot: errors_after is not available")
-            if any(now is not then for now, then in zip([getattr(t, "target", None) for t in self._tasks], self._targets)):
-                raise InvalidSettingError("a task's target changed after this step: read errors_after before set_target")
             robot = self._robot
             robot.update(self.q)
-            self._errors_after = ByTask({t.name: t.errors(robot, t.compute(robot)) for t in self._tasks})
-        return self._errors_after
+            self._errors_after = after = ByTask({t.name: t.errors(robot, t.compute(robot)) for t in self._tasks})
+        return after
 
     @property
     def ok(self) -> bool:

@@ -185,7 +185,7 @@ class TaskHierarchy:
             control.expect(q_next, r_last, w_last, J[rows], v, dt)
         ik.v_prev = v
         ik._warm = v
-        return HierarchicalStepResult(q_next, v, status, values, qp, backend_status, ik._task_tuple, eager, _robot=robot, _levels=reports)
+        return HierarchicalStepResult(q_next, v, status, values, qp, backend_status, ik._task_tuple, eager, robot, reports)
 
     def solve(self, J, e, w, values, dt, lower, upper, G=None, h=None, A=None, b=None, damping=None):
         """The cascade on stacked task rows (J, ẋ* = e, W = w) and hard constraints; `damping`: the
