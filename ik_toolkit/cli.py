@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import ast
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -168,6 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
     ik.add_argument("values", nargs="+", type=float, metavar="x y z [qx qy qz qw]",
                     help="target position (m), optionally with the orientation as a unit quaternion")
     ik.add_argument("--timeout", type=float, default=1.0, help="time budget (s, default 1)")
+    # argparse (before Python 3.13) takes "-2e-3" for an option: let every "-digit" be a number, as 3.13 does
+    ik._negative_number_matcher = re.compile(r"^-\.?\d")
     shot = sub.add_parser("screenshot", help="render a recording to PNG in headless Chromium")
     shot.add_argument("recording")
     shot.add_argument("png")

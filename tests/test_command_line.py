@@ -74,3 +74,9 @@ def test_screenshot_has_the_size_asked_for(tmp_path, ur5):
         png = tmp_path / f"{size[0]}x{size[1]}.png"
         assert main(["screenshot", str(recording), str(png), "--size", f"{size[0]}x{size[1]}"], out=lambda *_, **__: None) == 0
         assert Image.open(png).size == size
+
+
+def test_ik_takes_negative_numbers_in_any_notation():
+    lines = []
+    code = main(["ik", "ur5", "tool0", "-2e-1", "-.3", "0.4"], out=lambda *p, **_: lines.append(" ".join(map(str, p))))
+    assert code == 0 and "position (-0.2, -0.3, 0.4) m: reached" in lines[0]
