@@ -19,6 +19,7 @@ from ..constraints.base import Bounds, Constraint, Equality, Inequality
 from ..errors import InvalidSettingError, OutsideLimitsError, check_positive
 from ..tasks.base import Task, TaskValue
 from ..tasks.inequality import InequalityTask
+from . import compiled
 from .gain_ratio import GainRatioDamping
 from .conventions import warn_ignored_priorities, warn_pink_gains
 from .convergence import Convergence, converge
@@ -120,6 +121,8 @@ class DifferentialIK:
                                          adapt_damping=adapt_damping)
         elif adapt_damping:
             self.damping_control = GainRatioDamping(self.damping, self._target_tasks)
+        #: the stack's step in ik_toolkit._core, or None where the Python path runs it (solvers/compiled.py)
+        self.compiled = compiled.for_solver(self)
 
     # ------------------------------------------------------------------ building
     def _stack_tasks(self, dt: float) -> tuple[dict[str, TaskValue], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -244,6 +247,8 @@ class DifferentialIK:
             self._gains_checked_dt = dt
         if v_prev is not None:
             self.v_prev = v_prev
+        if self.compiled is not None:
+            return self.compiled.step(q, dt)
         if self.cascade is not None:
             return self.cascade.step(q, dt)
         qp, values, relaxed, stack = self._build(q, dt)
@@ -293,3 +298,5 @@ class DifferentialIK:
             self.damping_control.reset()
         if self.cascade is not None:
             self.cascade.reset()
+        if self.compiled is not None:
+            self.compiled.reset()

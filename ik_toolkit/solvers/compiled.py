@@ -1,0 +1,182 @@
+"""The compiled path of the weighted step: ``ik_toolkit._core`` (C++ on Pinocchio, ProxQP).
+
+``DifferentialIK`` hands a whole step to the core when everything in its stack is something
+the core evaluates:
+
+- tasks (their own classes, not subclasses): ``FrameTask`` (world-referenced, ``log``
+  orientation error, decoupled or se3 pose error), ``PositionTask`` and ``OrientationTask``
+  (world-referenced, ``log``), ``PostureTask``, ``CoMTask``;
+- constraints: ``JointLimits``, ``VelocityLimits``, ``AccelerationLimits``;
+- ``hierarchy="weighted"`` with no inequality task (no cascade), backend ``"daqp"`` or
+  ``"proxsuite"`` (the core solves the same box QP exactly: ProxQP, then an active-set polish).
+
+Anything else (a user's own Task subclass, a relative task, another orientation error, a
+collision or contact constraint, another backend) and the step takes the pure-Python path whole.
+The two paths give the same v and q (to 1e-9; tests/test_compiled.py). The core keeps its own
+copy of the model and its own Pinocchio data: after a compiled step, ``robot``'s kinematics are
+not updated to q (the Python path leaves them at q); call ``robot.update(q)`` to read them.
+
+``IKT_PURE_PYTHON=1`` in the environment forces the Python path (read when a DifferentialIK is
+built). Where the core was not built (no compiler at install time, or a failed build) or was
+built against another Pinocchio, the first DifferentialIK prints one line saying so and the
+Python path is used.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+import pinocchio as pin
+
+from ..constraints.joint import AccelerationLimits, JointLimits, VelocityLimits
+from ..tasks.base import TaskValue
+from ..tasks.frame import FrameTask, OrientationTask, PositionTask
+from ..tasks.joint_space import CoMTask, PostureTask
+from .qp import DaqpBackend, ProxsuiteBackend, QProblem
+
+# Task kinds of src/core/weighted_step.hpp
+_FRAME_POSE, _FRAME_SE3, _POSITION, _ORIENTATION, _POSTURE, _COM = range(6)
+_NO_FEEDFORWARD = np.zeros(0)
+_IDENTITY = np.eye(3)
+_ZERO3 = np.zeros(3)
+
+_core = None
+_state = None  # None: not tried yet; else "ok" or the reason the core is not used
+
+
+def core():
+    """The ``ik_toolkit._core`` module, or None (then the reason was printed once)."""
+    global _core, _state
+    if _state is None:
+        try:
+            from .. import _core as module
+        except ImportError as exc:
+            _state = f"not built ({exc})"
+        else:
+            if module.pinocchio_version != pin.__version__:
+                _state = f"built against Pinocchio {module.pinocchio_version}, running {pin.__version__}"
+            else:
+                _core, _state = module, "ok"
+        if _core is None:
+            print(f"ik_toolkit: the compiled core is {_state}; using the pure-Python path", file=sys.stderr)
+    return _core
+
+
+def pure_python_forced() -> bool:
+    return os.environ.get("IKT_PURE_PYTHON", "") not in ("", "0")
+
+
+def unsupported(ik) -> str | None:
+    """Why the compiled step cannot run this DifferentialIK's stack (None: it can)."""
+    if ik.cascade is not None:
+        return "a strict hierarchy or an inequality task (the cascade)"
+    if type(ik.backend) not in (DaqpBackend, ProxsuiteBackend):
+        return f"backend {ik.backend.name}"
+    for t in ik.tasks:
+        kind = type(t)
+        if kind not in (FrameTask, PositionTask, OrientationTask, PostureTask, CoMTask):
+            return f"task {t.name} ({kind.__name__})"
+        if kind in (FrameTask, PositionTask, OrientationTask) and t.reference is not None:
+            return f"task {t.name}: relative to a frame"
+        if getattr(t, "orientation_error_kind", "log") != "log":
+            return f"task {t.name}: {t.orientation_error_kind} orientation error"
+    for c in ik.constraints:
+        if type(c) not in (JointLimits, VelocityLimits, AccelerationLimits):
+            return f"constraint {c.name}"
+    return None
+
+
+def for_solver(ik) -> "CompiledStep | None":
+    """The compiled step of `ik`, or None where the Python path runs it."""
+    if pure_python_forced() or unsupported(ik) is not None:
+        return None
+    module = core()
+    return None if module is None else CompiledStep(ik, module)
+
+
+class CompiledStep:
+    """One DifferentialIK's stack in the core; ``step`` returns what ``DifferentialIK.step`` does."""
+
+    def __init__(self, ik, module):
+        from .differential import StepResult, StepStatus
+
+        self._result = StepResult
+        self._statuses = (StepStatus.OK, StepStatus.RELAXED, StepStatus.INFEASIBLE, StepStatus.SOLVER_FAILED)
+        self.ik = ik
+        robot = ik.robot
+        lim = robot.limits
+        unit = np.broadcast_to(np.asarray(ik._damping_unit, float), (robot.nv,)).copy()
+        # DAQP (dual active set) on the Python path: the core's exact active set; ProxQP: ProxQP
+        solver = "proxsuite" if isinstance(ik.backend, ProxsuiteBackend) else "active-set"
+        self.core = module.WeightedStep(robot.model, lim.q_index.tolist(), lim.v_index.tolist(), lim.lower, lim.upper,
+                                        float(ik.damping), unit, ik.damping_control is not None,
+                                        float(ik.backend.tolerance), solver)
+        for t in ik.tasks:
+            if isinstance(t, FrameTask):
+                kind = _FRAME_SE3 if t.pose_error == "se3" else _FRAME_POSE
+            else:
+                kind = {PositionTask: _POSITION, OrientationTask: _ORIENTATION, PostureTask: _POSTURE, CoMTask: _COM}[type(t)]
+            self.core.add_task(kind, getattr(t, "_fid", -1), t.dim)
+        for c in ik.constraints:
+            if isinstance(c, JointLimits):
+                self.core.add_joint_limits(c.gain)
+            elif isinstance(c, VelocityLimits):
+                self.core.add_velocity_limits(c._limits)
+            else:
+                self.core.add_acceleration_limits(c._limits)
+        self._keys = [None] * len(ik.tasks)
+        self._targets = None
+        self._rows = np.cumsum([0] + [t.dim for t in ik.tasks])
+
+    # what the core copies from each task, and the objects whose identity says it changed
+    @staticmethod
+    def _key(t):
+        return (t.target, t._row_weights, t.gain, t.feedforward, getattr(t, "offset", None))
+
+    def _push(self, i: int, t) -> None:
+        core = self.core
+        core.set_weights(i, t._row_weights)
+        core.set_rate(i, -1.0 if t.gain is None else float(t.gain), _NO_FEEDFORWARD if t.feedforward is None else t.feedforward)
+        if isinstance(t, FrameTask):
+            core.set_target(i, t._p_target, t._R_target)
+        elif isinstance(t, PositionTask):
+            core.set_target(i, t.target, _IDENTITY)
+            core.set_offset(i, t.offset)
+        elif isinstance(t, OrientationTask):
+            core.set_target(i, _ZERO3, t.target)
+        elif isinstance(t, CoMTask):
+            core.set_target(i, t.target, _IDENTITY)
+        else:
+            core.set_posture(i, t.target, t._idx.tolist(), bool(t._lie), bool(t._all))
+
+    def step(self, q: np.ndarray, dt: float):
+        """The step from q (validated) over dt: a StepResult equal to the Python path's."""
+        ik = self.ik
+        model = ik.robot.model
+        tasks = ik.tasks
+        for i, t in enumerate(tasks):
+            if t._bound_model is not model:  # (a new posture target binds at the next step)
+                t.bind(ik.robot)
+            key = self._key(t)
+            old = self._keys[i]
+            if old is None or any(a is not b for a, b in zip(key, old)):
+                self._push(i, t)
+                self._keys[i] = key
+        targets = [t.target for t in tasks]
+        same = self._targets is not None and all(a is b for a, b in zip(targets, self._targets))
+        self._targets = targets
+        q_next, v, status, r, J, H, c, lower, upper, lam, backend_status = self.core.step(q, float(dt), ik.v_prev, same)
+        if ik.damping_control is not None:
+            ik.damping_control.value = lam
+        ik.v_prev = v
+        ik._warm = v
+        rows = self._rows
+        values = {t.name: TaskValue(r[rows[k]:rows[k + 1]], J[rows[k]:rows[k + 1]]) for k, t in enumerate(tasks)}
+        return self._result(q_next, v, self._statuses[status], values, QProblem(H, c, lower, upper), backend_status,
+                            ik._task_tuple, {})
+
+    def reset(self) -> None:
+        self.core.reset()
+        self._targets = None

@@ -1,0 +1,493 @@
+#include "weighted_step.hpp"
+
+#include "box_qp.hpp"
+
+// The pinocchio.Model that Python holds is read through the boost::python converters that the
+// `pin` wheel's bindings registered (this TU links the same libboost_python as they do).
+#include <boost/python.hpp>
+#include <pinocchio/multibody.hpp>
+#include <pinocchio/spatial.hpp>
+#include <pinocchio/algorithm/center-of-mass.hpp>
+#include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/jacobian.hpp>
+#include <pinocchio/algorithm/joint-configuration.hpp>
+#include <pinocchio/algorithm/kinematics.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+namespace ikt {
+
+namespace {
+// gain_ratio.py's constants
+constexpr double kHold = 1e-6;
+constexpr double kRoundoff = 1e-16;
+constexpr double kMet = 0.25;
+constexpr double kLambdaStart = 1e-6;
+constexpr double kFollowed = 0.1;
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+double weighted_square(const Vector& w, const Vector& r) { return (w.array() * r.array()).matrix().dot(r); }
+}  // namespace
+
+struct Task {
+  TaskKind kind;
+  int frame = -1;
+  int dim = 0;
+  int row = 0;            // first row in the stack
+  Vector weights;         // W (dim)
+  double gain = -1.0;     // K (1/s); negative: 1/dt
+  Vector feedforward;     // ẋ_d (dim), empty for none
+  Eigen::Vector3d p_target = Eigen::Vector3d::Zero();  // position / CoM target; pose translation
+  Eigen::Matrix3d R_target = Eigen::Matrix3d::Identity();
+  pinocchio::SE3 T_target = pinocchio::SE3::Identity();
+  Eigen::Vector3d offset = Eigen::Vector3d::Zero();    // PositionTask point in the frame's axes
+  Vector q_target;        // PostureTask
+  std::vector<int> index; // PostureTask: selected dofs (v indices)
+  bool lie = false;       // PostureTask: dDifference needed (free flyer, spherical)
+  bool all = true;        // PostureTask: every dof selected, in order
+};
+
+struct Bound {
+  BoundKind kind;
+  bool admits_zero = true;
+  double gain = 0.5;      // JointLimits
+  Vector limits;          // VelocityLimits (scaled), AccelerationLimits (a_max)
+};
+
+
+/// Levenberg–Marquardt damping from the previous step's gain ratio (solvers/gain_ratio.py).
+class GainRatio {
+ public:
+  explicit GainRatio(double floor) : floor_(floor), value_(floor) {}
+  void reset();
+  /// λ for the step at q with stacked residuals r and weights w; same_targets: the tasks'
+  /// target objects are those of the step that recorded its prediction.
+  double update(const Vector& q, const Vector& r, const Vector& w, bool same_targets);
+  void expect(const Vector& q_next, const Vector& r, const Vector& w, const RowMatrix& J, const Vector& v, double dt);
+  double value() const { return value_; }
+
+ private:
+  double floor_, value_, nu_ = 2.0;
+  bool expected_ = false, held_ = false;
+  Vector q_next_, r0_, w0_, v_;
+  RowMatrix J_;
+  double m_ = 0.0, dt_ = 0.0;
+};
+
+
+struct WeightedStep::Impl {
+  Impl(const pinocchio::Model& model, const std::vector<int>& q_index, const std::vector<int>& v_index,
+       const Vector& lower, const Vector& upper, double damping, const Vector& damping_unit, bool adapt_damping,
+       double tolerance, const std::string& solver);
+  int add_task(int kind, int frame, int dim);
+  void set_weights(int task, const Vector& weights);
+  void set_rate(int task, double gain, const Vector& feedforward);
+  void set_target(int task, const Eigen::Vector3d& p, const Eigen::Matrix3d& R);
+  void set_offset(int task, const Eigen::Vector3d& offset);
+  void set_posture(int task, const Vector& q_target, const std::vector<int>& index, bool lie, bool all);
+  void add_joint_limits(double gain);
+  void add_velocity_limits(const Vector& limits);
+  void add_acceleration_limits(const Vector& limits);
+  void step(const Vector& q, double dt, const Vector& v_prev, bool same_targets, StepOutput& out);
+  void reset();
+  void evaluate_tasks(const Vector& q, Vector& r, RowMatrix& J);
+  bool evaluate_bounds(const Vector& q, double dt, const Vector& v_prev, Vector& lower, Vector& upper);
+
+  pinocchio::Model model_;
+  pinocchio::Data data_;
+  std::vector<int> q_index_, v_index_;
+  Vector lim_lower_, lim_upper_, q_lower_, q_upper_;
+  double damping_;
+  Vector damping_unit_;
+  std::unique_ptr<GainRatio> gain_ratio_;
+  std::vector<Task> tasks_;
+  std::vector<Bound> bounds_;
+  int rows_ = 0;
+  bool needs_jacobians_ = false, needs_com_ = false;
+  std::unique_ptr<BoxQP> qp_;
+  Eigen::Matrix<double, 6, Eigen::Dynamic> J6_;
+  Vector e_, w_, scratch_lo_, scratch_up_;
+  RowMatrix WJ_;
+};
+
+// ------------------------------------------------------------------ gain ratio
+void GainRatio::reset() {
+  value_ = floor_;
+  nu_ = 2.0;
+  expected_ = false;
+  held_ = false;
+}
+
+double GainRatio::update(const Vector& q, const Vector& r, const Vector& w, bool same_targets) {
+  if (!expected_) return value_;
+  expected_ = false;
+  const double m_now = weighted_square(w, r);
+  if (m_now < m_ && value_ <= floor_) return value_;
+  if (held_ && std::abs(m_now - m_) <= kHold * m_) return value_;
+  held_ = false;
+  if (!same_targets) {
+    reset();
+    return value_;
+  }
+  const double moved = q.size() ? (q - q_next_).cwiseAbs().maxCoeff() : 0.0;
+  const double vmax = v_.size() ? std::max(0.0, v_.cwiseAbs().maxCoeff()) : 0.0;
+  if (std::max(moved, 0.0) > kFollowed * dt_ * vmax) return value_;
+  const Vector p = r0_ + dt_ * (J_ * v_);
+  const double m_hat = weighted_square(w0_, p);
+  const double predicted = m_ - m_hat;
+  if (!(predicted > kHold * m_ + kRoundoff && m_hat > kMet * m_)) {
+    held_ = true;
+    return value_;
+  }
+  const double rho = (m_ - m_now) / predicted;
+  if (rho > 0.0) {
+    value_ = std::max(floor_, value_ * std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3)));
+    nu_ = 2.0;
+  } else {
+    value_ = std::max(std::max(value_, floor_), kLambdaStart) * nu_;
+    nu_ *= 2.0;
+  }
+  return value_;
+}
+
+void GainRatio::expect(const Vector& q_next, const Vector& r, const Vector& w, const RowMatrix& J, const Vector& v,
+                       double dt) {
+  q_next_ = q_next;
+  m_ = weighted_square(w, r);
+  r0_ = r;
+  w0_ = w;
+  J_ = J;
+  v_ = v;
+  dt_ = dt;
+  expected_ = true;
+}
+
+// ------------------------------------------------------------------ the step
+WeightedStep::Impl::Impl(const pinocchio::Model& model, const std::vector<int>& q_index,
+                           const std::vector<int>& v_index, const Vector& lower, const Vector& upper, double damping,
+                           const Vector& damping_unit, bool adapt_damping, double tolerance,
+                           const std::string& solver)
+    : model_(model),
+      data_(model_),
+      q_index_(q_index),
+      v_index_(v_index),
+      lim_lower_(lower),
+      lim_upper_(upper),
+      damping_(damping),
+      damping_unit_(damping_unit),
+      qp_(std::make_unique<BoxQP>(model.nv, tolerance, solver)) {
+  const int n = static_cast<int>(q_index.size());
+  if (static_cast<int>(v_index.size()) != n || lower.size() != n || upper.size() != n)
+    throw std::invalid_argument("limits: q_index, v_index, lower and upper differ in size");
+  if (damping_unit.size() != model.nv) throw std::invalid_argument("damping_unit must have size nv");
+  q_lower_ = Vector::Constant(model.nq, -kInf);
+  q_upper_ = Vector::Constant(model.nq, kInf);
+  for (int k = 0; k < n; ++k) {
+    if (q_index[k] < 0 || q_index[k] >= model.nq || v_index[k] < 0 || v_index[k] >= model.nv)
+      throw std::invalid_argument("limits: index out of range");
+    q_lower_[q_index[k]] = lower[k];
+    q_upper_[q_index[k]] = upper[k];
+  }
+  if (adapt_damping) gain_ratio_ = std::make_unique<GainRatio>(damping);
+  J6_ = Eigen::Matrix<double, 6, Eigen::Dynamic>::Zero(6, model.nv);
+}
+
+int WeightedStep::Impl::add_task(int kind, int frame, int dim) {
+  if (kind < 0 || kind > static_cast<int>(TaskKind::CoM)) throw std::invalid_argument("unknown task kind");
+  Task task;
+  task.kind = static_cast<TaskKind>(kind);
+  const bool framed = task.kind != TaskKind::Posture && task.kind != TaskKind::CoM;
+  if (framed && (frame < 0 || frame >= static_cast<int>(model_.nframes))) throw std::invalid_argument("frame out of range");
+  task.frame = frame;
+  task.dim = dim;
+  task.row = rows_;
+  task.weights = Vector::Ones(dim);
+  rows_ += dim;
+  needs_jacobians_ = needs_jacobians_ || framed;
+  needs_com_ = needs_com_ || task.kind == TaskKind::CoM;
+  tasks_.push_back(std::move(task));
+  return static_cast<int>(tasks_.size()) - 1;
+}
+
+static Task& checked(std::vector<Task>& tasks, int i) {
+  if (i < 0 || i >= static_cast<int>(tasks.size())) throw std::out_of_range("task index out of range");
+  return tasks[i];
+}
+
+void WeightedStep::Impl::set_weights(int i, const Vector& weights) {
+  Task& t = checked(tasks_, i);
+  if (weights.size() != t.dim) throw std::invalid_argument("weights must have the task's dimension");
+  t.weights = weights;
+}
+
+void WeightedStep::Impl::set_rate(int i, double gain, const Vector& feedforward) {
+  Task& t = checked(tasks_, i);
+  if (feedforward.size() != 0 && feedforward.size() != t.dim)
+    throw std::invalid_argument("feedforward must have the task's dimension");
+  t.gain = gain;
+  t.feedforward = feedforward;
+}
+
+void WeightedStep::Impl::set_target(int i, const Eigen::Vector3d& p, const Eigen::Matrix3d& R) {
+  Task& t = checked(tasks_, i);
+  t.p_target = p;
+  t.R_target = R;
+  t.T_target = pinocchio::SE3(R, p);
+}
+
+void WeightedStep::Impl::set_offset(int i, const Eigen::Vector3d& offset) { checked(tasks_, i).offset = offset; }
+
+void WeightedStep::Impl::set_posture(int i, const Vector& q_target, const std::vector<int>& index, bool lie, bool all) {
+  Task& t = checked(tasks_, i);
+  if (q_target.size() != model_.nq) throw std::invalid_argument("posture target must have size nq");
+  if (static_cast<int>(index.size()) != t.dim) throw std::invalid_argument("posture index must have the task's dimension");
+  for (int k : index)
+    if (k < 0 || k >= model_.nv) throw std::invalid_argument("posture index out of range");
+  t.q_target = q_target;
+  t.index = index;
+  t.lie = lie;
+  t.all = all;
+}
+
+void WeightedStep::Impl::add_joint_limits(double gain) { bounds_.push_back({BoundKind::Joint, true, gain, Vector()}); }
+
+void WeightedStep::Impl::add_velocity_limits(const Vector& limits) {
+  if (limits.size() != model_.nv) throw std::invalid_argument("velocity limits must have size nv");
+  bounds_.push_back({BoundKind::Velocity, true, 0.0, limits});
+}
+
+void WeightedStep::Impl::add_acceleration_limits(const Vector& limits) {
+  if (limits.size() != model_.nv) throw std::invalid_argument("acceleration limits must have size nv");
+  bounds_.push_back({BoundKind::Acceleration, false, 0.0, limits});
+}
+
+void WeightedStep::Impl::evaluate_tasks(const Vector& q, Vector& r, RowMatrix& J) {
+  using pinocchio::LOCAL_WORLD_ALIGNED;
+  if (needs_jacobians_) pinocchio::computeJointJacobians(model_, data_, q);
+  if (needs_com_) pinocchio::jacobianCenterOfMass(model_, data_, q, false);
+  for (const Task& t : tasks_) {
+    auto rows = J.middleRows(t.row, t.dim);
+    auto res = r.segment(t.row, t.dim);
+    switch (t.kind) {
+      case TaskKind::FramePose:
+      case TaskKind::FrameSE3:
+      case TaskKind::Position:
+      case TaskKind::Orientation: {
+        const pinocchio::SE3& oMf = pinocchio::updateFramePlacement(model_, data_, t.frame);
+        J6_.setZero();
+        pinocchio::getFrameJacobian(model_, data_, t.frame, LOCAL_WORLD_ALIGNED, J6_);
+        if (t.kind == TaskKind::FrameSE3) {  // r = log6(T_t⁻¹ T), J = Jlog6 · J^LOCAL
+          const pinocchio::SE3 tMf = t.T_target.actInv(oMf);
+          const Eigen::Matrix3d Rt = oMf.rotation().transpose();
+          Eigen::Matrix<double, 6, Eigen::Dynamic> J_local(6, model_.nv);
+          J_local.topRows<3>().noalias() = Rt * J6_.topRows<3>();
+          J_local.bottomRows<3>().noalias() = Rt * J6_.bottomRows<3>();
+          res = pinocchio::log6(tMf).toVector();
+          Eigen::Matrix<double, 6, 6> Jlog;
+          pinocchio::Jlog6(tMf, Jlog);
+          rows.noalias() = Jlog * J_local;
+        } else if (t.kind == TaskKind::Position) {  // r = p + R o − p_t, J = J_lin − S(R o) J_ang
+          const Eigen::Vector3d arm = oMf.rotation() * t.offset;
+          res = oMf.translation() + arm - t.p_target;
+          rows = J6_.topRows<3>();
+          rows.noalias() -= pinocchio::skew(arm) * J6_.bottomRows<3>();
+        } else {  // log3(R R_tᵀ), ė = Jlog3(R_e)ᵀ ω
+          const Eigen::Matrix3d R_e = oMf.rotation() * t.R_target.transpose();
+          Eigen::Matrix3d Jlog;
+          pinocchio::Jlog3(R_e, Jlog);
+          const int o = t.kind == TaskKind::FramePose ? 3 : 0;
+          if (o) {
+            res.head<3>() = oMf.translation() - t.p_target;
+            rows.topRows<3>() = J6_.topRows<3>();
+          }
+          res.segment<3>(o) = pinocchio::log3(R_e);
+          rows.middleRows<3>(o).noalias() = Jlog.transpose() * J6_.bottomRows<3>();
+        }
+        break;
+      }
+      case TaskKind::Posture: {  // r = (q ⊖ q_t)[index]
+        Vector diff(model_.nv);
+        pinocchio::difference(model_, t.q_target, q, diff);
+        if (t.lie) {
+          Eigen::MatrixXd D = Eigen::MatrixXd::Zero(model_.nv, model_.nv);
+          pinocchio::dDifference(model_, t.q_target, q, D, pinocchio::ARG1);
+          for (int k = 0; k < t.dim; ++k) rows.row(k) = D.row(t.index[k]);
+        } else {
+          rows.setZero();
+          for (int k = 0; k < t.dim; ++k) rows(k, t.index[k]) = 1.0;
+        }
+        if (t.all) {
+          res = diff;
+        } else {
+          for (int k = 0; k < t.dim; ++k) res[k] = diff[t.index[k]];
+        }
+        break;
+      }
+      case TaskKind::CoM:
+        res = data_.com[0] - t.p_target;
+        rows = data_.Jcom;
+        break;
+    }
+  }
+}
+
+bool WeightedStep::Impl::evaluate_bounds(const Vector& q, double dt, const Vector& v_prev, Vector& lower, Vector& upper) {
+  // differential.py's _evaluate_constraints, for boxes: intersect in rank order; where two boxes
+  // conflict (only possible when one may exclude v = 0), keep the earlier one's interval as close
+  // to the new one as it allows.
+  const int nv = model_.nv;
+  const int n = static_cast<int>(q_index_.size());
+  bool first = true, admit_zero = true, relaxed = false;
+  Vector& lo = scratch_lo_;
+  Vector& up = scratch_up_;
+  for (const Bound& b : bounds_) {
+    switch (b.kind) {
+      case BoundKind::Joint: {
+        lo = Vector::Constant(nv, -kInf);
+        up = Vector::Constant(nv, kInf);
+        const double scale = b.gain / dt;
+        for (int k = 0; k < n; ++k) {
+          const double x = q[q_index_[k]];
+          lo[v_index_[k]] = std::min((lim_lower_[k] - x) * scale, 0.0);
+          up[v_index_[k]] = std::max((lim_upper_[k] - x) * scale, 0.0);
+        }
+        break;
+      }
+      case BoundKind::Velocity:
+        lo = -b.limits;
+        up = b.limits;
+        break;
+      case BoundKind::Acceleration: {
+        lo = v_prev - b.limits * dt;
+        up = v_prev + b.limits * dt;
+        for (int k = 0; k < n; ++k) {
+          const int i = v_index_[k];
+          const double x = q[q_index_[k]];
+          const double a = b.limits[i];
+          up[i] = std::min(up[i], std::sqrt(2 * a * std::max(lim_upper_[k] - x, 0.0)));
+          lo[i] = std::max(lo[i], -std::sqrt(2 * a * std::max(x - lim_lower_[k], 0.0)));
+        }
+        break;
+      }
+    }
+    if (first) {
+      lower = lo;
+      upper = up;
+      admit_zero = b.admits_zero;
+      first = false;
+      continue;
+    }
+    admit_zero = admit_zero && b.admits_zero;
+    for (int i = 0; i < nv; ++i) {
+      double new_lo = std::max(lower[i], lo[i]);
+      double new_up = std::min(upper[i], up[i]);
+      if (!admit_zero && new_lo > new_up) {
+        relaxed = true;
+        new_lo = std::min(std::max(lo[i], lower[i]), upper[i]);
+        new_up = std::max(std::min(up[i], upper[i]), new_lo);
+      }
+      lower[i] = new_lo;
+      upper[i] = new_up;
+    }
+  }
+  if (first) {
+    lower = Vector::Constant(nv, -kInf);
+    upper = Vector::Constant(nv, kInf);
+  }
+  return relaxed;
+}
+
+void WeightedStep::Impl::step(const Vector& q, double dt, const Vector& v_prev, bool same_targets, StepOutput& out) {
+  const int nv = model_.nv;
+  if (q.size() != model_.nq) throw std::invalid_argument("q must have size nq");
+  if (v_prev.size() != nv) throw std::invalid_argument("v_prev must have size nv");
+  for (const Task& t : tasks_)
+    if (t.kind == TaskKind::Posture && t.q_target.size() != model_.nq)
+      throw std::logic_error("a posture task has no target");
+  out.residual.resize(rows_);
+  out.jacobian.resize(rows_, nv);
+  evaluate_tasks(q, out.residual, out.jacobian);
+  // ẋ* = ẋ_d − K r, H = Jᵀ W J + λ·unit, c = −(W J)ᵀ ẋ*
+  e_.resize(rows_);
+  w_.resize(rows_);
+  for (const Task& t : tasks_) {
+    const double rate = t.gain < 0.0 ? -1.0 / dt : -t.gain;
+    e_.segment(t.row, t.dim) = out.residual.segment(t.row, t.dim) * rate;
+    if (t.feedforward.size()) e_.segment(t.row, t.dim) += t.feedforward;
+    w_.segment(t.row, t.dim) = t.weights;
+  }
+  WJ_ = w_.asDiagonal() * out.jacobian;
+  out.H.resize(nv, nv);
+  out.H.noalias() = out.jacobian.transpose() * WJ_;
+  double lambda = damping_;
+  if (gain_ratio_) lambda = gain_ratio_->update(q, out.residual, w_, same_targets);
+  out.H.diagonal() += lambda * damping_unit_;
+  out.damping = lambda;
+  out.c.noalias() = -(WJ_.transpose() * e_);
+  const bool relaxed = evaluate_bounds(q, dt, v_prev, out.lower, out.upper);
+  Eigen::MatrixXd H = out.H;  // column-major copy for the solver
+  Vector v;
+  const bool solved = qp_->solve(H, out.c, out.lower, out.upper, v, out.backend_status);
+  out.status = relaxed ? Status::Relaxed : Status::Ok;
+  if (!solved) {
+    v = Vector::Zero(nv);
+    out.status = Status::SolverFailed;
+  }
+  out.v = v.cwiseMax(out.lower).cwiseMin(out.upper);
+  // q ⊕ v·dt, bounded coordinates kept inside [min(q_low, q), max(q_high, q)]
+  Vector q_next(model_.nq);
+  if (dt != 1.0) {
+    pinocchio::integrate(model_, q, (out.v * dt).eval(), q_next);
+  } else {
+    pinocchio::integrate(model_, q, out.v, q_next);
+  }
+  out.q_next = q_next.cwiseMax(q_lower_.cwiseMin(q)).cwiseMin(q_upper_.cwiseMax(q));
+  if (gain_ratio_) gain_ratio_->expect(out.q_next, out.residual, w_, out.jacobian, out.v, dt);
+}
+
+void WeightedStep::Impl::reset() {
+  if (gain_ratio_) gain_ratio_->reset();
+  qp_->reset();
+}
+
+// ------------------------------------------------------------------ the public class
+const char* pinocchio_version() { return PINOCCHIO_VERSION; }
+
+namespace {
+pinocchio::Model model_from_python(PyObject* object) {
+  namespace bp = boost::python;
+  bp::object handle{bp::handle<>(bp::borrowed(object))};
+  bp::extract<const pinocchio::Model&> model(handle);
+  if (!model.check()) throw std::invalid_argument("expected a pinocchio.Model");
+  return model();  // a copy: the core keeps no reference into Python's model
+}
+}  // namespace
+
+WeightedStep::WeightedStep(PyObject* model, const std::vector<int>& q_index, const std::vector<int>& v_index,
+                           const Vector& lower, const Vector& upper, double damping, const Vector& damping_unit,
+                           bool adapt_damping, double tolerance, const std::string& solver)
+    : impl_(std::make_unique<Impl>(model_from_python(model), q_index, v_index, lower, upper, damping, damping_unit,
+                                   adapt_damping, tolerance, solver)) {}
+WeightedStep::~WeightedStep() = default;
+int WeightedStep::add_task(int kind, int frame, int dim) { return impl_->add_task(kind, frame, dim); }
+void WeightedStep::set_weights(int task, const Vector& weights) { impl_->set_weights(task, weights); }
+void WeightedStep::set_rate(int task, double gain, const Vector& ff) { impl_->set_rate(task, gain, ff); }
+void WeightedStep::set_target(int task, const Eigen::Vector3d& p, const Eigen::Matrix3d& R) { impl_->set_target(task, p, R); }
+void WeightedStep::set_offset(int task, const Eigen::Vector3d& offset) { impl_->set_offset(task, offset); }
+void WeightedStep::set_posture(int task, const Vector& q_target, const std::vector<int>& index, bool lie, bool all) {
+  impl_->set_posture(task, q_target, index, lie, all);
+}
+void WeightedStep::add_joint_limits(double gain) { impl_->add_joint_limits(gain); }
+void WeightedStep::add_velocity_limits(const Vector& limits) { impl_->add_velocity_limits(limits); }
+void WeightedStep::add_acceleration_limits(const Vector& limits) { impl_->add_acceleration_limits(limits); }
+void WeightedStep::step(const Vector& q, double dt, const Vector& v_prev, bool same_targets, StepOutput& out) {
+  impl_->step(q, dt, v_prev, same_targets, out);
+}
+void WeightedStep::reset() { impl_->reset(); }
+double WeightedStep::damping() const { return impl_->gain_ratio_ ? impl_->gain_ratio_->value() : impl_->damping_; }
+int WeightedStep::rows() const { return impl_->rows_; }
+
+}  // namespace ikt

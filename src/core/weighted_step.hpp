@@ -1,0 +1,71 @@
+// One weighted differential-IK step in C++: the tasks' residuals and Jacobians, H and c, the
+// bounds of the joint constraints, the box QP, the integration and the gain-ratio damping.
+// It mirrors ik_toolkit/solvers/differential.py (the reference) operation for operation.
+#pragma once
+
+#include <Python.h>
+
+#include <Eigen/Core>
+
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace ikt {
+
+using Vector = Eigen::VectorXd;
+using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+/// The tasks the core evaluates (ik_toolkit.tasks), world-referenced, log orientation errors.
+enum class TaskKind : int { FramePose = 0, FrameSE3 = 1, Position = 2, Orientation = 3, Posture = 4, CoM = 5 };
+
+/// The bound constraints the core evaluates (ik_toolkit.constraints.joint), in rank order.
+enum class BoundKind : int { Joint = 0, Velocity = 1, Acceleration = 2 };
+
+/// StepStatus of the Python reference, as integers.
+enum class Status : int { Ok = 0, Relaxed = 1, Infeasible = 2, SolverFailed = 3 };
+
+/// What one step returns (arrays are copied out to Python).
+struct StepOutput {
+  Vector q_next, v, residual, lower, upper, c;
+  RowMatrix jacobian, H;
+  Status status = Status::Ok;
+  double damping = 0.0;   // λ used by this step
+  std::string backend_status;
+};
+
+/// The Pinocchio version this core was compiled against (PINOCCHIO_VERSION).
+const char* pinocchio_version();
+
+class WeightedStep {
+ public:
+  /// model: the Python pinocchio.Model (copied); q_index, v_index, lower, upper: the bounded coordinates
+  /// (Robot.limits); damping_unit: 1 or the metric's diagonal (nv); solver: "proxsuite" (ProxQP
+  /// dense, then an exact active-set polish) or "active-set" (the polish alone, warm-started).
+  WeightedStep(PyObject* model, const std::vector<int>& q_index, const std::vector<int>& v_index,
+               const Vector& lower, const Vector& upper, double damping, const Vector& damping_unit, bool adapt_damping,
+               double tolerance, const std::string& solver);
+  ~WeightedStep();
+
+  int add_task(int kind, int frame, int dim);
+  void set_weights(int task, const Vector& weights);
+  void set_rate(int task, double gain, const Vector& feedforward);
+  void set_target(int task, const Eigen::Vector3d& p, const Eigen::Matrix3d& R);
+  void set_offset(int task, const Eigen::Vector3d& offset);
+  void set_posture(int task, const Vector& q_target, const std::vector<int>& index, bool lie, bool all);
+  void add_joint_limits(double gain);
+  void add_velocity_limits(const Vector& limits);
+  void add_acceleration_limits(const Vector& limits);
+
+  /// One step from q over dt; v_prev is the previous velocity (acceleration limits).
+  void step(const Vector& q, double dt, const Vector& v_prev, bool same_targets, StepOutput& out);
+  void reset();
+  double damping() const;
+  int rows() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace ikt
