@@ -1,13 +1,19 @@
 """docs/benchmarks.md §1: one differential-IK step (QP build + solve + integration), side by side with Pink.
 
-    python benchmarks/diff_ik.py [--targets 50] [--seed 0]
+    python benchmarks/diff_ik.py [--targets 50] [--seed 0] [--robots ur5,panda,ur10,kinova]
 
-UR5 (tool0) and Panda (panda_hand_tcp) from the bent home posture; targets are the frame
+UR5 (tool0) and Panda (panda_hand_tcp) from the bent home posture, and two robots loaded from
+example-robot-data's URDFs: UR10 (tool0, from UR5's home posture) and the Kinova Jaco
+(j2s6s200_end_effector; three continuous joints, nq = 9, nv = 6; from a fixed configuration drawn
+inside its limits). Targets are the frame
 poses of configurations drawn uniformly inside the joint limits (clipped to ±π, 5 % margin);
 full-pose task (weights 1, 1) + posture to home; joint position + velocity limits; dt = 0.01 s;
 up to 600 steps; success = position error < 1 mm and orientation error < 0.01 rad.
-Ours runs with its default (decoupled) pose error and, in one more row each, with Pink's SE(3)
-log error and with the damping fixed (adapt_damping=False).
+Ours runs on both paths, side by side: "compiled" (the whole step in ik_toolkit._core, C++)
+and "Python" (the pure-Python reference, ``ik.compiled = None``); with its default (decoupled)
+pose error and, in more rows, with Pink's SE(3) log error and with the damping fixed
+(adapt_damping=False). On the compiled path the daqp backend's QP is solved by the core's exact
+active set (the same solution as DAQP), the proxsuite backend's by ProxQP in C++.
 Posture: our weight 1e-6 on ‖J v − ẋ*‖² equals Pink's cost 1e-3 (Pink squares its costs).
 Prints medians of the step time, success rates, median steps, the ratio to Pink + daqp, and how
 many of the targets not reached leave the arm still moving after the 600 steps (a joint above
@@ -29,7 +35,19 @@ import ik_toolkit as ikt
 
 DT, MAX_STEPS, POS_TOL, ROT_TOL = 0.01, 600, 1e-3, 1e-2
 AT_REST, LAST = 1e-3, 20  # rad/s over the last steps of a target not reached
-ROBOTS = {"ur5": "tool0", "panda": "panda_hand_tcp"}
+ROBOTS = {"ur5": "tool0", "panda": "panda_hand_tcp", "ur10": "tool0", "kinova": "j2s6s200_end_effector"}
+URDFS = {"ur10": "ur_description/urdf/ur10_robot.urdf", "kinova": "kinova_description/robots/kinova.urdf"}
+
+
+def load(name: str):
+    """The robot and its start posture."""
+    if name not in URDFS:
+        robot = ikt.load_robot(name)
+        return robot, robot.home
+    robot = ikt.Robot.from_urdf(ikt.catalog.example_robot_data_dir() / URDFS[name])
+    if name == "ur10":  # UR5's bent home: the same kinematic structure, away from the straight-arm singularity
+        return robot, ikt.load_robot("ur5").home
+    return robot, robot.random_configuration(np.random.default_rng(7), margin=0.2)
 
 
 def targets_for(robot, frame: str, n: int, seed: int) -> list[pin.SE3]:
@@ -59,17 +77,21 @@ class Run:
             self.moving += 1
 
 
-def ours(robot, frame, backend, pose_error="decoupled", adapt_damping=True):
+def ours(robot, home, frame, backend, pose_error="decoupled", adapt_damping=True, compiled=True):
     """A reach runner for ik_toolkit: target -> (step times, steps to success or None, failed, end speed)."""
     task = ikt.FrameTask(frame, pin.SE3.Identity(), position_weight=1.0, orientation_weight=1.0, pose_error=pose_error)
-    ik = ikt.DifferentialIK(robot, [task, ikt.PostureTask(robot.home, weight=1e-6)],
+    ik = ikt.DifferentialIK(robot, [task, ikt.PostureTask(home, weight=1e-6)],
                             [ikt.JointLimits(), ikt.VelocityLimits()], backend=backend, adapt_damping=adapt_damping)
+    if compiled and ik.compiled is None:
+        return None  # the core is not built (or IKT_PURE_PYTHON is set): no compiled rows
+    if not compiled:
+        ik.compiled = None  # this instance on the pure-Python path
     fid = robot.frame_id(frame)
 
     def run(target):
         task.set_target(target)
         ik.reset()
-        q, times, speeds = robot.home, [], []
+        q, times, speeds = home, [], []
         for i in range(MAX_STEPS):
             t0 = time.perf_counter()
             step = ik.step(q, DT)
@@ -85,7 +107,7 @@ def ours(robot, frame, backend, pose_error="decoupled", adapt_damping=True):
     return run
 
 
-def pink_runner(robot, frame, solver):
+def pink_runner(robot, home, frame, solver):
     """The same reach with Pink (cost 1e-3 on the posture = our weight 1e-6)."""
     import pink
     from pink.limits import ConfigurationLimit, VelocityLimit
@@ -95,13 +117,13 @@ def pink_runner(robot, frame, solver):
     data = model.createData()
     task = FrameTask(frame, position_cost=1.0, orientation_cost=1.0)
     posture = PostureTask(cost=1e-3)
-    posture.set_target(robot.home)
+    posture.set_target(home)
     limits = [ConfigurationLimit(model), VelocityLimit(model)]
     fid = model.getFrameId(frame)
 
     def run(target):
         task.set_target(target)
-        configuration = pink.Configuration(model, data, robot.home.copy())
+        configuration = pink.Configuration(model, data, home.copy())
         times, speeds = [], []
         for i in range(MAX_STEPS):
             t0 = time.perf_counter()
@@ -124,6 +146,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--targets", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--robots", default=",".join(ROBOTS), help="comma-separated, from " + ", ".join(ROBOTS))
     args = parser.parse_args()
     logging.disable(logging.WARNING)  # Pink logs every 1e-6 rad limit crossing
     warnings.filterwarnings("ignore")
@@ -137,16 +160,21 @@ def main() -> None:
 
     print("| robot | library + backend | median step [µs] | ratio to Pink+daqp | success | median steps | not reached, still moving |")
     print("|---|---|---|---|---|---|---|")
-    for name, frame in ROBOTS.items():
-        robot = ikt.load_robot(name)
+    for name in args.robots.split(","):
+        frame = ROBOTS[name]
+        robot, home = load(name)
         targets = targets_for(robot, frame, args.targets, args.seed)
-        runners = [(Run(f"Pink + {solver}"), pink_runner(robot, frame, solver))
+        runners = [(Run(f"Pink + {solver}"), pink_runner(robot, home, frame, solver))
                    for solver in pink_solvers if solver in qpsolvers.available_solvers]
-        runners += [(Run(f"ik_toolkit + {backend}"), ours(robot, frame, backend)) for backend in ("daqp", "proxsuite", "osqp")]
-        # Pink's pose error (SE(3) log): the same algorithm as Pink's, for a like-for-like success rate
-        runners.append((Run("ik_toolkit + daqp, se3 error"), ours(robot, frame, "daqp", pose_error="se3")))
-        # the damping fixed (no gain-ratio adaptation): what the adaptation costs and what it stops
-        runners.append((Run("ik_toolkit + daqp, fixed damping"), ours(robot, frame, "daqp", adapt_damping=False)))
+        for compiled, path in ((True, "compiled"), (False, "Python")):
+            runners += [(Run(f"ik_toolkit {path} + {backend}"), ours(robot, home, frame, backend, compiled=compiled))
+                        for backend in ("daqp", "proxsuite", "osqp") if compiled is False or backend != "osqp"]
+            # Pink's pose error (SE(3) log): the same algorithm as Pink's, for a like-for-like success rate
+            runners.append((Run(f"ik_toolkit {path} + daqp, se3 error"), ours(robot, home, frame, "daqp", pose_error="se3", compiled=compiled)))
+            # the damping fixed (no gain-ratio adaptation): what the adaptation costs and what it stops
+            runners.append((Run(f"ik_toolkit {path} + daqp, fixed damping"),
+                            ours(robot, home, frame, "daqp", adapt_damping=False, compiled=compiled)))
+        runners = [(acc, run) for acc, run in runners if run is not None]
         for target in targets:  # interleaved, so that machine noise hits every library alike
             for acc, run in runners:
                 acc.record(*run(target))

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import os
 import sys
+from operator import attrgetter, is_
 
 import numpy as np
 import pinocchio as pin
@@ -38,9 +39,11 @@ from .qp import DaqpBackend, ProxsuiteBackend, QProblem
 
 # Task kinds of src/core/weighted_step.hpp
 _FRAME_POSE, _FRAME_SE3, _POSITION, _ORIENTATION, _POSTURE, _COM = range(6)
-_NO_FEEDFORWARD = np.zeros(0)
-_IDENTITY = np.eye(3)
-_ZERO3 = np.zeros(3)
+
+# The attributes a task's step reads (the target first)
+_PARAMETERS = {FrameTask: ("_target", "_row_weights", "gain", "feedforward", "_p_target", "_R_target"),
+               PositionTask: ("target", "_row_weights", "gain", "feedforward", "offset"),
+               None: ("target", "_row_weights", "gain", "feedforward")}
 
 _core = None
 _state = None  # None: not tried yet; else "ok" or the reason the core is not used
@@ -126,57 +129,59 @@ class CompiledStep:
                 self.core.add_velocity_limits(c._limits)
             else:
                 self.core.add_acceleration_limits(c._limits)
+        # The core reads each task's arrays where the task holds them (in-place edits count, as on the
+        # Python path); a tuple of the objects read, compared by identity, says when to point it anew
+        # (the target first: a new target object is a new target, as for the damping).
+        self._getters = [attrgetter(*_PARAMETERS.get(type(t), _PARAMETERS[None])) for t in ik.tasks]
         self._keys = [None] * len(ik.tasks)
-        self._targets = None
-        self._rows = np.cumsum([0] + [t.dim for t in ik.tasks])
+        self._held = [()] * len(ik.tasks)  # the arrays the core points into (copies where a task's were not C float64)
+        self._names = [t.name for t in ik.tasks]
+        module.set_task_value_type(TaskValue)
 
-    # what the core copies from each task, and the objects whose identity says it changed
-    @staticmethod
-    def _key(t):
-        return (t.target, t._row_weights, t.gain, t.feedforward, getattr(t, "offset", None))
-
-    def _push(self, i: int, t) -> None:
+    def _push(self, i: int, t, key: tuple) -> None:
         core = self.core
-        core.set_weights(i, t._row_weights)
-        core.set_rate(i, -1.0 if t.gain is None else float(t.gain), _NO_FEEDFORWARD if t.feedforward is None else t.feedforward)
+        held = []
+
+        def exact(a):  # the task's own array where the core can read it as it is
+            if a is not None and not (a.dtype == np.float64 and a.flags.c_contiguous):
+                a = np.ascontiguousarray(a, dtype=np.float64)
+            held.append(a)
+            return a
+
+        core.set_weights(i, exact(t._row_weights))
+        core.set_rate(i, -1.0 if t.gain is None else float(t.gain), exact(t.feedforward))
         if isinstance(t, FrameTask):
-            core.set_target(i, t._p_target, t._R_target)
+            core.set_target(i, exact(t._p_target), exact(t._R_target))
         elif isinstance(t, PositionTask):
-            core.set_target(i, t.target, _IDENTITY)
-            core.set_offset(i, t.offset)
+            core.set_target(i, exact(t.target), None)
+            core.set_offset(i, exact(t.offset))
         elif isinstance(t, OrientationTask):
-            core.set_target(i, _ZERO3, t.target)
+            core.set_target(i, None, exact(t.target))
         elif isinstance(t, CoMTask):
-            core.set_target(i, t.target, _IDENTITY)
+            core.set_target(i, exact(t.target), None)
         else:
-            core.set_posture(i, t.target, t._idx.tolist(), bool(t._lie), bool(t._all))
+            core.set_posture(i, exact(t.target), t._idx.tolist(), bool(t._lie), bool(t._all))
+        self._keys[i], self._held[i] = key, tuple(held)
 
     def step(self, q: np.ndarray, dt: float):
         """The step from q (validated) over dt: a StepResult equal to the Python path's."""
         ik = self.ik
-        model = ik.robot.model
-        tasks = ik.tasks
-        for i, t in enumerate(tasks):
-            if t._bound_model is not model:  # (a new posture target binds at the next step)
-                t.bind(ik.robot)
-            key = self._key(t)
-            old = self._keys[i]
-            if old is None or any(a is not b for a, b in zip(key, old)):
-                self._push(i, t)
-                self._keys[i] = key
-        targets = [t.target for t in tasks]
-        same = self._targets is not None and all(a is b for a, b in zip(targets, self._targets))
-        self._targets = targets
-        q_next, v, status, r, J, H, c, lower, upper, lam, backend_status = self.core.step(q, float(dt), ik.v_prev, same)
+        robot = ik.robot
+        keys = self._keys
+        same_targets = True  # every target object is the one of the previous step
+        for i, t in enumerate(ik.tasks):
+            if t._bound_model is not robot.model:  # (a new posture target binds at the next step)
+                t.bind(robot)
+            key, old = self._getters[i](t), keys[i]
+            if old is None or not all(map(is_, key, old)):
+                same_targets = same_targets and old is not None and key[0] is old[0]
+                self._push(i, t, key)
+        q_next, v, status, values, H, c, lower, upper, lam, backend_status = self.core.step(q, float(dt), ik.v_prev, same_targets)
         if ik.damping_control is not None:
             ik.damping_control.value = lam
-        ik.v_prev = v
-        ik._warm = v
-        rows = self._rows
-        values = {t.name: TaskValue(r[rows[k]:rows[k + 1]], J[rows[k]:rows[k + 1]]) for k, t in enumerate(tasks)}
-        return self._result(q_next, v, self._statuses[status], values, QProblem(H, c, lower, upper), backend_status,
-                            ik._task_tuple, {})
+        ik.v_prev = ik._warm = v
+        return self._result(q_next, v, self._statuses[status], dict(zip(self._names, values)),
+                            QProblem(H, c, lower, upper), backend_status, ik._task_tuple, {})
 
     def reset(self) -> None:
         self.core.reset()
-        self._targets = None

@@ -30,6 +30,8 @@ constexpr double kFollowed = 0.1;
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
 double weighted_square(const Vector& w, const Vector& r) { return (w.array() * r.array()).matrix().dot(r); }
+using Map3 = Eigen::Map<const Eigen::Vector3d>;
+using RowMap3 = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>;
 }  // namespace
 
 struct Task {
@@ -37,14 +39,15 @@ struct Task {
   int frame = -1;
   int dim = 0;
   int row = 0;            // first row in the stack
-  Vector weights;         // W (dim)
   double gain = -1.0;     // K (1/s); negative: 1/dt
-  Vector feedforward;     // ẋ_d (dim), empty for none
-  Eigen::Vector3d p_target = Eigen::Vector3d::Zero();  // position / CoM target; pose translation
-  Eigen::Matrix3d R_target = Eigen::Matrix3d::Identity();
-  pinocchio::SE3 T_target = pinocchio::SE3::Identity();
-  Eigen::Vector3d offset = Eigen::Vector3d::Zero();    // PositionTask point in the frame's axes
-  Vector q_target;        // PostureTask
+  // Read through pointers into the arrays that the Python task holds (solvers/compiled.py keeps
+  // them alive and re-points on a new object), so that in-place edits count as on the Python path.
+  const double* weights = nullptr;      // W (dim)
+  const double* feedforward = nullptr;  // ẋ_d (dim), null for none
+  const double* p_target = nullptr;     // position, CoM or pose-translation target (3)
+  const double* R_target = nullptr;     // rotation target, 3 x 3 row-major
+  const double* offset = nullptr;       // PositionTask: the point in the frame's axes (3)
+  const double* q_target = nullptr;     // PostureTask (nq)
   std::vector<int> index; // PostureTask: selected dofs (v indices)
   bool lie = false;       // PostureTask: dDifference needed (free flyer, spherical)
   bool all = true;        // PostureTask: every dof selected, in order
@@ -83,11 +86,11 @@ struct WeightedStep::Impl {
        const Vector& lower, const Vector& upper, double damping, const Vector& damping_unit, bool adapt_damping,
        double tolerance, const std::string& solver);
   int add_task(int kind, int frame, int dim);
-  void set_weights(int task, const Vector& weights);
-  void set_rate(int task, double gain, const Vector& feedforward);
-  void set_target(int task, const Eigen::Vector3d& p, const Eigen::Matrix3d& R);
-  void set_offset(int task, const Eigen::Vector3d& offset);
-  void set_posture(int task, const Vector& q_target, const std::vector<int>& index, bool lie, bool all);
+  void set_weights(int task, const double* weights);
+  void set_rate(int task, double gain, const double* feedforward);
+  void set_target(int task, const double* p, const double* R);
+  void set_offset(int task, const double* offset);
+  void set_posture(int task, const double* q_target, const std::vector<int>& index, bool lie, bool all);
   void add_joint_limits(double gain);
   void add_velocity_limits(const Vector& limits);
   void add_acceleration_limits(const Vector& limits);
@@ -106,6 +109,7 @@ struct WeightedStep::Impl {
   std::vector<Task> tasks_;
   std::vector<Bound> bounds_;
   int rows_ = 0;
+  std::vector<int> task_rows_{0};
   bool needs_jacobians_ = false, needs_com_ = false;
   std::unique_ptr<BoxQP> qp_;
   Eigen::Matrix<double, 6, Eigen::Dynamic> J6_;
@@ -204,45 +208,38 @@ int WeightedStep::Impl::add_task(int kind, int frame, int dim) {
   task.frame = frame;
   task.dim = dim;
   task.row = rows_;
-  task.weights = Vector::Ones(dim);
   rows_ += dim;
+  task_rows_.push_back(rows_);
   needs_jacobians_ = needs_jacobians_ || framed;
   needs_com_ = needs_com_ || task.kind == TaskKind::CoM;
   tasks_.push_back(std::move(task));
   return static_cast<int>(tasks_.size()) - 1;
 }
 
-static Task& checked(std::vector<Task>& tasks, int i) {
+template <typename Tasks>
+static auto& checked(Tasks& tasks, int i) {
   if (i < 0 || i >= static_cast<int>(tasks.size())) throw std::out_of_range("task index out of range");
   return tasks[i];
 }
 
-void WeightedStep::Impl::set_weights(int i, const Vector& weights) {
-  Task& t = checked(tasks_, i);
-  if (weights.size() != t.dim) throw std::invalid_argument("weights must have the task's dimension");
-  t.weights = weights;
-}
+void WeightedStep::Impl::set_weights(int i, const double* weights) { checked(tasks_, i).weights = weights; }
 
-void WeightedStep::Impl::set_rate(int i, double gain, const Vector& feedforward) {
+void WeightedStep::Impl::set_rate(int i, double gain, const double* feedforward) {
   Task& t = checked(tasks_, i);
-  if (feedforward.size() != 0 && feedforward.size() != t.dim)
-    throw std::invalid_argument("feedforward must have the task's dimension");
   t.gain = gain;
   t.feedforward = feedforward;
 }
 
-void WeightedStep::Impl::set_target(int i, const Eigen::Vector3d& p, const Eigen::Matrix3d& R) {
+void WeightedStep::Impl::set_target(int i, const double* p, const double* R) {
   Task& t = checked(tasks_, i);
   t.p_target = p;
   t.R_target = R;
-  t.T_target = pinocchio::SE3(R, p);
 }
 
-void WeightedStep::Impl::set_offset(int i, const Eigen::Vector3d& offset) { checked(tasks_, i).offset = offset; }
+void WeightedStep::Impl::set_offset(int i, const double* offset) { checked(tasks_, i).offset = offset; }
 
-void WeightedStep::Impl::set_posture(int i, const Vector& q_target, const std::vector<int>& index, bool lie, bool all) {
+void WeightedStep::Impl::set_posture(int i, const double* q_target, const std::vector<int>& index, bool lie, bool all) {
   Task& t = checked(tasks_, i);
-  if (q_target.size() != model_.nq) throw std::invalid_argument("posture target must have size nq");
   if (static_cast<int>(index.size()) != t.dim) throw std::invalid_argument("posture index must have the task's dimension");
   for (int k : index)
     if (k < 0 || k >= model_.nv) throw std::invalid_argument("posture index out of range");
@@ -280,7 +277,8 @@ void WeightedStep::Impl::evaluate_tasks(const Vector& q, Vector& r, RowMatrix& J
         J6_.setZero();
         pinocchio::getFrameJacobian(model_, data_, t.frame, LOCAL_WORLD_ALIGNED, J6_);
         if (t.kind == TaskKind::FrameSE3) {  // r = log6(T_t⁻¹ T), J = Jlog6 · J^LOCAL
-          const pinocchio::SE3 tMf = t.T_target.actInv(oMf);
+          const pinocchio::SE3 T_target{Eigen::Matrix3d(RowMap3(t.R_target)), Eigen::Vector3d(Map3(t.p_target))};
+          const pinocchio::SE3 tMf = T_target.actInv(oMf);
           const Eigen::Matrix3d Rt = oMf.rotation().transpose();
           Eigen::Matrix<double, 6, Eigen::Dynamic> J_local(6, model_.nv);
           J_local.topRows<3>().noalias() = Rt * J6_.topRows<3>();
@@ -290,17 +288,17 @@ void WeightedStep::Impl::evaluate_tasks(const Vector& q, Vector& r, RowMatrix& J
           pinocchio::Jlog6(tMf, Jlog);
           rows.noalias() = Jlog * J_local;
         } else if (t.kind == TaskKind::Position) {  // r = p + R o − p_t, J = J_lin − S(R o) J_ang
-          const Eigen::Vector3d arm = oMf.rotation() * t.offset;
-          res = oMf.translation() + arm - t.p_target;
+          const Eigen::Vector3d arm = oMf.rotation() * Map3(t.offset);
+          res = oMf.translation() + arm - Map3(t.p_target);
           rows = J6_.topRows<3>();
           rows.noalias() -= pinocchio::skew(arm) * J6_.bottomRows<3>();
         } else {  // log3(R R_tᵀ), ė = Jlog3(R_e)ᵀ ω
-          const Eigen::Matrix3d R_e = oMf.rotation() * t.R_target.transpose();
+          const Eigen::Matrix3d R_e = oMf.rotation() * RowMap3(t.R_target).transpose();
           Eigen::Matrix3d Jlog;
           pinocchio::Jlog3(R_e, Jlog);
           const int o = t.kind == TaskKind::FramePose ? 3 : 0;
           if (o) {
-            res.head<3>() = oMf.translation() - t.p_target;
+            res.head<3>() = oMf.translation() - Map3(t.p_target);
             rows.topRows<3>() = J6_.topRows<3>();
           }
           res.segment<3>(o) = pinocchio::log3(R_e);
@@ -310,10 +308,11 @@ void WeightedStep::Impl::evaluate_tasks(const Vector& q, Vector& r, RowMatrix& J
       }
       case TaskKind::Posture: {  // r = (q ⊖ q_t)[index]
         Vector diff(model_.nv);
-        pinocchio::difference(model_, t.q_target, q, diff);
+        const Eigen::Map<const Vector> q_target(t.q_target, model_.nq);
+        pinocchio::difference(model_, q_target, q, diff);
         if (t.lie) {
           Eigen::MatrixXd D = Eigen::MatrixXd::Zero(model_.nv, model_.nv);
-          pinocchio::dDifference(model_, t.q_target, q, D, pinocchio::ARG1);
+          pinocchio::dDifference(model_, q_target, q, D, pinocchio::ARG1);
           for (int k = 0; k < t.dim; ++k) rows.row(k) = D.row(t.index[k]);
         } else {
           rows.setZero();
@@ -327,7 +326,7 @@ void WeightedStep::Impl::evaluate_tasks(const Vector& q, Vector& r, RowMatrix& J
         break;
       }
       case TaskKind::CoM:
-        res = data_.com[0] - t.p_target;
+        res = data_.com[0] - Map3(t.p_target);
         rows = data_.Jcom;
         break;
     }
@@ -404,9 +403,14 @@ void WeightedStep::Impl::step(const Vector& q, double dt, const Vector& v_prev, 
   const int nv = model_.nv;
   if (q.size() != model_.nq) throw std::invalid_argument("q must have size nq");
   if (v_prev.size() != nv) throw std::invalid_argument("v_prev must have size nv");
-  for (const Task& t : tasks_)
-    if (t.kind == TaskKind::Posture && t.q_target.size() != model_.nq)
-      throw std::logic_error("a posture task has no target");
+  for (const Task& t : tasks_) {
+    const bool framed = t.kind != TaskKind::Posture && t.kind != TaskKind::CoM;
+    const bool ready = t.weights && (t.kind == TaskKind::Posture ? t.q_target != nullptr
+                                     : t.kind == TaskKind::Orientation ? t.R_target != nullptr
+                                     : t.kind == TaskKind::Position ? t.p_target && t.offset
+                                     : t.p_target && (!framed || t.R_target));
+    if (!ready) throw std::logic_error("a task of the compiled step has no target or weights");
+  }
   out.residual.resize(rows_);
   out.jacobian.resize(rows_, nv);
   evaluate_tasks(q, out.residual, out.jacobian);
@@ -416,8 +420,8 @@ void WeightedStep::Impl::step(const Vector& q, double dt, const Vector& v_prev, 
   for (const Task& t : tasks_) {
     const double rate = t.gain < 0.0 ? -1.0 / dt : -t.gain;
     e_.segment(t.row, t.dim) = out.residual.segment(t.row, t.dim) * rate;
-    if (t.feedforward.size()) e_.segment(t.row, t.dim) += t.feedforward;
-    w_.segment(t.row, t.dim) = t.weights;
+    if (t.feedforward) e_.segment(t.row, t.dim) += Eigen::Map<const Vector>(t.feedforward, t.dim);
+    w_.segment(t.row, t.dim) = Eigen::Map<const Vector>(t.weights, t.dim);
   }
   WJ_ = w_.asDiagonal() * out.jacobian;
   out.H.resize(nv, nv);
@@ -473,11 +477,13 @@ WeightedStep::WeightedStep(PyObject* model, const std::vector<int>& q_index, con
                                    adapt_damping, tolerance, solver)) {}
 WeightedStep::~WeightedStep() = default;
 int WeightedStep::add_task(int kind, int frame, int dim) { return impl_->add_task(kind, frame, dim); }
-void WeightedStep::set_weights(int task, const Vector& weights) { impl_->set_weights(task, weights); }
-void WeightedStep::set_rate(int task, double gain, const Vector& ff) { impl_->set_rate(task, gain, ff); }
-void WeightedStep::set_target(int task, const Eigen::Vector3d& p, const Eigen::Matrix3d& R) { impl_->set_target(task, p, R); }
-void WeightedStep::set_offset(int task, const Eigen::Vector3d& offset) { impl_->set_offset(task, offset); }
-void WeightedStep::set_posture(int task, const Vector& q_target, const std::vector<int>& index, bool lie, bool all) {
+void WeightedStep::set_weights(int task, const double* weights) { impl_->set_weights(task, weights); }
+void WeightedStep::set_rate(int task, double gain, const double* ff) { impl_->set_rate(task, gain, ff); }
+void WeightedStep::set_target(int task, const double* p, const double* R) { impl_->set_target(task, p, R); }
+void WeightedStep::set_offset(int task, const double* offset) { impl_->set_offset(task, offset); }
+int WeightedStep::task_dim(int task) const { return checked(impl_->tasks_, task).dim; }
+int WeightedStep::nq() const { return impl_->model_.nq; }
+void WeightedStep::set_posture(int task, const double* q_target, const std::vector<int>& index, bool lie, bool all) {
   impl_->set_posture(task, q_target, index, lie, all);
 }
 void WeightedStep::add_joint_limits(double gain) { impl_->add_joint_limits(gain); }
@@ -489,5 +495,6 @@ void WeightedStep::step(const Vector& q, double dt, const Vector& v_prev, bool s
 void WeightedStep::reset() { impl_->reset(); }
 double WeightedStep::damping() const { return impl_->gain_ratio_ ? impl_->gain_ratio_->value() : impl_->damping_; }
 int WeightedStep::rows() const { return impl_->rows_; }
+const std::vector<int>& WeightedStep::task_rows() const { return impl_->task_rows_; }
 
 }  // namespace ikt

@@ -48,11 +48,16 @@ class WeightedStep {
   ~WeightedStep();
 
   int add_task(int kind, int frame, int dim);
-  void set_weights(int task, const Vector& weights);
-  void set_rate(int task, double gain, const Vector& feedforward);
-  void set_target(int task, const Eigen::Vector3d& p, const Eigen::Matrix3d& R);
-  void set_offset(int task, const Eigen::Vector3d& offset);
-  void set_posture(int task, const Vector& q_target, const std::vector<int>& index, bool lie, bool all);
+  // The task's parameters are read, at every step, from these arrays (not copied): the caller
+  // keeps them alive and unchanged in size. weights, feedforward (null: none): dim; p: 3;
+  // R: 3 x 3 row-major; offset: 3; q_target: nq.
+  void set_weights(int task, const double* weights);
+  void set_rate(int task, double gain, const double* feedforward);
+  void set_target(int task, const double* p, const double* R);
+  void set_offset(int task, const double* offset);
+  void set_posture(int task, const double* q_target, const std::vector<int>& index, bool lie, bool all);
+  int task_dim(int task) const;
+  int nq() const;
   void add_joint_limits(double gain);
   void add_velocity_limits(const Vector& limits);
   void add_acceleration_limits(const Vector& limits);
@@ -62,6 +67,8 @@ class WeightedStep {
   void reset();
   double damping() const;
   int rows() const;
+  /// First row of each task in the stack, then the number of rows.
+  const std::vector<int>& task_rows() const;
 
  private:
   struct Impl;
