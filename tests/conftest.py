@@ -37,3 +37,17 @@ def fd_jacobian(robot, task, q, h=1e-6):
         J[:, i] = (rp - rm) / (2 * h)
     robot.update(q)
     return J
+
+
+@pytest.fixture(params=["compiled", "python"])
+def both_paths(request, monkeypatch):
+    """Runs a test with the weighted step in the compiled core and on the pure-Python path
+    (IKT_PURE_PYTHON=1, read when a DifferentialIK is built); the compiled run is skipped where
+    the core is not built or IKT_PURE_PYTHON is set for the whole suite."""
+    from ik_toolkit.solvers import compiled
+
+    if request.param == "python":
+        monkeypatch.setenv("IKT_PURE_PYTHON", "1")
+    elif compiled.pure_python_forced() or compiled.core() is None:
+        pytest.skip("the compiled core is not built, or IKT_PURE_PYTHON is set")
+    return request.param

@@ -46,8 +46,9 @@ def test_catalog_names():
 def test_catalog_from_a_built_wheel(tmp_path):
     """The wheel ships robots/ as ik_toolkit.robots and loads without the source tree."""
     root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    # (IKT_NO_COMPILE: the compiled core is not what this checks, and its build takes a minute)
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path), str(root)],
-                   check=True)
+                   check=True, env={**__import__("os").environ, "IKT_NO_COMPILE": "1"})
     wheel = next(tmp_path.glob("ik_toolkit-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
     assert "ik_toolkit/robots/ur5.py" in names and "ik_toolkit/robots/talos.py" in names

@@ -6,6 +6,8 @@ import pytest
 
 import ik_toolkit as ikt
 
+pytestmark = pytest.mark.usefixtures("both_paths")  # each test on the compiled and the Python step (conftest.py)
+
 FRAMES = {"ur5": "tool0", "panda": "panda_hand_tcp"}
 
 

@@ -10,6 +10,8 @@ import pytest
 
 import ik_toolkit as ikt
 
+pytestmark = pytest.mark.usefixtures("both_paths")  # each test on the compiled and the Python step (conftest.py)
+
 DT = 0.01
 
 
