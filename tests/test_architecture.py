@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # Floors, lowest first. A module belongs to the floor of the longest prefix that names it.
 FLOORS = [
-    ["ik_toolkit.errors", "ik_toolkit._index"],
+    ["ik_toolkit.errors", "ik_toolkit._index", "ik_toolkit._core"],
     ["ik_toolkit.robot_spec"],
     ["ik_toolkit.robots"],
     ["ik_toolkit.catalog", "ik_toolkit.dh", "ik_toolkit.obstacles"],
@@ -34,6 +34,10 @@ FLOORS = [
 ]
 
 
+# Compiled extension modules (C++ in src/, built at install): leaves that import nothing of the package
+EXTENSIONS = ["ik_toolkit._core"]
+
+
 def _modules() -> dict[str, Path]:
     """Module name -> file, for the package and the catalog (installed as ik_toolkit.robots)."""
     found = {}
@@ -43,6 +47,8 @@ def _modules() -> dict[str, Path]:
             if parts[-1] == "__init__":
                 parts = parts[:-1]
             found[".".join([prefix, *parts])] = path
+    for name in EXTENSIONS:
+        found[name] = None
     return found
 
 
@@ -86,7 +92,7 @@ def _floor(name: str) -> int:
 
 
 MODULES = _modules()
-GRAPH = {name: _imports(name, path, MODULES) for name, path in MODULES.items()}
+GRAPH = {name: set() if path is None else _imports(name, path, MODULES) for name, path in MODULES.items()}
 
 
 def test_every_module_has_a_floor():

@@ -36,6 +36,7 @@ from ..tasks.base import TaskValue
 from ..tasks.frame import FrameTask, OrientationTask, PositionTask
 from ..tasks.joint_space import CoMTask, PostureTask
 from .qp import DaqpBackend, ProxsuiteBackend, QProblem
+from .result import StepResult, StepStatus
 
 # Task kinds of src/core/weighted_step.hpp
 _FRAME_POSE, _FRAME_SE3, _POSITION, _ORIENTATION, _POSTURE, _COM = range(6)
@@ -103,9 +104,6 @@ class CompiledStep:
     """One DifferentialIK's stack in the core; ``step`` returns what ``DifferentialIK.step`` does."""
 
     def __init__(self, ik, module):
-        from .differential import StepResult, StepStatus
-
-        self._result = StepResult
         self._statuses = (StepStatus.OK, StepStatus.RELAXED, StepStatus.INFEASIBLE, StepStatus.SOLVER_FAILED)
         self.ik = ik
         robot = ik.robot
@@ -180,7 +178,7 @@ class CompiledStep:
         if ik.damping_control is not None:
             ik.damping_control.value = lam
         ik.v_prev = ik._warm = v
-        return self._result(q_next, v, self._statuses[status], dict(zip(self._names, values)),
+        return StepResult(q_next, v, self._statuses[status], dict(zip(self._names, values)),
                             QProblem(H, c, lower, upper), backend_status, ik._task_tuple, {})
 
     def reset(self) -> None:
