@@ -127,4 +127,4 @@ def test_bench_lists_and_runs_the_scripts():
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert "== benchmarks/diff_ik.py --targets 1" in done.stdout
-    assert re.search(r"\| ur5 \| ik_toolkit \+ daqp \| [0-9.]+ \|", done.stdout)
+    assert re.search(r"\| ur5 \| ik_toolkit Python \+ daqp \| [0-9.]+ \|", done.stdout)

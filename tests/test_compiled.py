@@ -25,7 +25,9 @@ ROOT = Path(__file__).resolve().parents[1]
 DT = 0.01
 TOL = 1e-9
 
-needs_core = pytest.mark.skipif(compiled.core() is None, reason="the compiled core is not built")
+# IKT_PURE_PYTHON=1 for the whole suite: no compiled code runs, these comparisons are skipped
+needs_core = pytest.mark.skipif(compiled.core() is None or compiled.pure_python_forced(),
+                                reason="the compiled core is not built, or IKT_PURE_PYTHON is set")
 
 
 def twins(robot, make_stack, **kwargs):
@@ -37,7 +39,7 @@ def twins(robot, make_stack, **kwargs):
         if path == "python":
             ik.compiled = None
         else:
-            ik.compiled = compiled.CompiledStep(ik, compiled.core())  # (also where IKT_PURE_PYTHON is set)
+            ik.compiled = compiled.CompiledStep(ik, compiled.core())
         pair.append((ik, tasks))
     return pair
 

@@ -8,7 +8,13 @@ the core evaluates:
   (world-referenced, ``log``), ``PostureTask``, ``CoMTask``;
 - constraints: ``JointLimits``, ``VelocityLimits``, ``AccelerationLimits``;
 - ``hierarchy="weighted"`` with no inequality task (no cascade), backend ``"daqp"`` or
-  ``"proxsuite"`` (the core solves the same box QP exactly: ProxQP, then an active-set polish).
+  ``"proxsuite"``. The QP is then a box QP, min ½ vᵀHv + cᵀv over lower ≤ v ≤ upper, with H
+  positive definite: for ``"daqp"`` the core solves it by an exact primal active set (the unique
+  solution that DAQP's dual active set finds: a Cholesky solve on the free coordinates, warm-
+  started from the previous step's active set); for ``"proxsuite"`` by ProxQP's dense solver
+  (C++, from the proxsuite wheel) whose answer seeds that active set (an exact polish). ProxQP's
+  iterations cost several times the whole rest of the step on these small QPs (the
+  ``compiled + proxsuite`` against the ``compiled + daqp`` rows of benchmarks/diff_ik.py).
 
 Anything else (a user's own Task subclass, a relative task, another orientation error, a
 collision or contact constraint, another backend) and the step takes the pure-Python path whole.
@@ -17,7 +23,7 @@ copy of the model and its own Pinocchio data: after a compiled step, ``robot``'s
 not updated to q (the Python path leaves them at q); call ``robot.update(q)`` to read them.
 
 ``IKT_PURE_PYTHON=1`` in the environment forces the Python path (read when a DifferentialIK is
-built). Where the core was not built (no compiler at install time, or a failed build) or was
+built); ``ik.compiled = None`` puts one instance on it (benchmarks/diff_ik.py runs both). Where the core was not built (no compiler at install time, or a failed build) or was
 built against another Pinocchio, the first DifferentialIK prints one line saying so and the
 Python path is used.
 """

@@ -85,17 +85,6 @@ struct WeightedStep::Impl {
   Impl(const pinocchio::Model& model, const std::vector<int>& q_index, const std::vector<int>& v_index,
        const Vector& lower, const Vector& upper, double damping, const Vector& damping_unit, bool adapt_damping,
        double tolerance, const std::string& solver);
-  int add_task(int kind, int frame, int dim);
-  void set_weights(int task, const double* weights);
-  void set_rate(int task, double gain, const double* feedforward);
-  void set_target(int task, const double* p, const double* R);
-  void set_offset(int task, const double* offset);
-  void set_posture(int task, const double* q_target, const std::vector<int>& index, bool lie, bool all);
-  void add_joint_limits(double gain);
-  void add_velocity_limits(const Vector& limits);
-  void add_acceleration_limits(const Vector& limits);
-  void step(const Vector& q, double dt, const Vector& v_prev, bool same_targets, StepOutput& out);
-  void reset();
   void evaluate_tasks(const Vector& q, Vector& r, RowMatrix& J);
   bool evaluate_bounds(const Vector& q, double dt, const Vector& v_prev, Vector& lower, Vector& upper);
 
@@ -199,21 +188,22 @@ WeightedStep::Impl::Impl(const pinocchio::Model& model, const std::vector<int>& 
   J6_ = Eigen::Matrix<double, 6, Eigen::Dynamic>::Zero(6, model.nv);
 }
 
-int WeightedStep::Impl::add_task(int kind, int frame, int dim) {
+int WeightedStep::add_task(int kind, int frame, int dim) {
+  Impl& s = *impl_;
   if (kind < 0 || kind > static_cast<int>(TaskKind::CoM)) throw std::invalid_argument("unknown task kind");
   Task task;
   task.kind = static_cast<TaskKind>(kind);
   const bool framed = task.kind != TaskKind::Posture && task.kind != TaskKind::CoM;
-  if (framed && (frame < 0 || frame >= static_cast<int>(model_.nframes))) throw std::invalid_argument("frame out of range");
+  if (framed && (frame < 0 || frame >= static_cast<int>(s.model_.nframes))) throw std::invalid_argument("frame out of range");
   task.frame = frame;
   task.dim = dim;
-  task.row = rows_;
-  rows_ += dim;
-  task_rows_.push_back(rows_);
-  needs_jacobians_ = needs_jacobians_ || framed;
-  needs_com_ = needs_com_ || task.kind == TaskKind::CoM;
-  tasks_.push_back(std::move(task));
-  return static_cast<int>(tasks_.size()) - 1;
+  task.row = s.rows_;
+  s.rows_ += dim;
+  s.task_rows_.push_back(s.rows_);
+  s.needs_jacobians_ = s.needs_jacobians_ || framed;
+  s.needs_com_ = s.needs_com_ || task.kind == TaskKind::CoM;
+  s.tasks_.push_back(std::move(task));
+  return static_cast<int>(s.tasks_.size()) - 1;
 }
 
 template <typename Tasks>
@@ -222,43 +212,48 @@ static auto& checked(Tasks& tasks, int i) {
   return tasks[i];
 }
 
-void WeightedStep::Impl::set_weights(int i, const double* weights) { checked(tasks_, i).weights = weights; }
+void WeightedStep::set_weights(int i, const double* weights) { checked(impl_->tasks_, i).weights = weights; }
 
-void WeightedStep::Impl::set_rate(int i, double gain, const double* feedforward) {
-  Task& t = checked(tasks_, i);
+void WeightedStep::set_rate(int i, double gain, const double* feedforward) {
+  Impl& s = *impl_;
+  Task& t = checked(s.tasks_, i);
   t.gain = gain;
   t.feedforward = feedforward;
 }
 
-void WeightedStep::Impl::set_target(int i, const double* p, const double* R) {
-  Task& t = checked(tasks_, i);
+void WeightedStep::set_target(int i, const double* p, const double* R) {
+  Impl& s = *impl_;
+  Task& t = checked(s.tasks_, i);
   t.p_target = p;
   t.R_target = R;
 }
 
-void WeightedStep::Impl::set_offset(int i, const double* offset) { checked(tasks_, i).offset = offset; }
+void WeightedStep::set_offset(int i, const double* offset) { checked(impl_->tasks_, i).offset = offset; }
 
-void WeightedStep::Impl::set_posture(int i, const double* q_target, const std::vector<int>& index, bool lie, bool all) {
-  Task& t = checked(tasks_, i);
+void WeightedStep::set_posture(int i, const double* q_target, const std::vector<int>& index, bool lie, bool all) {
+  Impl& s = *impl_;
+  Task& t = checked(s.tasks_, i);
   if (static_cast<int>(index.size()) != t.dim) throw std::invalid_argument("posture index must have the task's dimension");
   for (int k : index)
-    if (k < 0 || k >= model_.nv) throw std::invalid_argument("posture index out of range");
+    if (k < 0 || k >= s.model_.nv) throw std::invalid_argument("posture index out of range");
   t.q_target = q_target;
   t.index = index;
   t.lie = lie;
   t.all = all;
 }
 
-void WeightedStep::Impl::add_joint_limits(double gain) { bounds_.push_back({BoundKind::Joint, true, gain, Vector()}); }
+void WeightedStep::add_joint_limits(double gain) { impl_->bounds_.push_back({BoundKind::Joint, true, gain, Vector()}); }
 
-void WeightedStep::Impl::add_velocity_limits(const Vector& limits) {
-  if (limits.size() != model_.nv) throw std::invalid_argument("velocity limits must have size nv");
-  bounds_.push_back({BoundKind::Velocity, true, 0.0, limits});
+void WeightedStep::add_velocity_limits(const Vector& limits) {
+  Impl& s = *impl_;
+  if (limits.size() != s.model_.nv) throw std::invalid_argument("velocity limits must have size nv");
+  s.bounds_.push_back({BoundKind::Velocity, true, 0.0, limits});
 }
 
-void WeightedStep::Impl::add_acceleration_limits(const Vector& limits) {
-  if (limits.size() != model_.nv) throw std::invalid_argument("acceleration limits must have size nv");
-  bounds_.push_back({BoundKind::Acceleration, false, 0.0, limits});
+void WeightedStep::add_acceleration_limits(const Vector& limits) {
+  Impl& s = *impl_;
+  if (limits.size() != s.model_.nv) throw std::invalid_argument("acceleration limits must have size nv");
+  s.bounds_.push_back({BoundKind::Acceleration, false, 0.0, limits});
 }
 
 void WeightedStep::Impl::evaluate_tasks(const Vector& q, Vector& r, RowMatrix& J) {
@@ -399,11 +394,12 @@ bool WeightedStep::Impl::evaluate_bounds(const Vector& q, double dt, const Vecto
   return relaxed;
 }
 
-void WeightedStep::Impl::step(const Vector& q, double dt, const Vector& v_prev, bool same_targets, StepOutput& out) {
-  const int nv = model_.nv;
-  if (q.size() != model_.nq) throw std::invalid_argument("q must have size nq");
+void WeightedStep::step(const Vector& q, double dt, const Vector& v_prev, bool same_targets, StepOutput& out) {
+  Impl& s = *impl_;
+  const int nv = s.model_.nv;
+  if (q.size() != s.model_.nq) throw std::invalid_argument("q must have size nq");
   if (v_prev.size() != nv) throw std::invalid_argument("v_prev must have size nv");
-  for (const Task& t : tasks_) {
+  for (const Task& t : s.tasks_) {
     const bool framed = t.kind != TaskKind::Posture && t.kind != TaskKind::CoM;
     const bool ready = t.weights && (t.kind == TaskKind::Posture ? t.q_target != nullptr
                                      : t.kind == TaskKind::Orientation ? t.R_target != nullptr
@@ -411,30 +407,30 @@ void WeightedStep::Impl::step(const Vector& q, double dt, const Vector& v_prev, 
                                      : t.p_target && (!framed || t.R_target));
     if (!ready) throw std::logic_error("a task of the compiled step has no target or weights");
   }
-  out.residual.resize(rows_);
-  out.jacobian.resize(rows_, nv);
-  evaluate_tasks(q, out.residual, out.jacobian);
+  out.residual.resize(s.rows_);
+  out.jacobian.resize(s.rows_, nv);
+  s.evaluate_tasks(q, out.residual, out.jacobian);
   // ẋ* = ẋ_d − K r, H = Jᵀ W J + λ·unit, c = −(W J)ᵀ ẋ*
-  e_.resize(rows_);
-  w_.resize(rows_);
-  for (const Task& t : tasks_) {
+  s.e_.resize(s.rows_);
+  s.w_.resize(s.rows_);
+  for (const Task& t : s.tasks_) {
     const double rate = t.gain < 0.0 ? -1.0 / dt : -t.gain;
-    e_.segment(t.row, t.dim) = out.residual.segment(t.row, t.dim) * rate;
-    if (t.feedforward) e_.segment(t.row, t.dim) += Eigen::Map<const Vector>(t.feedforward, t.dim);
-    w_.segment(t.row, t.dim) = Eigen::Map<const Vector>(t.weights, t.dim);
+    s.e_.segment(t.row, t.dim) = out.residual.segment(t.row, t.dim) * rate;
+    if (t.feedforward) s.e_.segment(t.row, t.dim) += Eigen::Map<const Vector>(t.feedforward, t.dim);
+    s.w_.segment(t.row, t.dim) = Eigen::Map<const Vector>(t.weights, t.dim);
   }
-  WJ_ = w_.asDiagonal() * out.jacobian;
+  s.WJ_ = s.w_.asDiagonal() * out.jacobian;
   out.H.resize(nv, nv);
-  out.H.noalias() = out.jacobian.transpose() * WJ_;
-  double lambda = damping_;
-  if (gain_ratio_) lambda = gain_ratio_->update(q, out.residual, w_, same_targets);
-  out.H.diagonal() += lambda * damping_unit_;
+  out.H.noalias() = out.jacobian.transpose() * s.WJ_;
+  double lambda = s.damping_;
+  if (s.gain_ratio_) lambda = s.gain_ratio_->update(q, out.residual, s.w_, same_targets);
+  out.H.diagonal() += lambda * s.damping_unit_;
   out.damping = lambda;
-  out.c.noalias() = -(WJ_.transpose() * e_);
-  const bool relaxed = evaluate_bounds(q, dt, v_prev, out.lower, out.upper);
+  out.c.noalias() = -(s.WJ_.transpose() * s.e_);
+  const bool relaxed = s.evaluate_bounds(q, dt, v_prev, out.lower, out.upper);
   Eigen::MatrixXd H = out.H;  // column-major copy for the solver
   Vector v;
-  const bool solved = qp_->solve(H, out.c, out.lower, out.upper, v, out.backend_status);
+  const bool solved = s.qp_->solve(H, out.c, out.lower, out.upper, v, out.backend_status);
   out.status = relaxed ? Status::Relaxed : Status::Ok;
   if (!solved) {
     v = Vector::Zero(nv);
@@ -442,19 +438,20 @@ void WeightedStep::Impl::step(const Vector& q, double dt, const Vector& v_prev, 
   }
   out.v = v.cwiseMax(out.lower).cwiseMin(out.upper);
   // q ⊕ v·dt, bounded coordinates kept inside [min(q_low, q), max(q_high, q)]
-  Vector q_next(model_.nq);
+  Vector q_next(s.model_.nq);
   if (dt != 1.0) {
-    pinocchio::integrate(model_, q, (out.v * dt).eval(), q_next);
+    pinocchio::integrate(s.model_, q, (out.v * dt).eval(), q_next);
   } else {
-    pinocchio::integrate(model_, q, out.v, q_next);
+    pinocchio::integrate(s.model_, q, out.v, q_next);
   }
-  out.q_next = q_next.cwiseMax(q_lower_.cwiseMin(q)).cwiseMin(q_upper_.cwiseMax(q));
-  if (gain_ratio_) gain_ratio_->expect(out.q_next, out.residual, w_, out.jacobian, out.v, dt);
+  out.q_next = q_next.cwiseMax(s.q_lower_.cwiseMin(q)).cwiseMin(s.q_upper_.cwiseMax(q));
+  if (s.gain_ratio_) s.gain_ratio_->expect(out.q_next, out.residual, s.w_, out.jacobian, out.v, dt);
 }
 
-void WeightedStep::Impl::reset() {
-  if (gain_ratio_) gain_ratio_->reset();
-  qp_->reset();
+void WeightedStep::reset() {
+  Impl& s = *impl_;
+  if (s.gain_ratio_) s.gain_ratio_->reset();
+  s.qp_->reset();
 }
 
 // ------------------------------------------------------------------ the public class
@@ -476,23 +473,8 @@ WeightedStep::WeightedStep(PyObject* model, const std::vector<int>& q_index, con
     : impl_(std::make_unique<Impl>(model_from_python(model), q_index, v_index, lower, upper, damping, damping_unit,
                                    adapt_damping, tolerance, solver)) {}
 WeightedStep::~WeightedStep() = default;
-int WeightedStep::add_task(int kind, int frame, int dim) { return impl_->add_task(kind, frame, dim); }
-void WeightedStep::set_weights(int task, const double* weights) { impl_->set_weights(task, weights); }
-void WeightedStep::set_rate(int task, double gain, const double* ff) { impl_->set_rate(task, gain, ff); }
-void WeightedStep::set_target(int task, const double* p, const double* R) { impl_->set_target(task, p, R); }
-void WeightedStep::set_offset(int task, const double* offset) { impl_->set_offset(task, offset); }
 int WeightedStep::task_dim(int task) const { return checked(impl_->tasks_, task).dim; }
 int WeightedStep::nq() const { return impl_->model_.nq; }
-void WeightedStep::set_posture(int task, const double* q_target, const std::vector<int>& index, bool lie, bool all) {
-  impl_->set_posture(task, q_target, index, lie, all);
-}
-void WeightedStep::add_joint_limits(double gain) { impl_->add_joint_limits(gain); }
-void WeightedStep::add_velocity_limits(const Vector& limits) { impl_->add_velocity_limits(limits); }
-void WeightedStep::add_acceleration_limits(const Vector& limits) { impl_->add_acceleration_limits(limits); }
-void WeightedStep::step(const Vector& q, double dt, const Vector& v_prev, bool same_targets, StepOutput& out) {
-  impl_->step(q, dt, v_prev, same_targets, out);
-}
-void WeightedStep::reset() { impl_->reset(); }
 double WeightedStep::damping() const { return impl_->gain_ratio_ ? impl_->gain_ratio_->value() : impl_->damping_; }
 int WeightedStep::rows() const { return impl_->rows_; }
 const std::vector<int>& WeightedStep::task_rows() const { return impl_->task_rows_; }
