@@ -62,8 +62,8 @@ def core():
     if _state is None:
         try:
             from .. import _core as module
-        except ImportError as exc:
-            _state = f"not built ({exc})"
+        except ImportError as exc:  # not built, or built but not loadable (then say why)
+            _state = "not built" if "cannot import name '_core'" in str(exc) else f"not loadable ({exc})"
         else:
             if module.pinocchio_version != pin.__version__:
                 _state = f"built against Pinocchio {module.pinocchio_version}, running {pin.__version__}"
@@ -100,10 +100,10 @@ def unsupported(ik) -> str | None:
 
 def for_solver(ik) -> "CompiledStep | None":
     """The compiled step of `ik`, or None where the Python path runs it."""
-    if pure_python_forced() or unsupported(ik) is not None:
+    if pure_python_forced():
         return None
-    module = core()
-    return None if module is None else CompiledStep(ik, module)
+    module = core()  # (the first DifferentialIK says here when there is no core)
+    return None if module is None or unsupported(ik) is not None else CompiledStep(ik, module)
 
 
 class CompiledStep:
