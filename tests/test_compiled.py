@@ -200,6 +200,7 @@ def test_other_backends_and_the_cascade_take_the_python_path(ur5):
     stack = lambda: [ikt.FrameTask("tool0", pin.SE3.Identity()), ikt.PostureTask(priority=1)]
     assert ikt.DifferentialIK(ur5, stack(), backend="osqp").compiled is None
     assert ikt.DifferentialIK(ur5, stack(), hierarchy="strict").compiled is None
+    assert ikt.DifferentialIK(ur5, stack(), damping=0.0).compiled is None  # H may be singular: many solutions
     supported = ikt.DifferentialIK(ur5, stack(), backend="proxsuite")
     assert compiled.unsupported(supported) is None
     assert (supported.compiled is not None) == (compiled.core() is not None and not compiled.pure_python_forced())

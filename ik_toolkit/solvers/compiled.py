@@ -8,7 +8,7 @@ the core evaluates:
   (world-referenced, ``log``), ``PostureTask``, ``CoMTask``;
 - constraints: ``JointLimits``, ``VelocityLimits``, ``AccelerationLimits``;
 - ``hierarchy="weighted"`` with no inequality task (no cascade), backend ``"daqp"`` or
-  ``"proxsuite"``. The QP is then a box QP, min ½ vᵀHv + cᵀv over lower ≤ v ≤ upper, with H
+  ``"proxsuite"``, damping > 0. The QP is then a box QP, min ½ vᵀHv + cᵀv over lower ≤ v ≤ upper, with H
   positive definite: for ``"daqp"`` the core solves it by an exact primal active set (the unique
   solution that DAQP's dual active set finds: a Cholesky solve on the free coordinates, warm-
   started from the previous step's active set); for ``"proxsuite"`` by ProxQP's dense solver
@@ -84,6 +84,8 @@ def unsupported(ik) -> str | None:
         return "a strict hierarchy or an inequality task (the cascade)"
     if type(ik.backend) not in (DaqpBackend, ProxsuiteBackend):
         return f"backend {ik.backend.name}"
+    if not ik.damping > 0:  # H = JᵀWJ + λ M is then positive definite: one solution, the same on both paths
+        return "no damping (the QP may have many solutions)"
     for t in ik.tasks:
         kind = type(t)
         if kind not in (FrameTask, PositionTask, OrientationTask, PostureTask, CoMTask):
