@@ -261,3 +261,35 @@ def test_the_build_without_a_compiler_does_not_fail(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "pure-Python path will be used" in out.stderr
     assert not list((tmp_path / "lib").rglob("_core*"))
+
+
+@needs_core
+@pytest.mark.parametrize("solver", ["active-set", "proxsuite"])
+def test_the_box_qp_meets_its_optimality_conditions_and_daqp(solver):
+    """Random strictly convex box QPs (conditioning down to 1e-8, infinite and pinned bounds): the
+    core's solution is in the box, satisfies KKT (gradient zero on free coordinates, pointing out
+    of the box on the bound ones), and its objective is DAQP's."""
+    import daqp
+
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        n = int(rng.integers(1, 12))
+        A = rng.normal(size=(int(rng.integers(1, 2 * n + 1)), n))
+        H = A.T @ A + 10 ** rng.uniform(-8, 0) * np.eye(n)
+        c = rng.normal(size=n) * 10 ** rng.uniform(-2, 2)
+        lower, upper = -np.abs(rng.normal(size=n)), np.abs(rng.normal(size=n))
+        lower[rng.random(n) < 0.2] = -np.inf
+        upper[rng.random(n) < 0.2] = np.inf
+        pinned = rng.random(n) < 0.1
+        lower[pinned] = upper[pinned] = rng.normal(size=pinned.sum())
+        x, solved, status = compiled.core().solve_box_qp(H, c, lower, upper, solver)
+        assert solved, status
+        assert np.all(x >= lower) and np.all(x <= upper)
+        g = H @ x + c
+        tol = 1e-9 * (1.0 + np.abs(c).max() + np.abs(H).max())
+        free = (x > lower) & (x < upper)
+        assert np.all(np.abs(g[free]) <= tol)
+        assert np.all(g[(x == upper) & ~pinned] <= tol) and np.all(g[(x == lower) & ~pinned] >= -tol)
+        ref = daqp.solve(H, c, np.zeros((0, n)), upper, lower, np.zeros(n, dtype=np.int32), primal_tol=1e-12)[0]
+        f = lambda v: 0.5 * v @ H @ v + c @ v
+        assert f(x) <= f(ref) + 1e-9 * (1.0 + abs(f(ref)))

@@ -7,6 +7,7 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
+#include "box_qp.hpp"
 #include "weighted_step.hpp"
 
 // Results leave as NumPy arrays made with NumPy's C API: nanobind's own export (through the
@@ -77,6 +78,18 @@ NB_MODULE(_core, m) {
   if (import_numpy() < 0) throw nb::python_error();
   m.doc() = "ik_toolkit's compiled core (Pinocchio C++ from the pin wheel, ProxQP from the proxsuite wheel)";
   m.attr("pinocchio_version") = ikt::pinocchio_version();
+  m.def(
+      "solve_box_qp",
+      [](const Eigen::MatrixXd& H, const Eigen::VectorXd& c, const Eigen::VectorXd& lower,
+         const Eigen::VectorXd& upper, const std::string& solver, double tolerance) {
+        ikt::BoxQP qp(static_cast<int>(c.size()), tolerance, solver);
+        Eigen::VectorXd x;
+        std::string status;
+        const bool ok = qp.solve(H, c, lower, upper, x, status);
+        return nb::make_tuple(ok ? to_numpy(x, false) : nb::none(), ok, status);
+      },
+      "H"_a, "c"_a, "lower"_a, "upper"_a, "solver"_a = "active-set", "tolerance"_a = 1e-9,
+      "The step's box QP alone, cold-started: (x or None, solved, status); for tests.");
   m.def("set_task_value_type", [](nb::object kind) { task_value_type = kind; }, "the tuple subclass of step's values");
   nb::class_<ikt::WeightedStep>(m, "WeightedStep",
                                 "One weighted differential-IK step (solvers/differential.py) in one call.")
