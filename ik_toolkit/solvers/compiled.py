@@ -173,12 +173,12 @@ class CompiledStep:
         """The step from q (validated) over dt: a StepResult equal to the Python path's."""
         ik = self.ik
         robot = ik.robot
-        keys = self._keys
+        model, keys = robot.model, self._keys
         same_targets = True  # every target object is the one of the previous step
-        for i, t in enumerate(ik.tasks):
-            if t._bound_model is not robot.model:  # (a new posture target binds at the next step)
+        for i, (t, read) in enumerate(zip(ik.tasks, self._getters)):
+            if t._bound_model is not model:  # (a new posture target binds at the next step)
                 t.bind(robot)
-            key, old = self._getters[i](t), keys[i]
+            key, old = read(t), keys[i]
             if old is None or not all(map(is_, key, old)):
                 same_targets = same_targets and old is not None and key[0] is old[0]
                 self._push(i, t, key)
@@ -187,7 +187,7 @@ class CompiledStep:
             ik.damping_control.value = lam
         ik.v_prev = ik._warm = v
         return StepResult(q_next, v, self._statuses[status], dict(zip(self._names, values)),
-                            QProblem(H, c, lower, upper), backend_status, ik._task_tuple, {})
+                          QProblem(H, c, lower, upper), backend_status, ik._task_tuple, {})
 
     def reset(self) -> None:
         self.core.reset()
