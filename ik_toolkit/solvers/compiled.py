@@ -42,7 +42,7 @@ from ..tasks.base import TaskValue
 from ..tasks.frame import FrameTask, OrientationTask, PositionTask
 from ..tasks.joint_space import CoMTask, PostureTask
 from .qp import DaqpBackend, ProxsuiteBackend, QProblem
-from .result import StepResult, StepStatus
+from .result import ByTask, StepResult, StepStatus
 
 # Task kinds of src/core/weighted_step.hpp
 _FRAME_POSE, _FRAME_SE3, _POSITION, _ORIENTATION, _POSTURE, _COM = range(6)
@@ -84,6 +84,8 @@ def unsupported(ik) -> str | None:
         return "a strict hierarchy or an inequality task (the cascade)"
     if type(ik.backend) not in (DaqpBackend, ProxsuiteBackend):
         return f"backend {ik.backend.name}"
+    if ik._merit_mask is not None:  # (velocity-level tasks are not the core's anyway)
+        return "velocity-level tasks in the gain ratio's merit"
     if not ik.damping > 0:  # H = JᵀWJ + λ M is then positive definite: one solution, the same on both paths
         return "no damping (the QP may have many solutions)"
     for t in ik.tasks:
@@ -186,8 +188,8 @@ class CompiledStep:
         if ik.damping_control is not None:
             ik.damping_control.value = lam
         ik.v_prev = ik._warm = v
-        return StepResult(q_next, v, self._statuses[status], dict(zip(self._names, values)),
-                          QProblem(H, c, lower, upper), backend_status, ik._task_tuple, {})
+        return StepResult(q_next, v, self._statuses[status], ByTask(zip(self._names, values)),
+                          QProblem(H, c, lower, upper), backend_status, ik._task_tuple, {}, robot)
 
     def reset(self) -> None:
         self.core.reset()
