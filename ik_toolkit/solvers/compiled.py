@@ -107,7 +107,13 @@ def for_solver(ik) -> "CompiledStep | None":
     if pure_python_forced():
         return None
     module = core()  # (the first DifferentialIK says here when there is no core)
-    return None if module is None or unsupported(ik) is not None else CompiledStep(ik, module)
+    if module is None or unsupported(ik) is not None:
+        return None
+    try:
+        return CompiledStep(ik, module)
+    except (TypeError, ValueError) as exc:  # e.g. a model the core cannot read: say so, run on Python
+        print(f"ik_toolkit: the compiled core cannot take this stack ({exc}); using the pure-Python path", file=sys.stderr)
+        return None
 
 
 class CompiledStep:
