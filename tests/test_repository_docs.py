@@ -2,6 +2,7 @@
 show their stacks, recordings ignored by git, a license setuptools takes without a warning."""
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -70,8 +71,9 @@ def test_license_is_an_spdx_string():
 
 def test_building_the_package_gives_no_license_warning(tmp_path):
     """Build a wheel as pip installs one (isolated, with the build-system's setuptools) and read the log."""
+    # (IKT_NO_COMPILE: the compiled core's build is not what this reads, and it takes minutes)
     done = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-v", "-w", str(tmp_path), str(ROOT)],
-                          capture_output=True, text=True, timeout=900)
+                          capture_output=True, text=True, timeout=900, env={**os.environ, "IKT_NO_COMPILE": "1"})
     assert done.returncode == 0, done.stderr[-2000:]
     log = (done.stdout + done.stderr).lower()
     assert "project.license" not in log and "license classifiers are deprecated" not in log
