@@ -13,7 +13,7 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
-from .errors import DimensionError, InvalidSettingError
+from .errors import DimensionError, InvalidSettingError, as_list, as_vector, check_positive
 
 
 def _rot(axis: str, angle: float) -> np.ndarray:
@@ -30,6 +30,8 @@ def dh_transform(a: float, alpha: float, d: float, theta: float) -> pin.SE3:
 
 
 def _parse_row(row, i: int) -> tuple[float, float, float, float, str]:
+    if not isinstance(row, (dict, list, tuple, np.ndarray)):
+        raise DimensionError(f"DH row {i} must be (a, alpha, d, theta_offset[, 'R'|'P']) or a dict, got {row!r}")
     if isinstance(row, dict):
         vals = [row.get(k, 0.0) for k in ("a", "alpha", "d", "theta")] + [row.get("type", "R")]
     else:
@@ -59,19 +61,19 @@ def build_dh_model(rows: Sequence, lower=None, upper=None, velocity=None, link_r
         velocity: velocity limits (N,), default 3 rad/s or 1 m/s.
         link_radius: capsule radius (m) for the collision / visual geometry.
     """
-    parsed = [_parse_row(r, i) for i, r in enumerate(rows)]
+    parsed = [_parse_row(r, i) for i, r in enumerate(as_list(rows, "DH rows", "(a, alpha, d, theta_offset) rows"))]
     n = len(parsed)
     if n == 0:
         raise DimensionError("a DH arm needs at least one row")
     kinds = [p[4] for p in parsed]
-    lower = np.array([-np.pi if k == "R" else -1.0 for k in kinds]) if lower is None else np.asarray(lower, float)
-    upper = np.array([np.pi if k == "R" else 1.0 for k in kinds]) if upper is None else np.asarray(upper, float)
-    velocity = np.array([3.0 if k == "R" else 1.0 for k in kinds]) if velocity is None else np.asarray(velocity, float)
-    for arr, what in ((lower, "lower"), (upper, "upper"), (velocity, "velocity")):
-        if arr.shape != (n,):
-            raise DimensionError(f"DH {what} limits have shape {arr.shape}, expected ({n},)")
+    lower = np.array([-np.pi if k == "R" else -1.0 for k in kinds]) if lower is None else as_vector(lower, n, "DH lower limits")
+    upper = np.array([np.pi if k == "R" else 1.0 for k in kinds]) if upper is None else as_vector(upper, n, "DH upper limits")
+    velocity = np.array([3.0 if k == "R" else 1.0 for k in kinds]) if velocity is None else as_vector(velocity, n, "DH velocity limits")
     if np.any(lower >= upper):
-        raise InvalidSettingError("DH joint limits need lower < upper")
+        raise InvalidSettingError(f"DH joint limits need lower < upper, got lower {lower}, upper {upper}")
+    if np.any(velocity <= 0):
+        raise InvalidSettingError(f"DH velocity limits must be > 0, got {velocity}")
+    link_radius = check_positive(link_radius, "DH link_radius (m)")
 
     model = pin.Model()
     model.name = "dh_arm"

@@ -13,12 +13,24 @@ from dataclasses import dataclass
 from typing import Iterator
 
 import coal
+import numpy as np
 import pinocchio as pin
 
 from .errors import InvalidSettingError, as_se3, unknown_name
 
 # Shapes with a signed distance and witness points in coal's GJK/EPA: the convex ones.
 OBSTACLE_SHAPES = (coal.Sphere, coal.Box, coal.Capsule, coal.Cylinder, coal.Cone, coal.Ellipsoid, coal.ConvexBase)
+
+
+def _check_size(name: str, geometry: coal.CollisionGeometry) -> None:
+    """Dimensions finite and > 0 (coal builds ``Sphere(-1)`` without a word), vertices finite."""
+    sizes = {a: getattr(geometry, a) for a in ("radius", "halfLength", "halfSide", "radii") if hasattr(geometry, a)}
+    values = np.concatenate([np.ravel(np.asarray(x, dtype=float)) for x in sizes.values()]) if sizes else np.zeros(0)
+    if not np.all(np.isfinite(values)) or np.any(values <= 0):
+        raise InvalidSettingError(f"obstacle '{name}': the {type(geometry).__name__}'s dimensions must be finite and > 0 (m), "
+                                  f"got {', '.join(f'{a}={x}' for a, x in sizes.items())}")
+    if isinstance(geometry, coal.ConvexBase) and geometry.num_points and not np.all(np.isfinite(np.array(geometry.points()))):
+        raise InvalidSettingError(f"obstacle '{name}': the convex shape has NaN or inf vertices")
 
 
 @dataclass
@@ -54,6 +66,7 @@ class ObstacleSet:
                 f"obstacle '{name}': geometry must be a convex coal shape (Sphere, Box, Capsule, Cylinder, Cone, "
                 f"Ellipsoid or Convex; see ik_toolkit.collision.convex_hull for meshes), got {type(geometry).__name__}"
             )
+        _check_size(name, geometry)
         obstacle = Obstacle(name, geometry, as_se3(placement, f"placement of obstacle '{name}'"))
         self._items[name] = obstacle
         self.structure_version += 1

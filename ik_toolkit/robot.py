@@ -18,7 +18,8 @@ import pinocchio as pin
 from . import catalog
 from .obstacles import ObstacleSet
 from .robot_spec import check_kind
-from .errors import DimensionError, InvalidSettingError, NonFiniteError, as_vector, unknown_name
+from .errors import (DimensionError, FileFormatError, InvalidSettingError, NonFiniteError, as_array, as_vector, check_instance,
+                     check_name, check_positive, check_rng, unknown_name)
 
 _INFINITE = 1e300  # Pinocchio marks "no limit" with +-DBL_MAX
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -68,6 +69,11 @@ class Robot:
         home: str | None = None,
         collision_geometry: str = "convex",
     ) -> None:
+        check_instance(model, pin.Model, "Robot model")
+        check_name(name, "Robot name")
+        for what, value in (("postures", postures), ("end_effectors", end_effectors)):
+            if value is not None and not isinstance(value, dict):
+                raise InvalidSettingError(f"{what} must be a dict, got {type(value).__name__}")
         self.model = model
         self.data = model.createData()
         self.name = name
@@ -90,6 +96,8 @@ class Robot:
         self.end_effectors = dict(end_effectors or {})
         if home is None:
             home = "home" if "home" in self.postures else None
+        elif home not in self.postures:
+            raise unknown_name(f"posture of robot '{name}' for home", home, self.postures)
         self._home_name = home
         self.limits = _joint_limits(model)
         self.velocity_limit = np.where(np.abs(model.velocityLimit) < _INFINITE, model.velocityLimit, np.inf)
@@ -125,16 +133,21 @@ class Robot:
             package_dirs: folders resolving ``package://`` mesh URIs; defaults to the
                 URDF's grandparent folders and example-robot-data.
         """
-        urdf = Path(urdf)
+        from .files import as_path
+
+        urdf = as_path(urdf, "urdf")
         if not urdf.is_file():
             raise FileNotFoundError(f"URDF not found: {urdf}")
-        if srdf is not None and not Path(srdf).is_file():
+        if srdf is not None and not as_path(srdf, "srdf").is_file():
             raise FileNotFoundError(f"SRDF not found: {srdf}")
         if floating_base:
             model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
         else:
             model = pin.buildModelFromUrdf(str(urdf))
-        dirs = list(package_dirs or [])
+        if package_dirs is not None and (isinstance(package_dirs, (str, Path)) or not all(
+                isinstance(d, (str, Path)) for d in _iterable(package_dirs, "package_dirs"))):
+            raise InvalidSettingError(f"package_dirs must be a list of folders, got {package_dirs!r}")
+        dirs = [str(d) for d in package_dirs or []]
         if package_dirs is None:
             dirs = [str(p) for p in urdf.resolve().parents[:4]]
             try:
@@ -193,7 +206,7 @@ class Robot:
     def joint_id(self, name: str) -> int:
         """Index of joint `name` (UnknownNameError with suggestions otherwise)."""
         names = list(self.model.names)
-        if name not in names[1:]:
+        if not isinstance(name, str) or name not in names[1:]:
             raise unknown_name(f"joint of robot '{self.name}'", name, names[1:])
         return names.index(name)
 
@@ -235,7 +248,7 @@ class Robot:
     # ------------------------------------------------------------------ configurations
     def check_q(self, q, what: str = "q") -> np.ndarray:
         """Validated float copy of `q` (size nq, finite, unit quaternions for free flyers)."""
-        arr = np.asarray(q, dtype=float)
+        arr = q if type(q) is np.ndarray and q.dtype == np.float64 else as_array(q, what)
         if arr.shape != (self.nq,):
             raise DimensionError(f"{what} has shape {arr.shape}, expected ({self.nq},) = nq of robot '{self.name}'")
         if not math.isfinite(np.dot(arr, arr)):  # (np.dot: see solvers/cascade/numerics.py)
@@ -268,7 +281,12 @@ class Robot:
         the fraction `margin` of their range; unbounded revolute/continuous joints in
         [-clip, clip]; free-flyer positions in [-1, 1] m with a uniform rotation.
         """
-        rng = rng or np.random.default_rng()
+        if not isinstance(rng, np.random.Generator):
+            rng = np.random.default_rng(check_rng(rng))
+        margin = check_positive(margin, "margin", allow_zero=True)
+        if margin >= 0.5:
+            raise InvalidSettingError(f"margin is a fraction of each range kept free at both ends: in [0, 0.5), got {margin!r}")
+        clip = check_positive(clip, "clip (rad, m)")
         q = pin.neutral(self.model)
         for j in range(1, self.model.njoints):
             jm = self.model.joints[j]
@@ -327,11 +345,14 @@ class Robot:
 
     def clip_to_limits(self, q: np.ndarray) -> np.ndarray:
         """Project the bounded coordinates of `q` onto their limits (in place, returned)."""
+        if not (isinstance(q, np.ndarray) and q.dtype == np.float64 and q.shape == (self.nq,)):
+            raise DimensionError(f"clip_to_limits works in place on a float array of shape ({self.nq},), got {_describe(q)}")
         lim = self.limits
         q[lim.q_index] = np.clip(q[lim.q_index], lim.lower, lim.upper)
         return q
 
     def within_limits(self, q: np.ndarray, tol: float = 0.0) -> bool:
+        q = self.check_q(q)
         lim = self.limits
         x = q[lim.q_index]
         return bool(np.all(x >= lim.lower - tol) and np.all(x <= lim.upper + tol))
@@ -350,11 +371,11 @@ class Robot:
 
     def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """q ⊕ dq on the configuration manifold (dq in the tangent space, rad or m)."""
-        return pin.integrate(self.model, np.asarray(q, dtype=float), np.asarray(dq, dtype=float))
+        return pin.integrate(self.model, self.check_q(q), self.check_v(dq, "dq"))
 
     def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
         """q1 ⊖ q0: the tangent vector taking q0 to q1."""
-        return pin.difference(self.model, np.asarray(q0, dtype=float), np.asarray(q1, dtype=float))
+        return pin.difference(self.model, self.check_q(q0, "q0"), self.check_q(q1, "q1"))
 
     # ------------------------------------------------------------------ kinematics
     def update(self, q: np.ndarray, copy: bool = True, jacobians: bool = True) -> "Robot":
@@ -453,9 +474,17 @@ class Robot:
         return f"Robot('{self.name}', nq={self.nq}, nv={self.nv}, floating_base={self.has_floating_base})"
 
 
+def as_robot(robot, what: str = "robot") -> Robot:
+    """`robot` if it is a Robot; else an error saying how to make one (not Pinocchio's or an AttributeError)."""
+    if not isinstance(robot, Robot):
+        hint = " (load it: ik_toolkit.load_robot(name))" if isinstance(robot, str) else ""
+        raise InvalidSettingError(f"{what} must be an ik_toolkit Robot, got {type(robot).__name__}{hint}")
+    return robot
+
+
 def load_robot(name: str) -> Robot:
     """Load a catalog robot by name: ``"ur5"``, ``"panda"``, ``"talos"``."""
-    spec = catalog.get_spec(name)
+    spec = catalog.get_spec(check_name(name, "robot name"))
     root = catalog.example_robot_data_dir()
     srdf = root / spec.srdf if spec.srdf else None
     return Robot.from_urdf(
@@ -469,6 +498,16 @@ def load_robot(name: str) -> Robot:
         home=spec.home,
         collision_geometry=spec.collision_geometry,
     )
+
+
+def _iterable(value, what: str):
+    if not hasattr(value, "__iter__"):
+        raise InvalidSettingError(f"{what} must be a list, got {type(value).__name__}")
+    return value
+
+
+def _describe(x) -> str:
+    return f"shape {x.shape}, dtype {x.dtype}" if isinstance(x, np.ndarray) else type(x).__name__
 
 
 def _unit_norm_block(jm) -> slice | None:
@@ -497,11 +536,22 @@ def _joint_limits(model: pin.Model) -> JointLimits:
 
 
 def _srdf_postures(model: pin.Model, srdf: str) -> dict[str, np.ndarray]:
+    """The SRDF's group states. The file is parsed first: a damaged SRDF is an error now
+    (Pinocchio would return no posture without a word). Joints of a state that the model lacks
+    are skipped, as Pinocchio does (example-robot-data pairs full-body SRDFs with partial URDFs)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(srdf).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise FileFormatError(f"SRDF {srdf} cannot be read: {exc}") from exc
+    if root.find("group_state") is None:
+        return {}
     # loadReferenceConfigurations writes into model.referenceConfigurations: use a copy so
     # the caller's model is left untouched.
     scratch = pin.Model(model)
     try:
         pin.loadReferenceConfigurations(scratch, srdf, False)
-    except Exception:  # an SRDF without group_state entries is fine
-        return {}
+    except Exception as exc:  # Pinocchio's message, with the file named
+        raise FileFormatError(f"SRDF {srdf}: its group states cannot be loaded: {exc}") from exc
     return {str(e.key()): np.array(e.data(), dtype=float) for e in scratch.referenceConfigurations}

@@ -21,7 +21,9 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
-from .errors import DimensionError, InvalidSettingError, as_vector, check_positive
+from .errors import (DimensionError, InvalidSettingError, NonFiniteError, as_array, as_list, as_vector,
+                     check_flag, check_int, check_positive)
+from .files import as_path, reading_npz, replacing
 from .interpolation import PosePath, _per_segment, driving, sample_times, segment_times
 from .profiles import Profile, Trapezoidal, get_profile
 from .solvers.result import ByTask
@@ -58,11 +60,15 @@ class Trajectory:
     def __post_init__(self) -> None:
         self.times = sample_times(self.times, "Trajectory times", min_samples=1)
         n = len(self.times)
-        self.q = np.atleast_2d(np.asarray(self.q, dtype=float))
-        self.v = np.atleast_2d(np.asarray(self.v, dtype=float))
+        self.q = np.atleast_2d(as_array(self.q, "Trajectory q"))
+        self.v = np.atleast_2d(as_array(self.v, "Trajectory v"))
         for name, arr in (("q", self.q), ("v", self.v)):
             if arr.ndim != 2 or arr.shape[0] != n:
                 raise DimensionError(f"Trajectory {name} has shape {arr.shape}, expected ({n}, ·) for {n} times")
+            if not np.all(np.isfinite(arr)):
+                raise NonFiniteError(f"Trajectory {name} contains NaN or inf")
+        if not isinstance(self.errors, dict) or not isinstance(self.info, dict):
+            raise InvalidSettingError("Trajectory errors and info must be dicts")
         self.errors = ByTask({t: {m: np.asarray(x, dtype=float) for m, x in e.items()} for t, e in self.errors.items()})
         if self.iterations is not None:
             self.iterations = np.asarray(self.iterations, dtype=int)
@@ -106,26 +112,37 @@ class Trajectory:
 
     # -------------------------------------------------------------- files
     def save(self, path: str | Path) -> Path:
-        """Write a ``.npz`` file (no pickles); returns its path."""
-        path = Path(path)
+        """Write a ``.npz`` file (no pickles; ``.npz`` appended if missing); returns its path.
+
+        Written to a temporary file that replaces `path` once complete: a save that fails
+        part-way (disk full, Ctrl-C) leaves the previous file as it was.
+        """
+        path = as_path(path)
         if path.suffix != ".npz":
             path = path.with_suffix(path.suffix + ".npz")
         layout = [[t, list(e)] for t, e in self.errors.items()]
-        arrays = {"times": self.times, "q": self.q, "v": self.v,
-                  "meta": np.array(json.dumps({"info": self.info, "errors": layout}))}
+        try:
+            meta = json.dumps({"info": self.info, "errors": layout})
+        except (TypeError, ValueError) as exc:
+            raise InvalidSettingError(f"Trajectory info must hold JSON values only (str, numbers, lists, dicts): {exc}") from exc
+        arrays = {"times": self.times, "q": self.q, "v": self.v, "meta": np.array(meta)}
         for i, (t, metrics) in enumerate(layout):
             for j, m in enumerate(metrics):
                 arrays[f"error_{i}_{j}"] = self.errors[t][m]
         for name in ("iterations", "status", "targets"):
             if getattr(self, name) is not None:
                 arrays[name] = getattr(self, name)
-        np.savez(path, **arrays)
+        with replacing(path) as f:
+            np.savez(f, **arrays)
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> "Trajectory":
-        """Read a file written by :meth:`save`."""
-        with np.load(Path(path), allow_pickle=False) as f:
+        """Read a file written by :meth:`save` (never unpickles).
+
+        Raises FileNotFoundError, or FileFormatError naming the file and what is wrong with it.
+        """
+        with reading_npz(path, "a Trajectory written by Trajectory.save") as f:
             meta = json.loads(str(f["meta"]))
             errors = {t: {m: f[f"error_{i}_{j}"] for j, m in enumerate(metrics)} for i, (t, metrics) in enumerate(meta["errors"])}
             optional = {name: f[name] if name in f.files else None for name in ("iterations", "status", "targets")}
@@ -180,7 +197,7 @@ def _coordinate_labels(model: pin.Model) -> list[str]:
 
 # ---------------------------------------------------------------------------- time scaling
 def _check_waypoints(robot, waypoints) -> list[np.ndarray]:
-    waypoints = [robot.check_q(w, f"waypoint {k}") for k, w in enumerate(waypoints)]
+    waypoints = [robot.check_q(w, f"waypoint {k}") for k, w in enumerate(as_list(waypoints, "waypoints", "configurations"))]
     if len(waypoints) < 2:
         raise InvalidSettingError(f"a joint path needs at least 2 waypoints, got {len(waypoints)}")
     return waypoints
@@ -189,7 +206,7 @@ def _check_waypoints(robot, waypoints) -> list[np.ndarray]:
 def _per_joint(robot, limit, default, what: str) -> np.ndarray:
     if limit is None:
         return default
-    arr = np.asarray(limit, dtype=float)
+    arr = as_array(limit, what)
     arr = np.full(robot.nv, float(arr)) if arr.ndim == 0 else as_vector(arr, robot.nv, what)
     if np.any(np.isnan(arr)) or np.any(arr <= 0):
         raise InvalidSettingError(f"{what} must be > 0 (inf for none), got {arr}")
@@ -340,7 +357,7 @@ def _as_path(poses, dt) -> PosePath:
         if dt is not None:
             raise InvalidSettingError("the PosePath has its own times: leave dt=None")
         return poses
-    poses = list(poses)
+    poses = as_list(poses, "poses", "poses (pinocchio.SE3 or 4x4)")
     if not poses:
         raise InvalidSettingError("empty path: track needs at least one pose")
     if dt is None:
@@ -411,8 +428,8 @@ def track(robot_or_ik, q0, frame, poses, dt=None, *, iterations: int = 1, tolera
         ik = DifferentialIK(robot, tasks, [JointLimits()] if constraints is None else constraints, backend=backend or "daqp")
     else:
         raise InvalidSettingError(f"track needs a Robot or a DifferentialIK, got {type(robot_or_ik).__name__}")
-    if not isinstance(iterations, (int, np.integer)) or iterations < 1:
-        raise InvalidSettingError(f"iterations must be an integer >= 1, got {iterations!r}")
+    check_int(iterations, "iterations", minimum=1)
+    check_flag(feedforward, "feedforward")
     if tolerance is not None:
         tolerance = check_positive(tolerance, "tolerance")
     path = _as_path(poses, dt)

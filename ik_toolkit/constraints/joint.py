@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._index import as_slice
-from ..errors import InvalidSettingError, as_vector, check_positive
+from ..errors import InvalidSettingError, as_array, as_vector, check_fraction, check_positive
 from .base import Bounds, Constraint
 
 
@@ -63,7 +63,7 @@ class VelocityLimits(Constraint):
     admits_zero = True
 
     def __init__(self, limits=None, scale: float = 1.0):
-        self.scale = check_positive(scale, "VelocityLimits scale")
+        self.scale = check_fraction(scale, "VelocityLimits scale")
         self._limits_arg = limits
         self._limits = None
 
@@ -71,7 +71,7 @@ class VelocityLimits(Constraint):
         if self._limits_arg is None:
             lim = robot.velocity_limit.copy()
         else:
-            arr = np.asarray(self._limits_arg, dtype=float)
+            arr = as_array(self._limits_arg, "VelocityLimits limits")
             lim = np.full(robot.nv, float(arr)) if arr.ndim == 0 else as_vector(arr, robot.nv, "VelocityLimits limits")
             if np.any(np.isnan(lim)) or np.any(lim <= 0):
                 raise InvalidSettingError("velocity limits must be > 0 (use inf for none)")
@@ -98,7 +98,7 @@ class AccelerationLimits(Constraint):
         self._limits_arg = limits
 
     def bind(self, robot):
-        arr = np.asarray(self._limits_arg, dtype=float)
+        arr = as_array(self._limits_arg, "AccelerationLimits limits")
         lim = np.full(robot.nv, float(arr)) if arr.ndim == 0 else as_vector(arr, robot.nv, "AccelerationLimits limits")
         if np.any(np.isnan(lim)) or np.any(lim <= 0):
             raise InvalidSettingError("acceleration limits must be > 0 (use inf for none)")

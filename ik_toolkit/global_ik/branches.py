@@ -15,10 +15,10 @@ from dataclasses import replace
 import numpy as np
 import pinocchio as pin
 
-from ..errors import InvalidSettingError, check_positive
+from ..errors import check_int, check_positive
 from .joints import TWO_PI
 from .problem import IKProblem
-from .solver import Budget, LMSettings, as_generator, descend, scratch_robot
+from .solver import Budget, LMSettings, as_generator, check_solve, descend, scratch_robot
 
 
 POLISH_TOL = 1e-10  # m, rad
@@ -76,13 +76,13 @@ def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeou
         goal row, its revolute coordinates the 2π-representatives closest to `reference`,
         sorted by ‖q ⊖ reference‖ (modulo 2π). Empty if the target is unreachable.
     """
-    if not isinstance(attempts, (int, np.integer)) or attempts < 1:
-        raise InvalidSettingError(f"attempts must be an integer >= 1, got {attempts!r}")
+    check_solve(robot, rng, settings)
+    check_int(attempts, "attempts", minimum=1)
     if timeout is not None:
         check_positive(timeout, "timeout (s)")
     check_positive(min_distance, "min_distance (rad, m)")
-    if patience is not None and (not isinstance(patience, (int, np.integer)) or patience < 1):
-        raise InvalidSettingError(f"patience must be an integer >= 1 or None, got {patience!r}")
+    if patience is not None:
+        check_int(patience, "patience", minimum=1)
     problem = IKProblem(robot, targets, tol, scratch=scratch_robot(robot), length_scale=settings.length_scale)
     generator = as_generator(rng)
     reference = robot.check_q(robot.home if reference is None else reference, "reference")

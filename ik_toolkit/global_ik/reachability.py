@@ -14,8 +14,13 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ..errors import DimensionError, InvalidSettingError, as_vector
+from ..errors import DimensionError, InvalidSettingError, as_array, as_vector, check_int, check_positive, check_rng
+from ..files import as_path, reading_npz, replacing
 from .parallel import solve_many
+
+
+#: the most positions grid() makes (each one is at least one IK solve)
+MAX_GRID_POINTS = 10_000_000
 
 
 def grid(lower, upper, resolution: float) -> np.ndarray:
@@ -23,15 +28,19 @@ def grid(lower, upper, resolution: float) -> np.ndarray:
     lower, upper = as_vector(lower, 3, "grid lower"), as_vector(upper, 3, "grid upper")
     if np.any(upper < lower):
         raise InvalidSettingError(f"grid upper {upper} must be >= lower {lower}")
-    if not resolution > 0:
-        raise InvalidSettingError(f"grid resolution must be > 0 m, got {resolution!r}")
+    resolution = check_positive(resolution, "grid resolution (m)")
+    count = np.prod(np.floor((upper - lower) / resolution + 1e-9) + 1)
+    if count > MAX_GRID_POINTS:
+        raise InvalidSettingError(f"a grid of {count:.3g} points (resolution {resolution:g} m over {upper - lower} m) is more "
+                                  f"than {MAX_GRID_POINTS:.0e}: use a coarser resolution")
     axes = [np.arange(lo, hi + 1e-9, resolution) for lo, hi in zip(lower, upper)]
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
 def random_rotations(count: int, rng=0) -> np.ndarray:
     """`count` rotations (count, 3, 3) uniform on SO(3) (normalised Gaussian quaternions)."""
-    quats = np.random.default_rng(rng).normal(size=(count, 4))
+    count = check_int(count, "count", minimum=1)
+    quats = np.random.default_rng(check_rng(rng)).normal(size=(count, 4))
     quats /= np.linalg.norm(quats, axis=1, keepdims=True)
     return np.array([pin.Quaternion(*q).matrix() for q in quats])  # Quaternion(w, x, y, z)
 
@@ -60,15 +69,17 @@ class ReachabilityMap:
         return self.reachable.mean(axis=1)
 
     def save(self, path: str | Path) -> Path:
-        """Write a compressed ``.npz`` (suffix added if missing)."""
-        path = Path(path).with_suffix(".npz")
-        np.savez_compressed(path, frame=self.frame, positions=self.positions, orientations=self.orientations,
-                            reachable=self.reachable, robot=self.robot)
+        """Write a compressed ``.npz`` (suffix added if missing), atomically (see ik_toolkit.files)."""
+        path = as_path(path).with_suffix(".npz")
+        with replacing(path) as f:
+            np.savez_compressed(f, frame=self.frame, positions=self.positions, orientations=self.orientations,
+                                reachable=self.reachable, robot=self.robot)
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> "ReachabilityMap":
-        with np.load(Path(path)) as data:
+        """Read a file written by :meth:`save` (never unpickles; FileFormatError names a bad file)."""
+        with reading_npz(path, "a ReachabilityMap written by ReachabilityMap.save") as data:
             return cls(str(data["frame"]), data["positions"], data["orientations"], data["reachable"], str(data["robot"]))
 
     def plot(self, path: str | Path | None = None, ax=None):
@@ -96,7 +107,9 @@ class ReachabilityMap:
         ax.set_zlabel("z (m)")
         ax.set_title(f"{self.robot} {self.frame}: {frac.mean():.0%} of {self.reachable.size} poses reachable")
         if path is not None:
-            fig.savefig(path, dpi=120, bbox_inches="tight")
+            path = as_path(path)
+            with replacing(path) as f:
+                fig.savefig(f, format=path.suffix.lstrip(".") or "png", dpi=120, bbox_inches="tight")
         return fig
 
 
@@ -113,7 +126,7 @@ def reachability_map(robot, frame: str, positions, orientations=None, **solve_op
             max_iterations, tol, progress ...).
     """
     robot.frame_id(frame)
-    positions = np.asarray(positions, dtype=float)
+    positions = as_array(positions, "positions")
     if positions.ndim != 2 or positions.shape[1] != 3:
         raise DimensionError(f"positions has shape {positions.shape}, expected (P, 3)")
     if not np.all(np.isfinite(positions)):
@@ -123,11 +136,10 @@ def reachability_map(robot, frame: str, positions, orientations=None, **solve_op
         targets = [{frame: p} for p in positions]
     else:
         if isinstance(orientations, (int, np.integer)):
-            if orientations < 1:
-                raise InvalidSettingError(f"orientations must be >= 1, got {orientations}")
+            check_int(orientations, "orientations", minimum=1)
             rotations = random_rotations(int(orientations), solve_options.get("rng", 0))
         else:
-            rotations = np.asarray(orientations, dtype=float)
+            rotations = as_array(orientations, "orientations")
             if rotations.ndim != 3 or rotations.shape[1:] != (3, 3):
                 raise DimensionError(f"orientations has shape {rotations.shape}, expected (O, 3, 3)")
         targets = [{frame: pin.SE3(R, p)} for p in positions for R in rotations]

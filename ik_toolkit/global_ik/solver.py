@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dposv
 
-from ..errors import InvalidSettingError, check_positive
+from ..errors import InvalidSettingError, check_fraction, check_int, check_positive, check_rng
 from .problem import IKProblem
 
 # Keeps J Jᵀ + λ I invertible when a row or a column of J vanishes (a finger that does
@@ -130,6 +130,23 @@ class LMSettings:
     restart_candidates: int = 16
     revisit_radius: float = 0.3
 
+    def __post_init__(self) -> None:
+        for name in ("damping", "min_damping", "max_damping", "length_scale", "seed_damping"):
+            check_positive(getattr(self, name), f"LMSettings.{name}")
+        for name in ("near_error", "unfold_step", "revisit_radius"):
+            check_positive(getattr(self, name), f"LMSettings.{name}", allow_zero=True)
+        for name in ("stall_ratio", "near_ratio", "restart_spread"):
+            check_fraction(getattr(self, name), f"LMSettings.{name}")
+        for name, least in (("attempt_iterations", 1), ("stall_window", 1), ("refine_iterations", 0),
+                            ("near_iterations", 1), ("restart_candidates", 1)):
+            check_int(getattr(self, name), f"LMSettings.{name}", minimum=least)
+        if not check_positive(self.increase, "LMSettings.increase") > 1:
+            raise InvalidSettingError(f"LMSettings.increase must be > 1 (μ grows after a rejected step), got {self.increase!r}")
+        if not check_fraction(self.decrease, "LMSettings.decrease") < 1:
+            raise InvalidSettingError(f"LMSettings.decrease must be < 1 (μ falls after an accepted step), got {self.decrease!r}")
+        if self.max_damping <= self.min_damping:
+            raise InvalidSettingError(f"LMSettings.max_damping ({self.max_damping}) must exceed min_damping ({self.min_damping})")
+
 
 @dataclass
 class IKResult:
@@ -145,6 +162,9 @@ class IKResult:
         restarts: descents started from random configurations (the best of
             ``LMSettings.restart_candidates`` each).
         time: wall time of the call (s).
+        failure: why the solve did not run, or None: :func:`solve_many` reports a target
+            whose worker process died (then q is the seed within the limits and errors is
+            empty) instead of discarding the other results.
     """
 
     q: np.ndarray
@@ -153,6 +173,7 @@ class IKResult:
     iterations: int
     restarts: int
     time: float
+    failure: str | None = None
 
 
 _clock = time.perf_counter  # a module global: one lookup fewer per iteration
@@ -178,6 +199,16 @@ class Budget:
     @property
     def exhausted(self) -> bool:
         return self.iterations >= self.max_iterations or _clock() >= self.deadline
+
+
+def check_solve(robot, rng, settings) -> None:
+    """The arguments every global solve shares: a Robot, a seed numpy takes, LMSettings."""
+    from ..robot import as_robot
+
+    as_robot(robot)
+    check_rng(rng)
+    if not isinstance(settings, LMSettings):
+        raise InvalidSettingError(f"settings must be an LMSettings, got {type(settings).__name__}")
 
 
 def check_budget(timeout: float | None, max_iterations: int | None) -> None:
@@ -424,6 +455,7 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
         best configuration found.
     """
     t0 = time.perf_counter()
+    check_solve(robot, rng, settings)
     check_budget(timeout, max_iterations)
     problem = IKProblem(robot, targets, tol, scratch=scratch_robot(robot), length_scale=settings.length_scale)
     q0 = problem.joints.into_limits(robot.check_q(robot.home if seed is None else seed, "seed"))

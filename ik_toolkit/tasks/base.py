@@ -13,7 +13,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import InvalidSettingError, as_vector, check_positive, check_weight
+from ..errors import InvalidSettingError, as_vector, check_int, check_name, check_positive, check_weight
+
+
+def pose_weight(position_weight, orientation_weight, what: str) -> np.ndarray:
+    """Row weights [position (3); orientation (3)] of a pose task, each a scalar, (1,) or (3,)."""
+    return np.concatenate((check_weight(position_weight, 3, f"{what} position_weight"),
+                           check_weight(orientation_weight, 3, f"{what} orientation_weight")))
 
 
 class TaskValue(NamedTuple):
@@ -47,10 +53,8 @@ class Task:
         self.gain = None if gain is None else check_positive(gain, f"{type(self).__name__} gain (1/s)", allow_zero=True)
         self.feedforward = None
         self.set_feedforward(feedforward)
-        if not isinstance(priority, (int, np.integer)) or priority < 0:
-            raise InvalidSettingError(f"priority must be an integer >= 0 (0 is the highest), got {priority!r}")
-        self.priority = int(priority)
-        self.name = name or self._default_name()
+        self.priority = check_int(priority, "priority (0 is the highest)", minimum=0)
+        self.name = self._default_name() if name is None else check_name(name, "task name")
         self._bound_model = None
         if self.dim:
             self._row_weights = check_weight(weight, self.dim, f"{self.name} weight")

@@ -14,7 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._geometry import as_se3, check_orientation_error, orientation_error, skew
-from .base import Task, TaskValue
+from .base import Task, TaskValue, pose_weight
 
 
 class DualArmKinematics(NamedTuple):
@@ -53,8 +53,7 @@ class _DualArmTask(Task):
         self.frame1, self.frame2 = frame1, frame2
         self.orientation_error_kind = check_orientation_error(orientation_error)
         self.target = None
-        kwargs.setdefault("weight", np.concatenate((np.broadcast_to(np.asarray(position_weight, float), (3,)),
-                                                    np.broadcast_to(np.asarray(orientation_weight, float), (3,)))))
+        kwargs.setdefault("weight", pose_weight(position_weight, orientation_weight, type(self).__name__))
         super().__init__(**kwargs)
         if target is not None:
             self.set_target(target)

@@ -19,7 +19,7 @@ from ._geometry import (
     point_jacobian,
     relative_kinematics,
 )
-from .base import Task, TaskValue
+from .base import Task, TaskValue, pose_weight
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -92,9 +92,7 @@ class FrameTask(_FrameBased):
         self.pose_error = pose_error
         self.orientation_error_kind = check_orientation_error(orientation_error)
         self._target: pin.SE3 | None = None
-        pw = np.broadcast_to(np.asarray(position_weight, float), (3,))
-        ow = np.broadcast_to(np.asarray(orientation_weight, float), (3,))
-        kwargs.setdefault("weight", np.concatenate((pw, ow)))
+        kwargs.setdefault("weight", pose_weight(position_weight, orientation_weight, type(self).__name__))
         super().__init__(frame, reference, **kwargs)
         if target is not None:
             self.set_target(target)

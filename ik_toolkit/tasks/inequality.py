@@ -16,7 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import InvalidSettingError, check_positive
+from ..errors import DimensionError, InvalidSettingError, as_array, check_positive
 from ..support_polygon import SupportPolygon
 from .base import Task
 from .frame import PositionTask
@@ -72,11 +72,21 @@ class InequalityTask(Task):
 
 
 def _bounds(lower, upper, dim: int, what: str) -> tuple[np.ndarray, np.ndarray]:
-    lo = np.full(dim, -np.inf) if lower is None else np.broadcast_to(np.asarray(lower, float), (dim,)).copy()
-    hi = np.full(dim, np.inf) if upper is None else np.broadcast_to(np.asarray(upper, float), (dim,)).copy()
+    lo, hi = (np.full(dim, sign * np.inf) if x is None else _side(x, dim, f"{what} {side}")
+              for x, sign, side in ((lower, -1, "lower"), (upper, 1, "upper")))
     if np.isnan(lo).any() or np.isnan(hi).any() or np.any(lo > hi):
         raise InvalidSettingError(f"{what}: need lower <= upper (±inf for an open side), got {lo} and {hi}")
     return lo, hi
+
+
+def _side(value, dim: int, what: str) -> np.ndarray:
+    """One side of a box: a scalar or (dim,) of numbers (±inf allowed: an open side)."""
+    arr = as_array(value, what)
+    if arr.ndim == 0:
+        return np.full(dim, float(arr))
+    if arr.shape != (dim,):
+        raise DimensionError(f"{what} has shape {arr.shape}, expected a scalar or ({dim},)")
+    return arr
 
 
 class PositionRangeTask(InequalityTask):

@@ -35,9 +35,12 @@ class PostureTask(Task):
     """
 
     def __init__(self, target=None, weight=1.0, joints: list[str] | None = None, include_floating_base: bool = False, **kwargs):
-        self._target_arg = None if target is None else np.array(target, dtype=float)
+        self._target_arg = None if target is None else as_vector(target, None, "PostureTask target")
         self.target: np.ndarray | None = None
-        self.joints = joints
+        if joints is not None and (isinstance(joints, str) or not all(isinstance(n, str) for n in joints) or not joints):
+            raise InvalidSettingError(f"PostureTask joints must be a non-empty list of joint names, got {joints!r}")
+        self.joints = None if joints is None else list(joints)
+        self._check_q = None  # the bound robot's check_q
         self.include_floating_base = include_floating_base
         self.dim = 0
         super().__init__(weight=weight, **kwargs)
@@ -53,11 +56,14 @@ class PostureTask(Task):
         self._J = np.zeros((self.dim, model.nv))
         self._J[np.arange(self.dim), self._idx] = 1.0
         self.target = robot.check_q(robot.home if self._target_arg is None else self._target_arg, f"{self.name} target")
+        self._check_q = robot.check_q
 
     def set_target(self, q) -> None:
-        """New posture target (size nq); checked against the bound robot at the next bind."""
-        self._target_arg = np.array(q, dtype=float)
-        self._bound_model = None
+        """New posture target (size nq), checked now against the bound robot (else at bind)."""
+        if self._check_q is not None:
+            self.target = self._target_arg = self._check_q(q, f"{self.name} target")
+        else:
+            self._target_arg = as_vector(q, None, f"{self.name} target")
 
     def _current_value(self, robot) -> np.ndarray:
         return robot.q.copy()

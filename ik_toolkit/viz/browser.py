@@ -99,11 +99,12 @@ def seek(driver, t: float) -> None:
 def screenshot(recording: str | Path, png: str | Path, t: float | None = None,
                width: int = 1200, height: int = 800) -> Path:
     """Render `recording` (at time `t`, else where it starts) to the PNG file `png`."""
-    png = Path(png)
+    from ..files import as_path, write_bytes
+
+    png = as_path(png, "png")
     with chromium(width, height) as driver:
         load_recording(driver, recording)
         if t is not None:
             seek(driver, t)
-        png.parent.mkdir(parents=True, exist_ok=True)
-        driver.save_screenshot(str(png))
-    return png
+        image = driver.get_screenshot_as_png()
+    return write_bytes(png, image, "png")  # a temporary file renamed: an interrupted write keeps the old file

@@ -29,7 +29,8 @@ import pinocchio as pin
 import meshcat.geometry as mg
 from meshcat.animation import Animation, AnimationClip, AnimationTrack
 
-from ..errors import DimensionError, InvalidSettingError, NonFiniteError, check_positive
+from ..errors import DimensionError, InvalidSettingError, NonFiniteError, as_array, as_vector, check_flag, check_positive
+from ..files import as_path, write_bytes
 from ..robot import Robot
 from . import shapes
 from .recording import RecordingWindow, render_html
@@ -49,12 +50,12 @@ def as_frames(robot: Robot, trajectory, dt: float | None = None) -> tuple[np.nda
     array or list of configurations (spaced by `dt`, default 0.04 s), or one configuration.
     """
     if hasattr(trajectory, "times") and hasattr(trajectory, "q"):
-        qs = np.asarray(trajectory.q, dtype=float)
-        times = np.asarray(trajectory.times, dtype=float)
+        qs = as_array(trajectory.q, "trajectory q")
+        times = as_array(trajectory.times, "trajectory times")
         if dt is not None:
             raise InvalidSettingError("dt is given by the trajectory's times; do not pass dt as well")
     else:
-        qs = np.asarray(trajectory, dtype=float)
+        qs = as_array(trajectory, "trajectory")
         if qs.ndim == 1:
             qs = qs[None, :]
         step = DEFAULT_DT if dt is None else check_positive(dt, "dt")
@@ -87,6 +88,9 @@ class Viewer:
                  zmq_url: str | None = None) -> None:
         if not isinstance(robot, Robot):
             raise InvalidSettingError(f"Viewer needs an ik_toolkit Robot, got {type(robot).__name__}")
+        for what, flag in (("visuals", visuals), ("collisions", collisions), ("com", com)):
+            check_flag(flag, what)
+        _check_support(support)
         self.robot = robot
         self._state = robot.copy()  # own Pinocchio data: displaying never disturbs a solver
         self._groups = {"visuals": visuals, "collisions": collisions}
@@ -162,7 +166,7 @@ class Viewer:
         Returns True when the frame was drawn.
         """
         now = time.perf_counter()
-        if now - self._last_follow < 1.0 / fps:
+        if now - self._last_follow < 1.0 / check_positive(fps, "fps"):
             return False
         self._last_follow = now
         self.display(q)
@@ -193,6 +197,8 @@ class Viewer:
 
     def show_com(self, on: bool = True, support=None) -> None:
         """Show or hide the centre of mass; optionally set the support polygon (see class doc)."""
+        check_flag(on, "on")
+        _check_support(support)
         self._com = on
         if support is not None:
             self._support = support
@@ -207,6 +213,8 @@ class Viewer:
 
     def show_targets(self, poses: Mapping[str, pin.SE3] | Sequence[pin.SE3], scale: float = 0.1) -> None:
         """Draw several targets; a sequence is named ``target_0``, ``target_1``, ..."""
+        if poses is None or not isinstance(poses, (Mapping, Sequence)):
+            raise InvalidSettingError(f"targets must be a sequence of SE3 or a dict name -> SE3, got {type(poses).__name__}")
         targets = _named_targets(poses, scale)
         before = dict(self._targets)
         self._targets.update(targets)
@@ -224,9 +232,7 @@ class Viewer:
 
     def set_camera(self, target, position) -> None:
         """Look at `target` from `position` (world, m); the user can still orbit around target."""
-        target, position = np.asarray(target, dtype=float), np.asarray(position, dtype=float)
-        if target.shape != (3,) or position.shape != (3,):
-            raise DimensionError("camera target and position must be 3-vectors")
+        target, position = as_vector(target, 3, "camera target"), as_vector(position, 3, "camera position")
         self._camera = (target, position)
         if self._live is not None:
             _place_camera(self._live, target, position)
@@ -235,6 +241,9 @@ class Viewer:
     def html(self, trajectory, dt: float | None = None, targets=None, title: str | None = None,
              autoplay: bool = True, max_fps: float = 60.0) -> str:
         """The self-contained HTML page of a recording (see :meth:`record`)."""
+        if title is not None and not isinstance(title, str):
+            raise InvalidSettingError(f"title must be a string, got {type(title).__name__}")
+        check_flag(autoplay, "autoplay")
         qs, times = as_frames(self.robot, trajectory, dt)
         reference = _reference_poses(trajectory, len(qs))
         keep = _thin(times, 1.0 / check_positive(max_fps, "max_fps"))
@@ -278,11 +287,9 @@ class Viewer:
         gzip-compressed and base64-encoded); each frame adds ~75 bytes per moving joint
         (compressed), e.g. 0.7 kB per Panda frame, 2.8 kB per Talos frame.
         """
-        path = Path(path)
+        path = as_path(path)
         page = self.html(trajectory, dt=dt, targets=targets, title=title, autoplay=autoplay, max_fps=max_fps)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(page, encoding="utf-8")
-        return path
+        return write_bytes(path, page.encode("utf-8"))  # a temporary file renamed: an interrupted write keeps the old file
 
     # ------------------------------------------------------------------ drawing
     def _moving_joints(self) -> list[int]:
@@ -354,13 +361,7 @@ class Viewer:
 
     def _support_points(self, q: np.ndarray) -> np.ndarray:
         """The support polygon's points at q, (k, 3) world m; 2-D points lie at z = 0."""
-        pts = self._support(q) if callable(self._support) else self._support
-        pts = np.asarray(getattr(pts, "vertices", pts), dtype=float)  # also a SupportPolygon
-        if pts.ndim == 2 and pts.shape[1] == 2:
-            pts = np.column_stack([pts, np.zeros(len(pts))])
-        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 3 or not np.isfinite(pts).all():
-            raise DimensionError(f"support polygon needs k >= 3 finite points of shape (k, 2) or (k, 3), got {pts.shape}")
-        return pts
+        return _support_array(self._support(q) if callable(self._support) else self._support)
 
     def _set_group(self, group: str, on: bool) -> None:
         self._groups[group] = bool(on)
@@ -401,6 +402,22 @@ class Viewer:
             vis[f"obstacles/{ob.name}"].set_transform(ob.placement.homogeneous)
         if self._com and callable(self._support):
             shapes.support_polygon(vis["robot/support"], self._support_points(q), SUPPORT_COLOR)
+
+
+def _support_array(points) -> np.ndarray:
+    """Support polygon points (k, 3) world m from (k, 2) (at z = 0), (k, 3) or a SupportPolygon."""
+    pts = as_array(getattr(points, "vertices", points), "support polygon")  # also a SupportPolygon
+    if pts.ndim == 2 and pts.shape[1] == 2:
+        pts = np.column_stack([pts, np.zeros(len(pts))])
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 3 or not np.isfinite(pts).all():
+        raise DimensionError(f"support polygon needs k >= 3 finite points of shape (k, 2) or (k, 3), got {pts.shape}")
+    return pts
+
+
+def _check_support(support) -> None:
+    """A support polygon setting: None, a callable (checked when drawn) or points, checked now."""
+    if support is not None and not callable(support):
+        _support_array(support)
 
 
 def _named_targets(poses, scale: float) -> dict[str, tuple[pin.SE3, float]]:
