@@ -17,7 +17,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .errors import InvalidSettingError
+from .errors import InvalidSettingError, as_array, as_matrix
 
 _ROWS = {"all": slice(0, 6), "linear": slice(0, 3), "angular": slice(3, 6)}
 
@@ -40,7 +40,10 @@ def frame_jacobian(robot, q, frame: str, rows: str | Sequence[int] = "all",
         if rows not in _ROWS:
             raise InvalidSettingError(f"rows must be one of {', '.join(_ROWS)} or a list of row indices, got {rows!r}")
         return J[_ROWS[rows]]
-    idx = np.asarray(rows, dtype=int)
+    idx = as_array(rows, "rows")
+    if np.any(idx != np.round(idx)):
+        raise InvalidSettingError(f"row indices must be integers in 0..5, got {rows!r}")
+    idx = idx.astype(int)
     if idx.ndim != 1 or idx.size == 0 or idx.min() < 0 or idx.max() > 5:
         raise InvalidSettingError(f"row indices must lie in 0..5, got {rows!r}")
     return J[idx]
@@ -48,18 +51,18 @@ def frame_jacobian(robot, q, frame: str, rows: str | Sequence[int] = "all",
 
 def singular_values(J: np.ndarray) -> np.ndarray:
     """σ_1 ≥ … ≥ σ_min(m, n) of J."""
-    return np.linalg.svd(np.atleast_2d(J), compute_uv=False)
+    return np.linalg.svd(as_matrix(J, "J"), compute_uv=False)
 
 
 def manipulability(J: np.ndarray) -> float:
     """Yoshikawa's w = √det(J Jᵀ) (0 at a singularity)."""
-    J = np.atleast_2d(J)
+    J = as_matrix(J, "J")
     return float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
 
 
 def ellipsoid(J: np.ndarray) -> Ellipsoid:
     """Velocity manipulability ellipsoid of J: radii σ_i, axes = left singular vectors."""
-    U, s, _ = np.linalg.svd(np.atleast_2d(J))
+    U, s, _ = np.linalg.svd(as_matrix(J, "J"))
     radii = np.zeros(U.shape[0])
     radii[: s.size] = s
     return Ellipsoid(radii, U)

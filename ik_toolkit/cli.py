@@ -107,8 +107,11 @@ def _ik(args, out) -> int:
         raise InvalidSettingError("the target contains NaN or inf")
     if len(values) == 7:
         quat = values[3:]
-        if np.linalg.norm(quat) < 1e-9:
+        norm = float(np.linalg.norm(quat))
+        if norm < 1e-9:
             raise InvalidSettingError("the quaternion qx qy qz qw is zero")
+        if abs(norm - 1.0) > 1e-3:  # a typed-in unit quaternion (4 decimals) is off by less
+            raise InvalidSettingError(f"the quaternion qx qy qz qw must have norm 1, got {norm:.6g}")
         target = pin.SE3(pin.Quaternion(quat[3], *quat[:3]).normalized().toRotationMatrix(), values[:3])
         what = f"pose p = ({', '.join(f'{x:g}' for x in values[:3])}) m, q = ({', '.join(f'{x:g}' for x in quat)})"
     else:

@@ -14,7 +14,7 @@ import pinocchio as pin
 
 from .constraints import JointLimits, SupportPolygon, VelocityLimits, sole_rectangle
 from .catalog import catalog_names, get_spec
-from .errors import InvalidSettingError, unknown_name
+from .errors import InvalidSettingError, check_int, check_positive, unknown_name
 from .robot import load_robot
 from .solvers import DifferentialIK
 from .tasks import CoMTask, FrameTask, PostureTask
@@ -27,6 +27,14 @@ def _tool_frame(robot) -> str:
         raise InvalidSettingError(f"robot '{robot.name}' has no 'tool' end effector for this demo; "
                                   f"use one of: {', '.join(arms)}")
     return robot.end_effectors["tool"]
+
+
+def _check_run(n_targets: int = 1, dt: float = 0.01, steps: int = 1, seed: int = 0) -> None:
+    """The settings the demos share, checked before anything is loaded or printed."""
+    check_int(n_targets, "number of targets", minimum=1)
+    check_positive(dt, "dt (s)")
+    check_int(steps, "steps", minimum=1)
+    check_int(seed, "seed", minimum=0)
 
 
 def _record(robot, trajectory, record: str | None, out, viewer_options: dict | None = None, **options) -> None:
@@ -46,6 +54,7 @@ def reach(robot_name: str = "panda", n_targets: int = 5, dt: float = 0.01, max_s
     inside the limits, seeded), so every target is reachable; the robot goes from one to the
     next. Returns one dict per target; with `record`, writes a meshcat HTML recording there.
     """
+    _check_run(n_targets=n_targets, dt=dt, steps=max_steps, seed=seed)
     robot = load_robot(robot_name)
     frame = _tool_frame(robot)
     rng = np.random.default_rng(seed)
@@ -87,6 +96,9 @@ def circle(robot_name: str = "panda", radius: float = 0.1, period: float = 4.0, 
 
     The circle starts at the tool's home position; prints the largest tracking errors.
     """
+    check_positive(radius, "radius (m)")
+    check_positive(period, "period (s)")
+    _check_run(dt=dt)
     from .interpolation import PosePath
     from .trajectory import track
 
@@ -117,6 +129,7 @@ def whole_body(n_targets: int = 3, dt: float = 0.01, steps: int = 400, seed: int
     home position. Prints, per target, the hand error and how far the soles and the CoM
     drifted. Returns ``{"targets": one dict per target, "frames": (N, nq), "dt": dt}``.
     """
+    _check_run(n_targets=n_targets, dt=dt, steps=steps, seed=seed)
     robot = load_robot("talos")
     q = robot.home
     feet = [robot.end_effectors["left_foot"], robot.end_effectors["right_foot"]]

@@ -114,8 +114,10 @@ def check_choice(value, choices: Iterable[str], what: str) -> str:
 
 
 def as_matrix(value, what: str) -> np.ndarray:
-    """A finite 2-D float array (a Jacobian, a metric), always a copy."""
+    """A finite 2-D float array (a Jacobian: a 1-D array is one row), always a copy."""
     arr = as_array(value, what)
+    if arr.ndim == 1:
+        arr = arr[None, :]
     if arr.ndim != 2:
         raise DimensionError(f"{what} has shape {arr.shape}, expected a 2-D matrix")
     if not np.all(np.isfinite(arr)):

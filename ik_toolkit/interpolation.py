@@ -24,7 +24,7 @@ from typing import Iterator, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .errors import DimensionError, InvalidSettingError, NonFiniteError, check_positive
+from .errors import DimensionError, InvalidSettingError, NonFiniteError, as_list, check_positive
 from .profiles import Profile, get_profile
 from .tasks._geometry import as_se3
 
@@ -212,6 +212,7 @@ class PosePath:
 
     def __post_init__(self) -> None:
         self.times = sample_times(self.times, "PosePath times", min_samples=1)
+        self.poses = as_list(self.poses, "PosePath poses", "poses (SE3 or 4x4)")
         if len(self.poses) != len(self.times):
             raise DimensionError(f"PosePath has {len(self.poses)} poses for {len(self.times)} times")
         self.poses = [as_se3(P, f"pose {k}") for k, P in enumerate(self.poses)]
@@ -242,7 +243,7 @@ def pose_path(waypoints: Sequence, durations, dt: float, profile: Profile | str 
         durations: one per segment (s), or a scalar for all.
         dt: sample period (s); see :func:`segment_times`.
     """
-    waypoints = [as_se3(W, f"waypoint {k}") for k, W in enumerate(waypoints)]
+    waypoints = [as_se3(W, f"waypoint {k}") for k, W in enumerate(as_list(waypoints, "waypoints", "poses (SE3 or 4x4)"))]
     if len(waypoints) < 2:
         raise InvalidSettingError(f"a pose path needs at least 2 waypoints, got {len(waypoints)}")
     times, segment, s = segment_times(_per_segment(durations, len(waypoints) - 1), dt)

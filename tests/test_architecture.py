@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # Floors, lowest first. A module belongs to the floor of the longest prefix that names it.
 FLOORS = [
-    ["ik_toolkit.errors", "ik_toolkit._index", "ik_toolkit._core"],
+    ["ik_toolkit.errors", "ik_toolkit._index", "ik_toolkit.files", "ik_toolkit._core"],
     ["ik_toolkit.robot_spec"],
     ["ik_toolkit.robots"],
     ["ik_toolkit.catalog", "ik_toolkit.dh", "ik_toolkit.obstacles"],

@@ -27,7 +27,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from ..errors import InvalidSettingError
+from ..errors import InvalidSettingError, as_array
 from ..robot_spec import GEOMETRY_KINDS, check_kind  # noqa: F401 (the kinds built here)
 
 class BoundingSphere(NamedTuple):
@@ -48,9 +48,9 @@ def mesh_vertices(geometry: coal.CollisionGeometry) -> np.ndarray | None:
 
 def convex_hull(points) -> coal.Convex:
     """The convex hull of `points` (n x 3, n ≥ 4, not coplanar) as a ``coal.Convex``."""
-    pts = np.asarray(points, dtype=float)
-    if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] < 4:
-        raise InvalidSettingError(f"convex_hull needs at least 4 points in an (n, 3) array, got shape {pts.shape}")
+    pts = as_array(points, "convex_hull points")
+    if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] < 4 or not np.all(np.isfinite(pts)):
+        raise InvalidSettingError(f"convex_hull needs at least 4 finite points in an (n, 3) array, got shape {pts.shape}")
     vec = coal.StdVec_Vec3s()
     vec.extend(list(pts))
     return coal.Convex.convexHull(vec, False, "Qt")  # Qt: triangulated output, robust on flat facets
@@ -99,7 +99,9 @@ def fit_capsule(points) -> tuple[coal.Capsule, pin.SE3]:
     giving the smallest volume wins. Returns ``(coal.Capsule(r, t1 − t0), gMc)`` with the
     capsule's z axis along the chosen axis.
     """
-    pts = np.asarray(points, dtype=float)
+    pts = as_array(points, "fit_capsule points")
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2 or not np.all(np.isfinite(pts)):
+        raise InvalidSettingError(f"fit_capsule needs at least 2 finite points in an (n, 3) array, got shape {pts.shape}")
     if len(pts) > 60:  # only hull vertices can be extreme
         pts = np.array(convex_hull(pts).points(), dtype=float)
     mean = pts.mean(axis=0)

@@ -29,7 +29,8 @@ from typing import Sequence
 import numpy as np
 
 from ..analysis import singular_values
-from ..errors import InvalidSettingError, check_positive
+from ..errors import DimensionError, InvalidSettingError, as_list, as_matrix, as_vector, check_positive
+from ..robot import as_robot
 from ..tasks.inequality import InequalityTask
 from .differential import DifferentialIK
 from .result import StepResult, StepStatus
@@ -38,9 +39,25 @@ from .metric import check_metric
 Level = tuple[np.ndarray, np.ndarray]  # (J, e) of one priority level, rows already weighted
 
 
+def _levels(levels) -> list[Level]:
+    """[(J_i, e_i)]: matrices with one column per joint and a finite e_i per row."""
+    levels = as_list(levels, "levels", "(J, e) pairs")
+    if not levels:
+        raise InvalidSettingError("levels is empty: give at least one (J, e) pair")
+    out = []
+    for k, level in enumerate(levels):
+        if not isinstance(level, (tuple, list)) or len(level) != 2:
+            raise InvalidSettingError(f"level {k} must be a (J, e) pair, got {type(level).__name__}")
+        J = as_matrix(level[0], f"J of level {k}")
+        out.append((J, as_vector(level[1], J.shape[0], f"e of level {k}")))
+    if len({J.shape[1] for J, _ in out}) > 1:
+        raise DimensionError(f"the levels' J have {[J.shape[1] for J, _ in out]} columns: one per joint velocity, the same for all")
+    return out
+
+
 def pseudo_inverse(J: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
     """J† by SVD; singular values below rcond · σ_max are treated as zero."""
-    U, S, Vt = np.linalg.svd(np.atleast_2d(J), full_matrices=False)
+    U, S, Vt = np.linalg.svd(as_matrix(J, "J"), full_matrices=False)
     keep = S > rcond * S[0] if S.size and S[0] > 0 else np.zeros(S.size, bool)
     return (Vt[keep].T / S[keep]) @ U[:, keep].T
 
@@ -50,7 +67,7 @@ def damped_pseudo_inverse(J: np.ndarray, damping: float) -> np.ndarray:
     lam = check_positive(damping, "damping λ", allow_zero=True)
     if lam == 0:
         return pseudo_inverse(J)
-    J = np.atleast_2d(J)
+    J = as_matrix(J, "J")
     return np.linalg.solve(J @ J.T + lam * lam * np.eye(J.shape[0]), J).T
 
 
@@ -58,6 +75,7 @@ def adaptive_damping(sigma_min: float, epsilon: float, lambda_max: float) -> flo
     """λ² from the smallest singular value: (1 − (σ_min/ε)²) λ_max² inside the region σ_min < ε, else 0."""
     epsilon = check_positive(epsilon, "epsilon (singular region)")
     lambda_max = check_positive(lambda_max, "lambda_max", allow_zero=True)
+    sigma_min = check_positive(sigma_min, "sigma_min", allow_zero=True)
     if sigma_min >= epsilon:
         return 0.0
     return (1.0 - (sigma_min / epsilon) ** 2) * lambda_max ** 2
@@ -66,10 +84,11 @@ def adaptive_damping(sigma_min: float, epsilon: float, lambda_max: float) -> flo
 def dls_step(J: np.ndarray, e: np.ndarray, damping: float | None = None, epsilon: float | None = None,
              lambda_max: float | None = None) -> np.ndarray:
     """Damped least squares, with a fixed λ (`damping`) or λ² = adaptive_damping(σ_min, ε, λ_max)."""
+    J = as_matrix(J, "J")
+    e = as_vector(e, J.shape[0], "e")
     if damping is None:
         if epsilon is None or lambda_max is None:
             raise InvalidSettingError("dls_step needs damping=λ, or epsilon and lambda_max for adaptive damping")
-        J = np.atleast_2d(J)
         s = singular_values(J)
         sigma_min = float(s[-1]) if s.size == J.shape[0] else 0.0  # fewer columns than rows: singular
         damping = np.sqrt(adaptive_damping(sigma_min, epsilon, lambda_max))
@@ -78,26 +97,29 @@ def dls_step(J: np.ndarray, e: np.ndarray, damping: float | None = None, epsilon
 
 def weighted_pseudo_inverse(J: np.ndarray, metric) -> np.ndarray:
     """Chiaverini et al., eq. 74: J_M† = M⁻¹ Jᵀ (J M⁻¹ Jᵀ)† for a diagonal metric M (vector of its entries)."""
-    J = np.atleast_2d(J)
+    J = as_matrix(J, "J")
     Minv = 1.0 / check_metric(metric, J.shape[1])
     return (Minv[:, None] * J.T) @ pseudo_inverse(J @ (Minv[:, None] * J.T))
 
 
 def transpose_step(J: np.ndarray, e: np.ndarray, gain: float = 1.0) -> np.ndarray:
     """Chiaverini et al., eq. 6: v = α Jᵀ e (the gain K of the task is already inside e)."""
-    return check_positive(gain, "transpose gain α") * (np.atleast_2d(J).T @ e)
+    J = as_matrix(J, "J")
+    return check_positive(gain, "transpose gain α") * (J.T @ as_vector(e, J.shape[0], "e"))
 
 
 def null_space_projector(J: np.ndarray, rcond: float = 1e-10) -> np.ndarray:
     """I − J† J: projects a joint velocity on the null space of J (Chiaverini et al., eq. 31)."""
-    J = np.atleast_2d(J)
+    J = as_matrix(J, "J")
     return np.eye(J.shape[1]) - pseudo_inverse(J, rcond) @ J
 
 
 def null_space_step(J: np.ndarray, e: np.ndarray, v0: np.ndarray) -> np.ndarray:
     """Chiaverini et al., eq. 31: v = J† e + (I − J† J) v0 — the task plus the part of v0 that does not disturb it."""
+    J = as_matrix(J, "J")
+    e, v0 = as_vector(e, J.shape[0], "e"), as_vector(v0, J.shape[1], "v0")
     Jp = pseudo_inverse(J)
-    return Jp @ e + v0 - Jp @ (np.atleast_2d(J) @ v0)
+    return Jp @ e + v0 - Jp @ (J @ v0)
 
 
 def recursive_priority_step(levels: Sequence[Level], damping: float = 0.0, rcond: float = 1e-10) -> np.ndarray:
@@ -106,6 +128,8 @@ def recursive_priority_step(levels: Sequence[Level], damping: float = 0.0, rcond
     The exact strict hierarchy of equality levels (damping λ = 0), the levels below the first
     optionally damped.
     """
+    levels = _levels(levels)
+    damping = check_positive(damping, "damping λ", allow_zero=True)
     n = levels[0][0].shape[1]
     v, N = np.zeros(n), np.eye(n)
     for k, (J, e) in enumerate(levels):
@@ -132,12 +156,13 @@ def nested_priority_step(levels: Sequence[Level], precisions: Sequence[float] | 
         transpose_last: eq. 40: the last level contributes α J_lastᵀ y_last (α = this value)
             instead of J_last^# y_last.
     """
+    levels = _levels(levels)
     n = levels[0][0].shape[1]
     Winv = np.ones(n) if metric is None else 1.0 / check_metric(metric, n)
     precisions = [np.inf] * len(levels) if precisions is None else list(precisions)
     if len(precisions) != len(levels):
         raise InvalidSettingError(f"one precision per level: got {len(precisions)} for {len(levels)} levels")
-    q = np.zeros(n) if a is None else np.asarray(a, dtype=float)
+    q = np.zeros(n) if a is None else as_vector(a, n, "a")
     for k in range(len(levels) - 1, -1, -1):  # innermost bracket first
         J, y = levels[k]
         if transpose_last is not None and k == len(levels) - 1:
@@ -174,6 +199,8 @@ class ClosedFormIK:
 
     def __init__(self, robot, tasks, method: str = "priority", damping: float = 0.0, epsilon: float = 0.05,
                  lambda_max: float = 0.1, gain: float = 1.0, metric=None):
+        as_robot(robot)
+        tasks = as_list(tasks, "tasks", "Task objects")
         if method not in METHODS:
             raise InvalidSettingError(f"unknown closed-form method '{method}'; choose one of {', '.join(METHODS)}")
         if any(isinstance(t, InequalityTask) for t in tasks):
@@ -181,7 +208,8 @@ class ClosedFormIK:
         self.robot = robot
         self.method = method
         self.damping = check_positive(damping, "damping λ", allow_zero=True)
-        self.epsilon, self.lambda_max = epsilon, lambda_max
+        self.epsilon = check_positive(epsilon, "epsilon (singular region)")
+        self.lambda_max = check_positive(lambda_max, "lambda_max", allow_zero=True)
         self.gain = check_positive(gain, "transpose gain α")
         self.metric = check_metric(metric, robot.nv)
         # The task evaluation and the grouping by priority are DifferentialIK's (no solve is made)

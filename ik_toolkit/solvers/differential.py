@@ -16,7 +16,8 @@ import numpy as np
 import pinocchio as pin
 
 from ..constraints.base import Bounds, Constraint, Equality, Inequality
-from ..errors import InvalidSettingError, OutsideLimitsError, check_positive
+from ..errors import InvalidSettingError, OutsideLimitsError, as_list, check_flag, check_int, check_positive
+from ..robot import as_robot
 from ..tasks.base import Task, TaskValue
 from ..tasks.inequality import InequalityTask
 from . import compiled
@@ -62,14 +63,18 @@ class DifferentialIK:
                  backend: str | Backend = "daqp", damping: float = 1e-6, hierarchy: str = "weighted",
                  tolerance: float = 1e-9, metric=None, projection_iterations: int = 4, adapt_damping: bool = True,
                  start_outside_limits: str = "recover"):
+        # Every setting is checked before the tasks and constraints are bound (binding changes them).
+        as_robot(robot)
         if hierarchy not in ("weighted", "strict"):
             raise InvalidSettingError(f"unknown hierarchy '{hierarchy}'; choose 'weighted' or 'strict'")
         if start_outside_limits not in ("recover", "raise"):
             raise InvalidSettingError(f"unknown start_outside_limits '{start_outside_limits}'; choose 'recover' or 'raise'")
-        if not isinstance(projection_iterations, (int, np.integer)) or projection_iterations < 0:
-            raise InvalidSettingError(f"projection_iterations must be an integer >= 0, got {projection_iterations!r}")
-        tasks = list(tasks)
-        constraints = list(constraints or [])
+        check_int(projection_iterations, "projection_iterations", minimum=0)
+        check_positive(tolerance, "tolerance")
+        check_positive(damping, "damping", allow_zero=True)
+        check_flag(adapt_damping, "adapt_damping")
+        tasks = as_list(tasks, "tasks", "Task objects")
+        constraints = [] if constraints is None else as_list(constraints, "constraints", "Constraint objects")
         for t in tasks:
             if not isinstance(t, Task):
                 raise InvalidSettingError(f"tasks must be Task objects, got {type(t).__name__}")
@@ -232,7 +237,7 @@ class DifferentialIK:
         velocity used by acceleration limits (default: this object's last step).
         """
         q = self.robot.check_q(q)
-        if not (isinstance(dt, (float, int)) and 0 < dt < math.inf):  # fast path of check_positive
+        if not (type(dt) in (float, int) and 0 < dt < math.inf):  # fast path of check_positive (not a bool)
             dt = check_positive(dt, "dt (s)")
         if v_prev is not None:
             v_prev = self.robot.check_v(v_prev, "v_prev")

@@ -64,6 +64,12 @@ class PostureTask(Task):
             self.target = self._target_arg = self._check_q(q, f"{self.name} target")
         else:
             self._target_arg = as_vector(q, None, f"{self.name} target")
+            self._bound_model = None  # checked against the robot at the next bind
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_check_q"] = None  # a bound method of the robot: the task travels without it
+        return state
 
     def _current_value(self, robot) -> np.ndarray:
         return robot.q.copy()
