@@ -71,12 +71,15 @@ def reading_npz(path, what: str) -> Iterator[np.lib.npyio.NpzFile]:
     path = as_path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no such file: {path}")
+    with open(path, "rb") as f:
+        magic = f.read(4)
+    if magic != b"PK\x03\x04":  # every .npz is a zip archive
+        kind = "a single .npy array" if magic == b"\x93NUM" else "empty" if not magic else f"it starts with {magic!r}"
+        raise FileFormatError(f"{path} is not {what}: not an .npz (zip) archive ({kind})")
     try:
         archive = np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise FileFormatError(f"{path} is not {what}: {_problem(exc)}") from exc
-    if not isinstance(archive, np.lib.npyio.NpzFile):
-        raise FileFormatError(f"{path} is not {what}: it holds a single array, not an .npz archive")
     with archive:
         try:
             yield archive

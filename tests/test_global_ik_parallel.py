@@ -1,5 +1,12 @@
 """solve_many (serial, local processes, a local Dask cluster) and reachability maps."""
 
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -122,3 +129,108 @@ def test_reachability_with_orientations(ur5):
         ikt.reachability_map(ur5, "tool0", positions[:, :2])
     with pytest.raises(ikt.UnknownNameError):
         ikt.reachability_map(ur5, "tool", positions)
+
+
+# ---------------------------------------------------------------------------- workers that die, Ctrl-C, lost clusters
+class DiesInWorkers(ikt.FrameTask):
+    """A goal whose evaluation ends the process it runs in, unless that is the test's own process
+    (the targets are checked there first): a worker crashing in native code, or killed."""
+
+    def __init__(self, frame, target, parent: int):
+        super().__init__(frame, target, name="dies")
+        self.parent = parent
+
+    def _compute(self, robot):
+        if os.getpid() != self.parent:
+            os._exit(3)
+        return super()._compute(robot)
+
+
+def test_a_dead_worker_costs_only_its_own_target(ur5, serial):
+    targets, results = serial
+    jobs = list(targets[:30])
+    jobs[13] = [DiesInWorkers("tool0", targets[13]["tool0"], os.getpid())]
+    out = ikt.solve_many(ur5, jobs, workers=2, chunk_size=5, progress=False)
+    assert len(out) == 30 and [i for i, r in enumerate(out) if r.failure] == [13]
+    assert not out[13].success and "target 13" in out[13].failure and "exit code 3" in out[13].failure
+    assert ur5.within_limits(out[13].q)
+    # every other target: exactly the result it gets when nothing dies (its own restart stream)
+    same_results([r for i, r in enumerate(out) if i != 13], [r for i, r in enumerate(results[:30]) if i != 13])
+    assert all(r.failure is None for r in results)
+
+
+CTRL_C_CHILD = """
+import os, numpy as np, pinocchio as pin
+import ik_toolkit as ikt
+
+class Marked(ikt.FrameTask):  # one line in the marks file per solve that starts (in a worker)
+    def _bind(self, robot):
+        with open(os.environ["MARKS"], "a") as f:
+            f.write("x\\n")
+        super()._bind(robot)
+
+panda = ikt.load_robot("panda")
+far = pin.SE3(np.eye(3), np.array([3.0, 0.0, 0.5]))  # out of reach: each solve spends its whole budget
+jobs = [[Marked("panda_hand_tcp", far, name=f"hand{i}")] for i in range(400)]
+try:
+    ikt.solve_many(panda, jobs, workers=2, chunk_size=1, max_iterations=2000, progress=False)
+    print("finished")
+except KeyboardInterrupt:
+    print("interrupted")
+"""
+
+
+def test_ctrl_c_cancels_the_queued_work_and_stops_the_workers(tmp_path):
+    marks = tmp_path / "marks"
+    child = subprocess.Popen([sys.executable, "-c", CTRL_C_CHILD], env=dict(os.environ, MARKS=str(marks)),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        while not marks.exists() or marks.read_text().count("x") < 3:  # the workers are solving
+            assert child.poll() is None, child.stderr.read()
+            time.sleep(0.05)
+        child.send_signal(signal.SIGINT)
+        out, err = child.communicate(timeout=120)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert out.strip() == "interrupted", err[-2000:]
+    started = marks.read_text().count("x")
+    time.sleep(1.0)
+    assert marks.read_text().count("x") == started  # no worker goes on after the interrupt
+    assert started < 400  # the queued solves never started
+
+
+def test_a_cluster_whose_workers_all_die_still_returns_every_result(ur5, serial):
+    import distributed
+
+    targets, results = serial
+    jobs = targets * 10  # 600 solves: the workers die while some are still queued
+    expected = ikt.solve_many(ur5, jobs, workers=1, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None, processes=True) as cluster:
+        with distributed.Client(cluster) as client:
+            pids = list(client.run(os.getpid).values())
+            done = threading.Event()
+
+            def kill_all_workers():  # their nannies start new ones, without the scattered robot
+                time.sleep(0.5)
+                for pid in pids:
+                    os.kill(pid, signal.SIGKILL)
+                done.set()
+
+            threading.Thread(target=kill_all_workers, daemon=True).start()
+            out = ikt.solve_many(ur5, jobs, client=client, chunk_size=2, progress=False)
+            assert done.wait(10)
+    same_results(out, expected)
+
+
+def test_a_cluster_without_workers_is_a_clear_error(ur5, serial, monkeypatch):
+    import distributed
+
+    from ik_toolkit.global_ik import parallel
+
+    targets, _ = serial
+    monkeypatch.setattr(parallel, "DASK_WORKER_WAIT", 1.0)
+    with distributed.LocalCluster(n_workers=0, dashboard_address=None, processes=True) as cluster:
+        with distributed.Client(cluster) as client:
+            with pytest.raises(ikt.WorkersLostError, match="no worker for 1 s.*0 of 5 targets"):
+                ikt.solve_many(ur5, targets[:5], client=client, progress=False)
