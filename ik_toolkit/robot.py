@@ -18,7 +18,7 @@ import pinocchio as pin
 from . import catalog
 from .obstacles import ObstacleSet
 from .robot_spec import check_kind
-from .errors import (DimensionError, FileFormatError, InvalidSettingError, NonFiniteError, as_array, as_vector, check_instance,
+from .errors import (DimensionError, FileFormatError, InvalidSettingError, NonFiniteError, as_array, as_list, as_vector, check_instance,
                      check_name, check_positive, check_rng, unknown_name)
 
 _INFINITE = 1e300  # Pinocchio marks "no limit" with +-DBL_MAX
@@ -144,10 +144,7 @@ class Robot:
             model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
         else:
             model = pin.buildModelFromUrdf(str(urdf))
-        if package_dirs is not None and (isinstance(package_dirs, (str, Path)) or not all(
-                isinstance(d, (str, Path)) for d in _iterable(package_dirs, "package_dirs"))):
-            raise InvalidSettingError(f"package_dirs must be a list of folders, got {package_dirs!r}")
-        dirs = [str(d) for d in package_dirs or []]
+        dirs = [str(as_path(d, "package_dirs entry")) for d in as_list(package_dirs or [], "package_dirs", "folders")]
         if package_dirs is None:
             dirs = [str(p) for p in urdf.resolve().parents[:4]]
             try:
@@ -498,12 +495,6 @@ def load_robot(name: str) -> Robot:
         home=spec.home,
         collision_geometry=spec.collision_geometry,
     )
-
-
-def _iterable(value, what: str):
-    if not hasattr(value, "__iter__"):
-        raise InvalidSettingError(f"{what} must be a list, got {type(value).__name__}")
-    return value
 
 
 def _describe(x) -> str:
