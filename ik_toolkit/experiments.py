@@ -14,7 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 from .constraints import JointLimits, VelocityLimits
-from .errors import InvalidSettingError
+from .errors import InvalidSettingError, as_vector, check_positive
 from .interpolation import PosePath, interpolate_poses, pose_path
 from .robot import Robot, load_robot
 from .solvers import DifferentialIK
@@ -103,6 +103,8 @@ def tzafestas_triangle(direction: str = "counterclockwise", side: float = 0.3, s
     """
     if direction not in ("counterclockwise", "clockwise"):
         raise InvalidSettingError(f"direction must be 'counterclockwise' or 'clockwise', got {direction!r}")
+    check_positive(side, "side (m)")
+    check_positive(segment_time, "segment_time (s)")
     robot = robot or tzafestas_arm()
     q0 = np.full(7, 0.2)
     start = robot.frame_pose(q0, "ee")
@@ -127,6 +129,8 @@ def tzafestas_circle(radius: float = 0.1, period: float = 3.0, dt: float = 0.025
     One turn takes `period` s (120 samples of 25 ms as the paper's Fig. 3). The posture task
     to q0 keeps the redundant motion cyclic: the paper ends within 0.05 rad of q0.
     """
+    check_positive(radius, "radius (m)")
+    check_positive(period, "period (s)")
     robot = robot or tzafestas_arm()
     q0 = np.array([0.4, 0.4, 0.4, 0.2, 0.2, 0.2, 0.2])
     start = robot.frame_pose(q0, "ee")
@@ -197,7 +201,7 @@ def iterating_ik(steps=(1, 2, 5, 10, 100), target=(1.5, 1.0, 0.0), q0=None, robo
     robot = robot or planar_arm()
     q0 = np.deg2rad([45.0, 60.0, -20.0]) if q0 is None else robot.check_q(q0, "q0")
     y0 = robot.frame_pose(q0, "ee").translation
-    y_star = np.asarray(target, dtype=float)
+    y_star = as_vector(target, 3, "target (m)")
     task = PositionTask("ee")
     ik = DifferentialIK(robot, [task], [])
     line = lambda T: interpolate_poses(pin.SE3(np.eye(3), y0), pin.SE3(np.eye(3), y_star), T + 1, profile="linear")

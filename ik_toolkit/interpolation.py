@@ -24,7 +24,7 @@ from typing import Iterator, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .errors import DimensionError, InvalidSettingError, NonFiniteError, as_list, check_positive
+from .errors import DimensionError, InvalidSettingError, NonFiniteError, as_list, check_int, check_positive
 from .profiles import Profile, get_profile
 from .tasks._geometry import as_se3
 
@@ -128,8 +128,7 @@ def final_configuration(robot, q0, task, horizon: int = 1, joint_weight: float =
     from .tasks import PostureTask
 
     q0 = robot.check_q(q0, "q0")
-    if not isinstance(horizon, (int, np.integer)) or horizon < 1:
-        raise InvalidSettingError(f"horizon must be an integer number of steps >= 1, got {horizon!r}")
+    check_int(horizon, "horizon (steps)", minimum=1)
     posture = PostureTask(q0, weight=check_positive(joint_weight, "joint_weight", allow_zero=True) / horizon,
                           name="final_configuration posture")
     ik = DifferentialIK(robot, [task, posture], [JointLimits()] if constraints is None else constraints, backend=backend)

@@ -14,7 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import DimensionError, InvalidSettingError, check_positive
+from .errors import DimensionError, InvalidSettingError, as_array, check_positive
 
 
 def sole_rectangle(front: float, back: float, left: float, right: float) -> np.ndarray:
@@ -53,7 +53,7 @@ class SupportPolygon:
     """
 
     def __init__(self, points):
-        pts = np.asarray(points, dtype=float)
+        pts = as_array(points, "support points")
         if pts.ndim != 2 or pts.shape[1] not in (2, 3) or not np.isfinite(pts).all():
             raise DimensionError(f"support points must be a finite (k, 2) or (k, 3) array, got shape {pts.shape}")
         self.vertices = convex_hull(pts[:, :2])

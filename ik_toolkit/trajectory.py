@@ -69,13 +69,18 @@ class Trajectory:
                 raise NonFiniteError(f"Trajectory {name} contains NaN or inf")
         if not isinstance(self.errors, dict) or not isinstance(self.info, dict):
             raise InvalidSettingError("Trajectory errors and info must be dicts")
-        self.errors = ByTask({t: {m: np.asarray(x, dtype=float) for m, x in e.items()} for t, e in self.errors.items()})
+        self.errors = ByTask({t: {m: as_array(x, f"Trajectory errors[{t!r}][{m!r}]") for m, x in e.items()}
+                              for t, e in self.errors.items()})
         if self.iterations is not None:
             self.iterations = np.asarray(self.iterations, dtype=int)
         if self.status is not None:
             self.status = np.asarray(self.status, dtype=str)
         if self.targets is not None:
-            self.targets = np.asarray(self.targets, dtype=float)
+            self.targets = as_array(self.targets, "Trajectory targets")
+        for name, shape in (("iterations", (n,)), ("status", (n,)), ("targets", (n, 4, 4))):
+            value = getattr(self, name)
+            if value is not None and value.shape != shape:
+                raise DimensionError(f"Trajectory {name} has shape {value.shape}, expected {shape} for {n} times")
 
     def __len__(self) -> int:
         return len(self.times)

@@ -125,7 +125,7 @@ def test_targets_are_copied_not_views(panda):
 
 # ---------------------------------------------------------------------------- every entry point, hostile input
 # Each case: (id, call on the fixtures (ur5, T = tool pose at home), error class, what the message must name).
-from ik_toolkit import analysis, catalog, cli, global_ik  # noqa: E402
+from ik_toolkit import analysis, catalog, cli, experiments, global_ik  # noqa: E402
 from ik_toolkit.global_ik import LMSettings  # noqa: E402
 
 ROWS = [(0.0, np.pi / 2, 0.1, 0.0), (0.4, 0.0, 0.0, 0.0)]
@@ -282,6 +282,18 @@ HOSTILE = [
     ("analyse(rows=[1.5])", lambda r, T: analysis.analyse(r, r.home, "tool0", rows=[1.5]), E.InvalidSettingError, "row"),
     ("fit_capsule(None)", lambda r, T: ikt.collision.fit_capsule(None), E.DimensionError, "fit_capsule points"),
     ("convex_hull(nan)", lambda r, T: ikt.collision.convex_hull(np.full((5, 3), np.nan)), E.InvalidSettingError, "finite"),
+    ("CollisionModel.of(None)", lambda r, T: ikt.CollisionModel.of(None), E.InvalidSettingError, "Robot"),
+    ("SupportPolygon('abc')", lambda r, T: ikt.SupportPolygon("abc"), E.DimensionError, "support points"),
+    ("joint_metric(weights='abc')", lambda r, T: ikt.joint_metric(r, "abc"), E.InvalidSettingError, "dict joint name"),
+    ("base_arm_metric(beta='a')", lambda r, T: ikt.base_arm_metric(r, "a"), E.InvalidSettingError, "beta"),
+    ("final_configuration(horizon=True)", lambda r, T: ikt.final_configuration(r, r.home, ikt.FrameTask("tool0", T),
+                                                                               horizon=True), E.InvalidSettingError, "horizon"),
+    ("Trajectory(status of 2 x 2)", lambda r, T: ikt.Trajectory([0.0, 1.0], np.zeros((2, 6)), np.zeros((2, 6)),
+                                                                status=[["", ""], ["", ""]]), E.DimensionError, "status"),
+    ("solve_many(max_iterations=True)", lambda r, T: ikt.solve_many(r, [{"tool0": T}], max_iterations=True, workers=1,
+                                                                    progress=False), E.InvalidSettingError, "max_iterations"),
+    ("tzafestas_triangle(side=-1)", lambda r, T: experiments.tzafestas_triangle(side=-1), E.InvalidSettingError, "side"),
+    ("iterating_ik(target='abc')", lambda r, T: experiments.iterating_ik(target="abc"), E.DimensionError, "target"),
 ]
 
 
@@ -377,6 +389,11 @@ def test_viewer_refuses_bad_input_before_changing_its_scene(ur5, tmp_path):
         viewer.follow(ur5.home, fps=-1)
     with pytest.raises(ikt.InvalidSettingError, match="title"):
         viewer.html(ur5.home, title=5)
+    with pytest.raises(ikt.InvalidSettingError, match="True or False"):
+        viewer.show_collisions("no")
+    with pytest.raises(ikt.InvalidSettingError, match="target name"):
+        viewer.show_targets({5: pin.SE3.Identity()})
+    assert viewer._groups == {"visuals": True, "collisions": False} and viewer._targets == {}
     assert viewer._camera is None and viewer._live is None and not list(tmp_path.iterdir())
 
 

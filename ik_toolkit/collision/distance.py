@@ -127,7 +127,9 @@ class CollisionModel:
         (kind ``robot.collision_geometry``), with its pairs (without an SRDF, minus those of adjacent
         links), plus ``robot.obstacles``. Built on first use and shared by the robot's copies (kept
         per original geometry and kind, not on the robot: the robot knows nothing of collision)."""
-        original = robot.collision_model
+        from ..robot import as_robot
+
+        original = as_robot(robot).collision_model
         key = (robot.collision_geometry, robot.srdf is None)
         built = _BUILT.setdefault(original, {})
         if key not in built:

@@ -88,6 +88,9 @@ class ValidityChecker:
 
     def __init__(self, robot, margin: float = 0.005, resolution: float | None = None,
                  angular_resolution: float = 0.1) -> None:
+        from ..robot import as_robot
+
+        as_robot(robot)
         self.margin = check_positive(margin, "margin (m)", allow_zero=True)
         if resolution is None:
             resolution = self.margin if self.margin > 0 else 0.005

@@ -217,8 +217,8 @@ def check_budget(timeout: float | None, max_iterations: int | None) -> None:
         raise InvalidSettingError("give a timeout (s) or max_iterations: an unreachable target would run forever")
     if timeout is not None:
         check_positive(timeout, "timeout (s)")
-    if max_iterations is not None and (not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1):
-        raise InvalidSettingError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
+    if max_iterations is not None:
+        check_int(max_iterations, "max_iterations", minimum=1)
 
 
 _DIAGONALS: dict[int, np.ndarray] = {}

@@ -30,6 +30,8 @@ def joint_metric(robot, weights: Mapping[str, float] | None = None, default: flo
     """
     model = robot.model
     M = np.full(robot.nv, check_positive(default, "default metric weight"))
+    if weights is not None and not isinstance(weights, Mapping):
+        raise InvalidSettingError(f"weights must be a dict joint name -> weight, got {type(weights).__name__}")
     for name, w in (weights or {}).items():
         w = check_positive(w, f"metric weight of '{name}'")
         if name == "floating_base":
@@ -50,7 +52,7 @@ def base_arm_metric(robot, beta: float, base_joints: list[str] | None = None) ->
 
     base_joints: joint names forming the base; default the free-flyer root (by joint type).
     """
-    beta = float(beta)
+    beta = check_positive(beta, "beta")
     if not 0.0 < beta < 1.0:
         raise InvalidSettingError(f"beta must lie in (0, 1) (0 or 1 would freeze a group), got {beta}")
     if base_joints is None:

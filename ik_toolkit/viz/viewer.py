@@ -29,7 +29,8 @@ import pinocchio as pin
 import meshcat.geometry as mg
 from meshcat.animation import Animation, AnimationClip, AnimationTrack
 
-from ..errors import DimensionError, InvalidSettingError, NonFiniteError, as_array, as_vector, check_flag, check_positive
+from ..errors import (DimensionError, InvalidSettingError, NonFiniteError, as_array, as_vector, check_flag, check_int, check_name,
+                      check_positive)
 from ..files import as_path, write_bytes
 from ..robot import Robot
 from . import shapes
@@ -140,6 +141,7 @@ class Viewer:
         """
         from IPython.display import HTML
 
+        check_int(height, "height (px)", minimum=1)
         page = self.html(self._q if trajectory is None else trajectory, **options)
         return HTML(f'<div style="height: {int(height)}px; width: 100%">'
                     f'<iframe srcdoc="{html.escape(page, quote=True)}" style="width: 100%; height: 100%; border: none">'
@@ -364,7 +366,7 @@ class Viewer:
         return _support_array(self._support(q) if callable(self._support) else self._support)
 
     def _set_group(self, group: str, on: bool) -> None:
-        self._groups[group] = bool(on)
+        self._groups[group] = check_flag(on, f"show_{group}(on)")
         if self._live is not None:
             self._live[f"robot/{group}"].set_property("visible", bool(on))
             self._sent.clear()
@@ -427,7 +429,7 @@ def _named_targets(poses, scale: float) -> dict[str, tuple[pin.SE3, float]]:
     for name, pose in items:
         if not isinstance(pose, pin.SE3):
             raise InvalidSettingError(f"target '{name}' must be a pinocchio.SE3, got {type(pose).__name__}")
-        out[str(name)] = (pin.SE3(pose), check_positive(scale, "target scale"))
+        out[check_name(name, "target name")] = (pin.SE3(pose), check_positive(scale, "target scale"))
     return out
 
 
