@@ -22,6 +22,7 @@ from .errors import (DimensionError, FileFormatError, InvalidSettingError, NonFi
                      check_name, check_positive, check_rng, unknown_name)
 
 _INFINITE = 1e300  # Pinocchio marks "no limit" with +-DBL_MAX
+_FLOAT = np.dtype(np.float64)
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
@@ -245,7 +246,7 @@ class Robot:
     # ------------------------------------------------------------------ configurations
     def check_q(self, q, what: str = "q") -> np.ndarray:
         """Validated float copy of `q` (size nq, finite, unit quaternions for free flyers)."""
-        arr = q if type(q) is np.ndarray and q.dtype == np.float64 else as_array(q, what)
+        arr = q if type(q) is np.ndarray and q.dtype is _FLOAT else as_array(q, what)  # (`is`: dtypes are singletons)
         if arr.shape != (self.nq,):
             raise DimensionError(f"{what} has shape {arr.shape}, expected ({self.nq},) = nq of robot '{self.name}'")
         if not math.isfinite(np.dot(arr, arr)):  # (np.dot: see solvers/cascade/numerics.py)
