@@ -193,6 +193,11 @@ HOSTILE = [
     ("PostureTask(joints='a name')", lambda r, T: ikt.PostureTask(joints="shoulder_pan_joint"), E.InvalidSettingError,
      "list of joint names"),
     ("PostureTask(joints=[5])", lambda r, T: ikt.PostureTask(joints=[5]), E.InvalidSettingError, "list of joint names"),
+    ("set_target_from_configuration(None, q)", lambda r, T: ikt.FrameTask("tool0").set_target_from_configuration(None, r.home),
+     E.InvalidSettingError, "Robot"),
+    ("JointVelocityTask(velocity='a')", lambda r, T: ikt.JointVelocityTask(velocity="a"), E.DimensionError, "velocity"),
+    ("JointVelocityTask(joints='a name')", lambda r, T: ikt.JointVelocityTask(joints="elbow_joint"), E.InvalidSettingError,
+     "list of joint names"),
     ("PositionRangeTask(lower='abc')", lambda r, T: ikt.PositionRangeTask("tool0", lower="abc"), E.DimensionError, "lower"),
     # constraints
     ("VelocityLimits(scale=2)", lambda r, T: ikt.VelocityLimits(scale=2), E.InvalidSettingError, r"\(0, 1\]"),
@@ -407,3 +412,11 @@ def test_viewer_refuses_bad_input_before_changing_its_scene(ur5, tmp_path):
 def test_cli_exits_non_zero_on_bad_input(argv, message, capsys):
     assert cli.main(argv, out=lambda *a: None) == 2
     assert message in capsys.readouterr().err
+
+
+def test_a_refused_joint_velocity_keeps_the_old_one(ur5):
+    task = ikt.JointVelocityTask(velocity=0.5)
+    ikt.DifferentialIK(ur5, [task])
+    with pytest.raises(ikt.DimensionError, match=r"\(6,\)"):
+        task.set_velocity([1.0, 2.0])
+    np.testing.assert_array_equal(task.feedforward, np.full(6, 0.5))

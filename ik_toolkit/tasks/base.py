@@ -114,7 +114,9 @@ class Task:
 
         For example the pose of a frame, the CoM, or q itself for a posture task.
         """
-        q = robot.check_q(q, f"{self.name}: q")
+        from ..robot import as_robot
+
+        q = as_robot(robot).check_q(q, f"{self.name}: q")
         self.bind(robot)
         robot.update(q)
         value = self._current_value(robot)

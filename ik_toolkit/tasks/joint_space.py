@@ -9,6 +9,14 @@ from ..errors import DimensionError, InvalidSettingError, as_vector, check_posit
 from .base import Task, TaskValue
 
 
+def joint_names(joints, what: str) -> list[str] | None:
+    """None, or a non-empty list of joint names (a single string would be read letter by letter)."""
+    if joints is not None and (isinstance(joints, str) or not hasattr(joints, "__iter__")
+                               or not all(isinstance(n, str) for n in joints) or not list(joints)):
+        raise InvalidSettingError(f"{what} must be a non-empty list of joint names, got {joints!r}")
+    return None if joints is None else list(joints)
+
+
 def joint_ids(robot, joints: list[str] | None, include_floating_base: bool) -> list[int]:
     """Joint indices of `joints` (unknown names answered with close ones); None: every joint,
     without the floating base unless `include_floating_base` (found by joint type)."""
@@ -37,9 +45,7 @@ class PostureTask(Task):
     def __init__(self, target=None, weight=1.0, joints: list[str] | None = None, include_floating_base: bool = False, **kwargs):
         self._target_arg = None if target is None else as_vector(target, None, "PostureTask target")
         self.target: np.ndarray | None = None
-        if joints is not None and (isinstance(joints, str) or not all(isinstance(n, str) for n in joints) or not joints):
-            raise InvalidSettingError(f"PostureTask joints must be a non-empty list of joint names, got {joints!r}")
-        self.joints = None if joints is None else list(joints)
+        self.joints = joint_names(joints, "PostureTask joints")
         self._check_q = None  # the bound robot's check_q
         self.include_floating_base = include_floating_base
         self.dim = 0

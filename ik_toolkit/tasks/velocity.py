@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import as_array
 from .base import Task, TaskValue
-from .joint_space import dof_indices, joint_ids
+from .joint_space import dof_indices, joint_ids, joint_names
 
 
 class JointVelocityTask(Task):
@@ -34,8 +35,8 @@ class JointVelocityTask(Task):
     velocity_level = True
 
     def __init__(self, joints: list[str] | None = None, velocity=None, weight=1.0, **kwargs):
-        self.joints = None if joints is None else list(joints)
-        self._velocity_arg = velocity
+        self.joints = joint_names(joints, f"{type(self).__name__} joints")
+        self._velocity_arg = None if velocity is None else as_array(velocity, f"{type(self).__name__} velocity")
         self.dim = 0
         super().__init__(weight=weight, **kwargs)
 
@@ -45,19 +46,19 @@ class JointVelocityTask(Task):
         self._J = np.zeros((self.dim, robot.nv))
         self._J[np.arange(self.dim), self._idx] = 1.0
         self._zero = np.zeros(self.dim)
-        self._apply_velocity()
+        self._apply_velocity(self._velocity_arg)
 
     def set_velocity(self, velocity) -> None:
         """v_d (rad/s or m/s): scalar or one per selected coordinate (checked once bound)."""
-        self._velocity_arg = velocity
+        v = None if velocity is None else as_array(velocity, f"{self.name} velocity")
         if self._bound_model is not None:
-            self._apply_velocity()
+            self._apply_velocity(v)  # refuses a wrong size before anything changes
+        self._velocity_arg = v
 
-    def _apply_velocity(self) -> None:
-        if self._velocity_arg is None:
+    def _apply_velocity(self, v: np.ndarray | None) -> None:
+        if v is None:
             self.feedforward = None
             return
-        v = np.asarray(self._velocity_arg, dtype=float)
         self.set_feedforward(np.full(self.dim, float(v)) if v.ndim == 0 else v)
 
     def _compute(self, robot) -> TaskValue:
