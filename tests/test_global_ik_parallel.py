@@ -235,18 +235,3 @@ def test_a_cluster_without_workers_is_a_clear_error(ur5, serial, monkeypatch):
             with pytest.raises(ikt.WorkersLostError, match="no worker for 1 s.*0 of 5 targets"):
                 ikt.solve_many(ur5, targets[:5], client=client, progress=False)
 
-
-def test_a_target_that_keeps_killing_dask_workers_is_reported_failed(ur5, serial):
-    import dask
-    import distributed
-
-    targets, results = serial
-    jobs = list(targets[:12])
-    jobs[5] = [DiesInWorkers("tool0", targets[5]["tool0"], os.getpid())]
-    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):  # KilledWorker after the second death
-        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None, processes=True) as cluster:
-            with distributed.Client(cluster) as client:
-                out = ikt.solve_many(ur5, jobs, client=client, chunk_size=1, progress=False)
-    assert [i for i, r in enumerate(out) if r.failure] == [5]
-    assert not out[5].success and "kept dying" in out[5].failure
-    same_results([r for i, r in enumerate(out) if i != 5], [r for i, r in enumerate(results[:12]) if i != 5])

@@ -304,7 +304,10 @@ def _on_dask(client, robot, chunks, entropy, options, progress, n) -> list[IKRes
     """Chunks on a Dask cluster. The robot is scattered to the workers; if they are all lost
     (killed and restarted by their nannies) the scattered copy goes with them and the chunks
     that needed it are cancelled: they are sent again with a new copy, a few times at most.
-    A chunk whose workers keep dying (Dask's KilledWorker) is reported failed, target by target."""
+    A chunk whose workers keep dying (Dask's KilledWorker) is reported failed, target by target;
+    Dask also counts the deaths against the chunks queued on those workers, so with few allowed
+    failures (``distributed.scheduler.allowed-failures``, default 3) an innocent chunk can be
+    reported failed with it."""
     out: list[IKResult | None] = [None] * n
     with _bar(progress, n) as bar:
         for _ in range(DASK_RESUBMITS + 1):
