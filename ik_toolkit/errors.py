@@ -36,6 +36,10 @@ class InvalidSettingError(IKToolkitError):
     """A setting outside its admissible range (negative weight, dt <= 0, ...)."""
 
 
+class NoAnalyticFamilyError(IKToolkitError):
+    """Closed-form IK asked of a chain whose axes do not decompose (the message says why)."""
+
+
 def unknown_name(kind: str, name: str, candidates: Iterable[str], aliases: dict[str, str] | None = None) -> UnknownNameError:
     """Build an error naming `name` and suggesting the closest of `candidates`.
 

@@ -42,7 +42,7 @@ def xarm7():
 # ---------------------------------------------------------------------- TRAC-IK protocol
 @pytest.mark.parametrize("name, frame", [("ur5", "tool0"), ("panda", "panda_hand_tcp"), ("xarm7", "link_eef")])
 def test_trac_ik_protocol(name, frame):
-    """Uniform joint samples within the URDF limits, target = FK pose, start at mid-range: ≥ 99.8 %
+    """The descent (method="numeric"; the closed form is tested in test_analytic_ik.py). Uniform joint samples within the URDF limits, target = FK pose, start at mid-range: ≥ 99.8 %
     within 300 iterations and ≥ 99.95 % within 200 (5 ms hold about 200 iterations on a quiet
     2-core machine, 75-170 with another process on the second core). Here 2000 of the 2000 within 200 iterations for each robot, UR5 and Panda 1998
     within 150; the former descent (λ = μ‖e‖², 8 restart candidates, no revisit rule) left the
@@ -57,7 +57,7 @@ def test_trac_ik_protocol(name, frame):
         q_sample = mid.copy()
         q_sample[lim.q_index] = rng.uniform(lim.lower, lim.upper)
         target = robot.frame_pose(q_sample, frame)
-        result = ikt.solve_ik(robot, {frame: target}, seed=mid, timeout=None, max_iterations=300, rng=i)
+        result = ikt.solve_ik(robot, {frame: target}, seed=mid, timeout=None, max_iterations=300, rng=i, method="numeric")
         if result.success:
             assert_solution(robot, result.q, frame, target)  # success is never claimed falsely
             assert result.errors[frame]["max"] <= TOL
@@ -393,7 +393,9 @@ def same_modulo_2pi(a, b, atol):
     return np.max(np.abs((a - b + np.pi) % (2 * np.pi) - np.pi)) <= atol
 
 
-def test_ur5_has_eight_branches_matching_the_analytic_solution(ur5):
+@pytest.mark.parametrize("method", ["analytic", "numeric"])
+def test_ur5_has_eight_branches_matching_the_analytic_solution(ur5, method):
+    """Both paths (EAIK's closed form, the descents) against Hawkins' closed form."""
     rng = np.random.default_rng(21)
     tested = 0
     while tested < 3:
@@ -405,16 +407,18 @@ def test_ur5_has_eight_branches_matching_the_analytic_solution(ur5):
         tested += 1
         for q in analytic:  # the reference solution is right
             assert np.max(np.abs(components(ur5, q, "tool0", target))) < 1e-9
-        found = ikt.all_solutions(ur5, {"tool0": target}, reference=q_true, timeout=None)  # attempts bound it
-        assert len(found) == 8
+        found = ikt.all_solutions(ur5, {"tool0": target}, reference=q_true, timeout=None, method=method)  # attempts bound it
+        assert len(found) == 8 and found.method.startswith(method)
         for q in found:
             assert_solution(ur5, q, "tool0", target)
         for q in analytic:
             assert sum(same_modulo_2pi(q, f, 1e-6) for f in found) == 1
         # Sorted by distance to the reference; the first is the sampled configuration itself.
         assert same_modulo_2pi(found[0], q_true, 1e-6)
-        dist = [np.linalg.norm((f - q_true + np.pi) % (2 * np.pi) - np.pi) for f in found]
+        # Sorted by the motion to each representative (the elbow's ±π range can forbid the shorter turn).
+        dist = [np.linalg.norm(f - q_true) for f in found]
         assert dist == sorted(dist)
+        np.testing.assert_allclose([b.distance for b in found.branches], dist, rtol=1e-12)
         # Representatives: each coordinate within π of the reference, unless its other turn is
         # outside the limits (the elbow's ±π).
         lo, hi = ur5.model.lowerPositionLimit, ur5.model.upperPositionLimit

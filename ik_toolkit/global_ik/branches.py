@@ -16,6 +16,8 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InvalidSettingError, check_positive
+from . import analytic
+from .analytic import Branch, Solutions
 from .joints import TWO_PI
 from .problem import IKProblem
 from .solver import Budget, LMSettings, as_generator, descend, scratch_robot
@@ -54,8 +56,14 @@ def branch_difference(problem: IKProblem, q0: np.ndarray, q1: np.ndarray) -> np.
 
 def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeout: float | None = 2.0,
                   tol: float = 1e-5, min_distance: float = 1e-3, patience: int | None = 100, rng=0,
-                  settings: LMSettings = LMSettings()) -> list[np.ndarray]:
+                  settings: LMSettings = LMSettings(), method: str = "auto") -> Solutions:
     """The distinct solution branches of `targets`, nearest to `reference` first.
+
+    One pose of a frame whose chain decomposes (``ik_toolkit.global_ik.analytic``) is solved
+    in closed form (``method="auto"`` or ``"analytic"``): every branch, exact, labelled where
+    the family names them; a 7-joint chain gives the branches at the swept joint's value in
+    `reference`, or at the nearest value of the sweep that has any. Everything else (and
+    ``method="numeric"``) goes to many descents from random configurations.
 
     Args:
         robot: the Robot.
@@ -70,11 +78,16 @@ def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeou
             this (rad or m; revolute joints modulo 2π).
         patience: stop after this many converged descents without a new branch (None: never).
         rng: seed or Generator of the random starts.
+        method: ``"auto"``, ``"analytic"`` (NoAnalyticFamilyError where it does not apply)
+            or ``"numeric"``; see above. `attempts`, `timeout`, `min_distance`, `patience`,
+            `rng` and `settings` are the descents' (unused by the closed form).
 
     Returns:
-        Configurations (size nq), each within the joint limits and meeting tol on every
-        goal row, its revolute coordinates the 2π-representatives closest to `reference`,
-        sorted by ‖q ⊖ reference‖ (modulo 2π). Empty if the target is unreachable.
+        Solutions: a list of configurations (size nq), each within the joint limits and
+        meeting tol on every goal row, its revolute coordinates the 2π-representatives
+        closest to `reference`, sorted by their distance to it; ``.branches`` holds each
+        one's label, error and distance, ``.reason`` why the list is empty ("out of reach",
+        "outside the joint limits"), ``.method`` the path taken.
     """
     if not isinstance(attempts, (int, np.integer)) or attempts < 1:
         raise InvalidSettingError(f"attempts must be an integer >= 1, got {attempts!r}")
@@ -83,9 +96,13 @@ def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeou
     check_positive(min_distance, "min_distance (rad, m)")
     if patience is not None and (not isinstance(patience, (int, np.integer)) or patience < 1):
         raise InvalidSettingError(f"patience must be an integer >= 1 or None, got {patience!r}")
+    closed_form = analytic.dispatch(robot, targets, method)
+    reference = robot.check_q(robot.home if reference is None else reference, "reference")
+    if closed_form is not None:
+        solver, target = closed_form
+        return solver.solve(target, robot.clip_to_limits(reference.copy()), check_positive(tol, "tol (m, rad)"))[0]
     problem = IKProblem(robot, targets, tol, scratch=scratch_robot(robot), length_scale=settings.length_scale)
     generator = as_generator(rng)
-    reference = robot.check_q(robot.home if reference is None else reference, "reference")
     start = problem.joints.into_limits(reference.copy())
     _drop_free_joints(problem, generator, start)
 
@@ -115,8 +132,16 @@ def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeou
                 break
         if budget.exhausted:
             break
-    found = [q for q in found if problem.report(q, problem.evaluate(q)[0])[0]]
-    return sorted(found, key=lambda q: float(np.linalg.norm(branch_difference(problem, reference, q))))
+    branches = []
+    for q in found:
+        success, errors = problem.report(q, problem.evaluate(q)[0])
+        if success:
+            # The motion to the representative (nearest the reference within the limits), as the closed form's.
+            distance = float(np.linalg.norm(pin.difference(problem.model, reference, q)[problem.joints.active]))
+            branches.append(Branch(q, None, max(e["max"] for e in errors.values() if "max" in e), distance))
+    branches.sort(key=lambda b: b.distance)
+    reason = "" if branches else f"no solution found by {k + 1} descents (unreachable, or outside the joint limits)"
+    return Solutions(branches, reason, "numeric")
 
 
 def _drop_free_joints(problem: IKProblem, rng: np.random.Generator, start: np.ndarray, probes: int = 3) -> None:

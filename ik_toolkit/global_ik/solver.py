@@ -33,6 +33,7 @@ import numpy as np
 from scipy.linalg.lapack import dposv
 
 from ..errors import InvalidSettingError, check_positive
+from . import analytic
 from .problem import IKProblem
 
 # Keeps J Jᵀ + λ I invertible when a row or a column of J vanishes (a finger that does
@@ -145,6 +146,11 @@ class IKResult:
         restarts: descents started from random configurations (the best of
             ``LMSettings.restart_candidates`` each).
         time: wall time of the call (s).
+        method: ``"numeric"`` (the descent) or ``"analytic (EAIK <family>)"``; on the
+            analytic path ``iterations`` counts the values of the swept joint tried (1 on a
+            6-joint chain) and ``restarts`` is 0.
+        reason: why no solution was found ("" on success or from the descent): out of
+            reach, outside the joint limits, in collision.
     """
 
     q: np.ndarray
@@ -153,6 +159,8 @@ class IKResult:
     iterations: int
     restarts: int
     time: float
+    method: str = "numeric"
+    reason: str = ""
 
 
 _clock = time.perf_counter  # a module global: one lookup fewer per iteration
@@ -398,7 +406,8 @@ def as_generator(rng) -> np.random.Generator:
 
 
 def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: float = 1e-5, *,
-             max_iterations: int | None = None, rng=0, settings: LMSettings = LMSettings()) -> IKResult:
+             max_iterations: int | None = None, rng=0, settings: LMSettings = LMSettings(),
+             method: str = "auto") -> IKResult:
     """A configuration that meets `targets`, from `seed` then from random restarts.
 
     Args:
@@ -418,6 +427,11 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
             unlike the timeout), or None.
         rng: seed or numpy Generator of the restarts (default 0: reproducible).
         settings: LMSettings.
+        method: ``"auto"``: one pose of a frame whose chain decomposes (see
+            ``ik_toolkit.global_ik.analytic``) takes the closed-form branch nearest the seed,
+            and the descent if none is found (next to a singularity); anything else the
+            descent. ``"analytic"``: the closed form only (NoAnalyticFamilyError if it does
+            not apply). ``"numeric"``: the descent only.
 
     Returns:
         IKResult. An unreachable target is not an error: success is False and q is the
@@ -425,6 +439,12 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
     """
     t0 = time.perf_counter()
     check_budget(timeout, max_iterations)
+    closed_form = analytic.dispatch(robot, targets, method)
+    if closed_form is not None:
+        start = robot.clip_to_limits(robot.check_q(robot.home if seed is None else seed, "seed"))
+        result = analytic.solve_nearest(*closed_form, start, check_positive(tol, "tol (m, rad)"), t0)
+        if result.success or method == "analytic":
+            return result
     problem = IKProblem(robot, targets, tol, scratch=scratch_robot(robot), length_scale=settings.length_scale)
     q0 = problem.joints.into_limits(robot.check_q(robot.home if seed is None else seed, "seed"))
     # The clock starts after the set-up: a first call also builds the robot's cached joint

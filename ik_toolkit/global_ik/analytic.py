@@ -1,0 +1,607 @@
+"""Analytic IK where the kinematics decompose: every branch of a pose in microseconds.
+
+A serial chain of revolute joints is written in product-of-exponentials form from
+Pinocchio's joint placements at the zero configuration (world axes)::
+
+    T(θ) = [R(θ) R_t,  p_0 + R_1 p_1 + … + R_n p_n],   R_k = exp([h_1]θ_1) … exp([h_k]θ_k)
+
+with ``h_k`` the world direction of joint k's axis at q = 0, ``p_0`` the origin of joint 1,
+``p_k`` the offset from joint k's origin to joint k+1's (``p_n``: to the target frame, the
+tool offset included) and ``R_t`` the frame's rotation at q = 0. EAIK (Ostermeier, Külz
+and Althoff, IEEE RA-L 2025) finds a decomposition of such a chain into Paden-Kahan
+subproblems where one exists (spherical wrist, three parallel axes, 3R, …) and returns
+every branch in closed form. EAIK's own URDF reader places the end effector at the last
+joint with the world's orientation (it drops the tool offset): the chain is built here.
+
+A chain of seven joints is solved by fixing one of them (the *swept* joint: the one
+farthest from the base whose locking leaves a known decomposition for every value) and
+sweeping its value outwards from the seed's within its limits.
+
+Every solution is checked by Pinocchio's forward kinematics; one that EAIK returns with
+an error above ``POLISH_ERROR`` (close to a singularity its closed forms lose digits,
+1e-10 at |sin q5| = 1e-6 on a UR5) is refined by Gauss-Newton steps. Revolute
+coordinates are brought into their limits by a multiple of 2π (the representative
+nearest the reference); branches are the same when their coordinates agree to
+``SAME_BRANCH`` modulo 2π.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import weakref
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import NoAnalyticFamilyError
+from .joints import TWO_PI
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+POLISH_ERROR = 1e-12  # m, rad: EAIK's solutions above this are refined by Gauss-Newton
+SAME_BRANCH = 1e-9  # rad: two exact solutions closer than this are one branch (at a singularity)
+SWEEP_STEP = 0.02  # rad: spacing of the swept joint's values
+_AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
+
+
+def _revolute_axis(joint) -> tuple[np.ndarray, bool] | None:
+    """(axis in the joint frame, continuous?) of a revolute joint model, None for any other type."""
+    name = joint.shortname()
+    if name in ("JointModelRX", "JointModelRY", "JointModelRZ"):
+        return _AXES[name[-1]], False
+    if name in ("JointModelRUBX", "JointModelRUBY", "JointModelRUBZ"):
+        return _AXES[name[-1]], True
+    if name == "JointModelRevoluteUnaligned":
+        return np.asarray(joint.axis, dtype=float), False
+    if name == "JointModelRevoluteUnboundedUnaligned":
+        return np.asarray(joint.axis, dtype=float), True
+    return None
+
+
+@dataclass(frozen=True)
+class Branch:
+    """One IK solution.
+
+    Attributes:
+        q: configuration (nq), within the joint limits.
+        label: its named branch, e.g. ``"shoulder left, elbow up, wrist flip"``, where the
+            family has named ones (6R arms with a shoulder, a parallel elbow and a wrist), else None.
+        error: largest TRAC-IK error component at q (m or rad): position difference and
+            error rotation vector, world axes.
+        distance: ‖q ⊖ reference‖ over the chain's joints (rad).
+    """
+
+    q: np.ndarray
+    label: str | None
+    error: float
+    distance: float
+
+
+class Solutions(list):
+    """The configurations of the branches (a list of (nq,) arrays, nearest the reference first),
+    with their details.
+
+    Attributes:
+        branches: one Branch per configuration, same order.
+        reason: why the list is empty ("out of reach", "outside the joint limits", …), "" otherwise.
+        method: ``"analytic (EAIK <family>)"`` or ``"numeric"``.
+    """
+
+    def __init__(self, branches=(), reason: str = "", method: str = ""):
+        super().__init__(b.q for b in branches)
+        self.branches: list[Branch] = list(branches)
+        self.reason = reason
+        self.method = method
+
+
+@dataclass
+class _Candidates:
+    """Chain angles (rows) of the exact solutions at one value of the swept joint and counts
+    of what was dropped."""
+
+    angles: list[np.ndarray] = field(default_factory=list)
+    q: list[np.ndarray] = field(default_factory=list)  # the configurations
+    errors: list[float] = field(default_factory=list)
+    distances: list[float] = field(default_factory=list)  # ‖angles − reference angles‖ (rad)
+    exact: int = 0  # exact solutions before the limits
+    outside: int = 0  # of those, outside the joint limits
+
+
+class AnalyticIK:
+    """The closed-form IK of one frame of a robot (built by :func:`analytic_solver`).
+
+    Attributes:
+        robot, frame: what it solves for.
+        family: EAIK's kinematic family, e.g. ``"6R-THREE_INNER_PARALLEL"`` (UR5),
+            ``"6R-SPHERICAL_SECOND_TWO_PARALLEL"`` (PUMA).
+        joints: Pinocchio ids of the chain's joints, base first.
+        swept: index in the chain of the joint swept on a 7-joint chain, else None.
+        H: (n, 3) joint axes at q = 0 (world); P: (n + 1, 3) offsets (m); R_tool: frame rotation at q = 0.
+        named: whether branches get labels (see ``label``).
+    """
+
+    def __init__(self, robot, frame: str, joints: list[int], axes: np.ndarray, offsets: np.ndarray,
+                 R_tool: np.ndarray, continuous: np.ndarray, swept: int | None, family: str):
+        import eaik.pybindings.EAIK as EAIK
+
+        self._EAIK = EAIK
+        self.robot, self.frame, self.fid = robot, frame, robot.frame_id(frame)
+        self.model = robot.model
+        self.joints, self.H, self.P, self.R_tool = joints, axes, offsets, R_tool
+        self.n = len(joints)
+        self.swept, self.family = swept, family
+        model = robot.model
+        self.q_index = np.array([model.idx_qs[j] for j in joints], dtype=int)
+        self.v_index = np.array([model.idx_vs[j] for j in joints], dtype=int)
+        self.continuous = continuous
+        self.lower = np.where(continuous, -np.inf, model.lowerPositionLimit[self.q_index])
+        self.upper = np.where(continuous, np.inf, model.upperPositionLimit[self.q_index])
+        self._lower_tol, self._upper_tol = self.lower - 1e-12, self.upper + 1e-12  # EAIK's angles at a limit
+        self._solver = None if swept is not None else EAIK.Robot(axes.T, offsets.T, R_tool, [], True)
+        self.named = self.n == 6 and _has_named_branches(axes, offsets)
+        self._local = threading.local()
+
+    def __repr__(self) -> str:
+        swept = "" if self.swept is None else f", sweeping joint '{self.model.names[self.joints[self.swept]]}'"
+        return f"AnalyticIK('{self.robot.name}', '{self.frame}', family={self.family}{swept})"
+
+    @property
+    def method(self) -> str:
+        return f"analytic (EAIK {self.family})"
+
+    # ------------------------------------------------------------------ configurations
+    def _data(self) -> pin.Data:
+        data = getattr(self._local, "data", None)
+        if data is None:
+            data = self._local.data = self.model.createData()
+        return data
+
+    def configuration(self, angles: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """`reference` (nq) with the chain's joints at `angles` (cos, sin for continuous joints)."""
+        q = reference.copy()
+        if self.continuous.any():
+            c = self.continuous
+            q[self.q_index[~c]] = angles[~c]
+            q[self.q_index[c]] = np.cos(angles[c])
+            q[self.q_index[c] + 1] = np.sin(angles[c])
+        else:
+            q[self.q_index] = angles
+        return q
+
+    def angles_of(self, q: np.ndarray) -> np.ndarray:
+        """The chain's joint angles (rad) in q."""
+        a = q[self.q_index].astype(float)
+        if self.continuous.any():
+            c = self.continuous
+            a[c] = np.arctan2(q[self.q_index[c] + 1], q[self.q_index[c]])
+        return a
+
+    def error(self, q: np.ndarray, target: np.ndarray) -> float:
+        """Largest TRAC-IK error component (m, rad) of the frame at q against the 4x4 `target`:
+        position difference and rotation vector of ``R R_tᵀ``, world axes.
+
+        On Python floats (a tenth of the cost of numpy on 3-vectors): for an error rotation of
+        less than 1e-4 rad its rotation vector is ``vee(R_e − R_eᵀ) / 2`` to a relative 2e-9
+        (``sin θ ≈ θ``); larger ones go through ``pin.log3``.
+        """
+        model, data = self.model, self._data()
+        pin.forwardKinematics(model, data, q)
+        (a, b, c, x), (d, e, f, y), (g, h, i, z) = pin.updateFramePlacement(model, data, self.fid).homogeneous[:3].tolist()
+        (ta, tb, tc, tx), (td, te, tf, ty), (tg, th, ti, tz) = target[:3].tolist()
+        position = max(abs(x - tx), abs(y - ty), abs(z - tz))
+        # R_e = R R_tᵀ: entry (m, n) = row m of R · row n of R_t.
+        e21, e12 = g * td + h * te + i * tf, d * tg + e * th + f * ti
+        e02, e20 = a * tg + b * th + c * ti, g * ta + h * tb + i * tc
+        e10, e01 = d * ta + e * tb + f * tc, a * td + b * te + c * tf
+        trace = a * ta + b * tb + c * tc + d * td + e * te + f * tf + g * tg + h * th + i * ti
+        if trace > 3.0 - 5e-9:  # cos θ = (trace − 1) / 2 > 1 − 2.5e-9: θ < 7e-5 rad
+            return max(position, 0.5 * abs(e21 - e12), 0.5 * abs(e02 - e20), 0.5 * abs(e10 - e01))
+        R = np.array(((a, b, c), (d, e, f), (g, h, i)))
+        return max(position, float(np.abs(pin.log3(R.dot(target[:3, :3].T))).max()))
+
+    def polish(self, q: np.ndarray, target: np.ndarray, steps: int = 4) -> tuple[np.ndarray, float]:
+        """Gauss-Newton steps on the chain's joints towards `target`: (q, error)."""
+        model, data = self.model, self._data()
+        err = self.error(q, target)
+        for _ in range(steps):
+            if err <= POLISH_ERROR:
+                break
+            J = pin.computeFrameJacobian(model, data, q, self.fid, LWA)[:, self.v_index]
+            M = data.oMf[self.fid]
+            r = np.concatenate((M.translation - target[:3, 3], pin.log3(M.rotation.dot(target[:3, :3].T))))
+            angles = self.angles_of(q) - np.linalg.lstsq(J, r, rcond=1e-10)[0]
+            q_new = self.configuration(angles, q)
+            err_new = self.error(q_new, target)
+            if err_new >= err:
+                break
+            q, err = q_new, err_new
+        return q, err
+
+    def into_limits(self, A: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rows of chain angles turned by multiples of 2π to the representative nearest the
+        reference angles within the limits; and a mask of the rows that then are within them."""
+        shifted = A + TWO_PI * np.round((reference - A) * (1.0 / TWO_PI))
+        shifted -= TWO_PI * (shifted > self.upper)
+        shifted += TWO_PI * (shifted < self.lower)
+        inside = ((shifted >= self._lower_tol) & (shifted <= self._upper_tol)).all(axis=1)
+        return shifted, inside
+
+    # ------------------------------------------------------------------ solving
+    def _raw(self, target: np.ndarray, fixed: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """EAIK's solutions (rows of chain angles) and their least-squares flags."""
+        solver = self._solver
+        if fixed is not None:
+            solver = self._EAIK.Robot(self.H.T, self.P.T, self.R_tool, [(self.swept, float(fixed))], True)
+        solution = solver.calculate_IK(target)
+        Q = np.asarray(solution.Q, dtype=float).reshape(-1, self.n)
+        return Q, np.asarray(solution.is_LS, dtype=bool).reshape(-1)
+
+    def candidates(self, target: np.ndarray, reference: np.ndarray, tol: float, fixed: float | None = None,
+                   nearest_only: bool = False) -> _Candidates:
+        """The distinct exact solutions within the limits of a 4x4 `target` (the swept joint at
+        `fixed`), nearest the reference first; with `nearest_only`, the first of them only.
+
+        Close to a singularity EAIK may flag every solution of a reachable target as a
+        least-squares one; those are then polished and kept when they meet `tol`.
+        """
+        ref_angles = self.angles_of(reference)
+        Q, ls = self._raw(target, fixed)
+        out = _Candidates()
+        flagged_exact = bool((~ls).any())
+        rows = Q[~ls] if flagged_exact else Q
+        if not len(rows):
+            return out
+        A, inside = self.into_limits(rows, ref_angles)
+        if flagged_exact:  # EAIK's flag is trusted for the reason of an empty result: no forward kinematics spent
+            out.exact, out.outside = len(A), len(A) - int(inside.sum())
+        distance = ((A - ref_angles) ** 2).sum(axis=1)
+        kept: list[list[float]] = []
+        for k in np.argsort(distance).tolist():
+            if not inside[k]:
+                continue
+            angles = A[k]
+            row = angles.tolist()
+            if kept and any(_same_branch(row, other) for other in kept):
+                continue  # a copy of a branch (EAIK at a singularity): the nearest one is kept
+            q = self.configuration(angles, reference)
+            err = self.error(q, target)
+            if err > POLISH_ERROR:
+                q, _ = self.polish(q, target)
+                angles = np.clip(self.angles_of(q), self.lower, self.upper)  # a polish may step past a limit
+                q = self.configuration(angles, reference)
+                err = self.error(q, target)
+            if err > tol:
+                out.exact -= flagged_exact
+                continue
+            out.exact += not flagged_exact
+            kept.append(row)
+            out.angles.append(angles)
+            out.q.append(q)
+            out.errors.append(err)
+            out.distances.append(math.sqrt(distance[k]))
+            if nearest_only:
+                break
+        return out
+
+    def sweep(self, seed_angle: float, step: float = SWEEP_STEP):
+        """Values of the swept joint: the seed's (brought within the limits) and then outwards
+        from it by `step` on alternating sides, within the limits."""
+        k = self.swept
+        lo, hi = self.lower[k], self.upper[k]
+        if not math.isfinite(lo):
+            lo, hi = seed_angle - math.pi, seed_angle + math.pi - 1e-9
+        start = min(max(seed_angle, lo), hi)
+        yield start
+        for i in range(1, int((hi - lo) / step) + 2):
+            up, down = start + i * step, start - i * step
+            if up > hi and down < lo:
+                return
+            if up <= hi:
+                yield up
+            if down >= lo:
+                yield down
+
+    def solve(self, target, reference: np.ndarray, tol: float = 1e-5, nearest_only: bool = False,
+              accept=None) -> tuple[Solutions, int]:
+        """The branches of a pose `target` (SE3 or 4x4), nearest `reference` (nq) first; and the
+        number of values of the swept joint tried.
+
+        On a 7-joint chain: the branches at the first value of the sweep (see ``sweep``)
+        that has any. `accept(q) -> bool` (e.g. collision-free) filters the branches; a
+        rejected branch counts as "rejected" in the reason of an empty result.
+        """
+        H = target.homogeneous if isinstance(target, pin.SE3) else np.asarray(target, dtype=float)
+        tried, exact, outside, rejected = 0, 0, 0, 0
+        values = [None] if self.swept is None else self.sweep(float(self.angles_of(reference)[self.swept]))
+        for fixed in values:
+            tried += 1
+            found = self.candidates(H, reference, tol, fixed, nearest_only and accept is None)
+            exact += found.exact
+            outside += found.outside
+            branches = []
+            labels = self.labels(np.array(found.angles), H) if self.named and found.angles else [None] * len(found.q)
+            for q, label, err, distance in zip(found.q, labels, found.errors, found.distances):
+                if accept is not None and not accept(q):
+                    rejected += 1
+                    continue
+                branches.append(Branch(q, label, err, distance))
+                if nearest_only:
+                    break
+            if branches:
+                return Solutions(branches, "", self.method), tried
+        return Solutions([], _reason(exact, outside, rejected, self.swept is not None), self.method), tried
+
+    # ------------------------------------------------------------------ labels
+    def _label_terms(self) -> tuple:
+        """Constants of ``labels`` (zero configuration, world axes), computed once."""
+        terms = getattr(self, "_terms", None)
+        if terms is not None:
+            return terms
+        H, o = self.H, np.cumsum(self.P, axis=0)  # o[k]: origin of joint k+1 at q = 0; o[6]: the frame's
+        w0 = _closest_point_on(o[5], H[5], o[4], H[4])
+        w_tool = self.R_tool.T.dot(w0 - o[6])  # the wrist point in the target frame
+        x0 = o[3] if abs(abs(float(H[3].dot(H[1]))) - 1.0) < 1e-9 else w0  # the arm's wrist: axis 4 if parallel, else w
+        bend = _sinusoid(H[2], x0 - o[2], _cross(H[1], o[2] - o[1]))
+        wrist = _sinusoid(H[4], H[5], _cross(H[3], H[4]))
+        # Sign that makes "up" mean: the elbow on the side of +h1 of the line from the shoulder
+        # to the wrist, measured at q = 0 with the elbow bent by +0.5 rad (a generic posture).
+        x_bent = o[2] + _rotate(H[2], 0.5, x0 - o[2])
+        u = x_bent - o[1]
+        u = u - u.dot(H[1]) * H[1]
+        e = o[2] - o[1]
+        e = e - e.dot(H[1]) * H[1]
+        height = float((e - e.dot(u) / u.dot(u) * u).dot(H[0]))
+        w_bent = o[2] + _rotate(H[2], 0.5, w0 - o[2])
+        shoulder0 = float(H[1].dot(_cross(H[0], w_bent - o[0])))
+        up = math.copysign(1.0, height * _evaluate(bend, np.array([0.5]))[0] * shoulder0)
+        terms = self._terms = (w_tool, bend, wrist, up)
+        return terms
+
+    def labels(self, A: np.ndarray, target: np.ndarray) -> list[str]:
+        """Named branches of the rows of chain angles A of a 6R arm reaching the 4x4 `target`:
+
+        - shoulder: ``right`` when ``h2 · (h1 × (w − o1)) > 0``, w the point of the last axis
+          nearest the fifth (fixed by the target: the same for every branch), o1 on axis 1;
+        - elbow: ``up`` when the elbow (axis 3) bends towards +h1 from the line joining the
+          shoulder (axis 2) and the wrist (axis 4 where parallel to axis 2, else w), viewed
+          along h2 (``bend · shoulder`` keeps the sign it has at q = 0 bent by +0.5 rad);
+        - wrist: ``flip`` when ``det[h4, h5, h6] < 0``.
+
+        Each sign is a sinusoid of one joint angle (q1, q3, q5) with constants from the zero
+        configuration: the axes of the later joints turn rigidly with the earlier ones.
+        """
+        w_tool, bend, wrist, up = self._label_terms()
+        w = target[:3, 3] + target[:3, :3].dot(w_tool)
+        shoulder = _evaluate(_sinusoid(self.H[0], self.H[1], _cross(self.H[0], w - self.P[0])), A[:, 0])
+        elbow = up * _evaluate(bend, A[:, 2]) * shoulder
+        flip = _evaluate(wrist, A[:, 4])
+        return [f"shoulder {'right' if s > 0 else 'left'}, elbow {'up' if e > 0 else 'down'}, "
+                f"wrist {'flip' if f < 0 else 'no flip'}" for s, e, f in zip(shoulder, elbow, flip)]
+
+
+def _rotate(axis: np.ndarray, angle: float, v: np.ndarray) -> np.ndarray:
+    """Rodrigues: v turned by `angle` about the unit `axis`."""
+    c, s = math.cos(angle), math.sin(angle)
+    return v * c + _cross(axis, v) * s + axis * axis.dot(v) * (1.0 - c)
+
+
+def _sinusoid(axis: np.ndarray, v: np.ndarray, n: np.ndarray) -> tuple[float, float, float]:
+    """(a, b, c) with ``rotate(axis, θ, v) · n = a cos θ + b sin θ + c`` (Rodrigues)."""
+    along = float(axis.dot(v)) * float(axis.dot(n))
+    return float(v.dot(n)) - along, float(_cross(axis, v).dot(n)), along
+
+
+def _evaluate(terms: tuple[float, float, float], theta: np.ndarray) -> np.ndarray:
+    a, b, c = terms
+    return a * np.cos(theta) + b * np.sin(theta) + c
+
+
+def _same_branch(a: list[float], b: list[float]) -> bool:
+    """Whether two rows of angles agree to SAME_BRANCH modulo 2π (Python floats: rows of six)."""
+    for x, y in zip(a, b):
+        d = abs(x - y) % TWO_PI
+        if min(d, TWO_PI - d) > SAME_BRANCH:
+            return False
+    return True
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two 3-vectors (np.cross costs 20x more on single vectors)."""
+    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
+
+
+def _reason(exact: int, outside: int, rejected: int, swept: bool) -> str:
+    where = " for any value of the swept joint" if swept else ""
+    if exact == 0:
+        return f"out of reach: no exact solution{where}"
+    if rejected:
+        return f"every solution within the limits was rejected (in collision){where}: {rejected} rejected, {outside} outside the joint limits"
+    return f"outside the joint limits: {outside} exact solution(s){where}, none within the limits"
+
+
+def _closest_point_on(o: np.ndarray, h: np.ndarray, o_other: np.ndarray, h_other: np.ndarray) -> np.ndarray:
+    """The point of the line (o, h) nearest the line (o_other, h_other) (o itself if parallel)."""
+    n = _cross(h, h_other)
+    nn = float(n.dot(n))
+    if nn < 1e-18:
+        return o
+    t = float(_cross(o_other - o, h_other).dot(n)) / nn
+    return o + t * h
+
+
+def _has_named_branches(H: np.ndarray, P: np.ndarray) -> bool:
+    """A shoulder (h1 ⟂ h2), an elbow parallel to it (h2 ∥ h3) and a wrist whose middle
+    axis meets the last (PUMA, UR, most industrial 6R arms)."""
+    parallel = abs(abs(float(H[1].dot(H[2]))) - 1.0) < 1e-9
+    perpendicular = abs(float(H[0].dot(H[1]))) < 1e-9
+    o5, o6 = P[:5].sum(axis=0), P[:6].sum(axis=0)
+    n = _cross(H[4], H[5])
+    meet = np.linalg.norm(n) > 1e-9 and abs(float((o6 - o5).dot(n))) / np.linalg.norm(n) < 1e-9
+    return parallel and perpendicular and meet
+
+
+# ---------------------------------------------------------------------- construction
+def chain_at_zero(robot, frame: str):
+    """The PoE description of the chain that moves `frame`: (joint ids, H, P, R_tool,
+    continuous mask), or a str saying why the chain is not a serial chain of revolute joints."""
+    model = robot.model
+    fid = robot.frame_id(frame)
+    joints = [int(j) for j in model.supports[model.frames[fid].parentJoint].tolist()[1:]]
+    if not joints:
+        return f"frame '{frame}' is not moved by any joint"
+    axes_local, continuous = [], []
+    for j in joints:
+        found = _revolute_axis(model.joints[j])
+        if found is None:
+            kind = model.joints[j].shortname().replace("JointModel", "")
+            return (f"joint '{model.names[j]}' ({kind}) on the chain to '{frame}' is not revolute: "
+                    "EAIK solves chains of revolute joints")
+        axes_local.append(found[0])
+        continuous.append(found[1])
+    data = model.createData()
+    pin.forwardKinematics(model, data, pin.neutral(model))
+    M_tool = pin.updateFramePlacement(model, data, fid)
+    H = np.array([data.oMi[j].rotation.dot(a) for j, a in zip(joints, axes_local)])
+    H /= np.linalg.norm(H, axis=1, keepdims=True)
+    origins = np.array([data.oMi[j].translation for j in joints] + [M_tool.translation])
+    P = np.vstack((origins[:1], np.diff(origins, axis=0)))
+    return joints, H, P, M_tool.rotation.copy(), np.array(continuous, dtype=bool)
+
+
+def build(robot, frame: str) -> AnalyticIK | str:
+    """The AnalyticIK of `frame`, or why none applies."""
+    try:
+        import eaik.pybindings.EAIK as EAIK
+    except ImportError:  # pragma: no cover - eaik is a dependency
+        return "the eaik package is not installed (pip install eaik)"
+    chain = chain_at_zero(robot, frame)
+    if isinstance(chain, str):
+        return chain
+    joints, H, P, R, continuous = chain
+    n = len(joints)
+    if n > 7:
+        return f"the chain to '{frame}' has {n} joints: analytic IK covers up to 6, or 7 by sweeping one"
+    if n <= 6:
+        solver = EAIK.Robot(H.T, P.T, R, [], True)
+        if not solver.has_known_decomposition():
+            return (f"no known subproblem decomposition of the {n} joint axes to '{frame}' "
+                    f"(EAIK: {solver.get_kinematic_family()}): no spherical wrist, three parallel or intersecting axes")
+        return AnalyticIK(robot, frame, joints, H, P, R, continuous, None, solver.get_kinematic_family())
+    # Seven joints: lock one. Farthest from the base first: locking the last joint leaves the
+    # arm's workspace as it is (only the tool offset turns with it).
+    probes = np.linspace(-2.5, 2.5, 5)
+    for k in reversed(range(n)):
+        families = set()
+        for value in probes:
+            locked = EAIK.Robot(H.T, P.T, R, [(k, float(value))], True)
+            families.add(locked.get_kinematic_family() if locked.has_known_decomposition() else None)
+        if None not in families and len(families) == 1:
+            return AnalyticIK(robot, frame, joints, H, P, R, continuous, k, families.pop())
+    return (f"the chain to '{frame}' has 7 joints and locking none of them leaves a known subproblem "
+            "decomposition for every value")
+
+
+_cache: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_lock = threading.Lock()
+
+
+def find(robot, frame: str) -> AnalyticIK | str:
+    """The cached AnalyticIK of `frame` on `robot`, or the reason why none applies (a str).
+    An unknown frame raises UnknownNameError."""
+    robot.frame_id(frame)
+    with _lock:
+        per_robot = _cache.setdefault(robot, {})
+        entry = per_robot.get(frame)
+    if entry is None or (not isinstance(entry, str) and entry.model is not robot.model):
+        entry = build(robot, frame)
+        with _lock:
+            per_robot[frame] = entry
+    return entry
+
+
+def analytic_solver(robot, frame: str | None = None) -> AnalyticIK:
+    """The closed-form solver of `frame` (default: the robot's ``tool`` end effector, else its
+    only one); raises NoAnalyticFamilyError saying why when the chain does not decompose."""
+    if frame is None:
+        ends = robot.end_effectors
+        frame = ends.get("tool") or (next(iter(ends.values())) if len(ends) == 1 else None)
+        if frame is None:
+            raise NoAnalyticFamilyError(f"{robot.name}: name the frame (end effectors: {ends or 'none'})")
+    entry = find(robot, frame)
+    if isinstance(entry, str):
+        raise NoAnalyticFamilyError(f"{robot.name}: no analytic IK for '{frame}': {entry}; "
+                                    "solve_ik and all_solutions use the numeric descent")
+    return entry
+
+
+def pose_target(robot, targets) -> tuple[AnalyticIK, np.ndarray] | None:
+    """(solver, 4x4 target) when `targets` is one pose of a frame with an analytic solver, else None.
+
+    Only a dict {frame: SE3 or 4x4} qualifies: positions, several frames and task lists go
+    to the numeric descent. The target is validated as by the numeric path.
+    """
+    if not isinstance(targets, dict) or len(targets) != 1:
+        return None
+    (frame, target), = targets.items()
+    if not (isinstance(target, pin.SE3) or np.shape(target) == (4, 4)):
+        return None
+    solver = find(robot, frame)
+    if isinstance(solver, str):
+        return None
+    from .problem import frame_goals
+
+    goal = frame_goals(robot, {frame: target})[0]  # raises on NaN, a non-rotation, ...
+    H = np.eye(4)
+    H[:3, :3], H[:3, 3] = goal.rotation, goal.translation
+    return solver, H
+
+
+METHODS = ("auto", "analytic", "numeric")
+
+
+def dispatch(robot, targets, method: str) -> tuple[AnalyticIK, np.ndarray] | None:
+    """(solver, 4x4 target) when `method` takes the analytic path for `targets`, None for the
+    numeric descent. ``method="analytic"`` raises NoAnalyticFamilyError when it cannot apply."""
+    if method not in METHODS:
+        from ..errors import InvalidSettingError
+
+        raise InvalidSettingError(f"method must be one of {METHODS}, got {method!r}")
+    if method == "numeric":
+        return None
+    found = pose_target(robot, targets)
+    if found is None and method == "analytic":
+        if isinstance(targets, dict) and len(targets) == 1:
+            (frame, target), = targets.items()
+            if isinstance(target, pin.SE3) or np.shape(target) == (4, 4):
+                analytic_solver(robot, frame)  # raises with the reason
+        raise NoAnalyticFamilyError("analytic IK takes one pose target {frame: SE3 or 4x4}; positions, several "
+                                    "frames and task lists use method='numeric'")
+    return found
+
+
+def frame_errors(M: pin.SE3, target: np.ndarray) -> dict[str, float]:
+    """IKResult's error summary of a frame at M against a 4x4 target: position (m), orientation (rad), max."""
+    dp = M.translation - target[:3, 3]
+    dr = pin.log3(M.rotation.dot(target[:3, :3].T))
+    return {"position": float(np.linalg.norm(dp)), "orientation": float(np.linalg.norm(dr)),
+            "max": float(max(np.abs(dp).max(), np.abs(dr).max()))}
+
+
+def solve_nearest(solver: AnalyticIK, target: np.ndarray, seed: np.ndarray, tol: float, t0: float, accept=None):
+    """solve_ik's analytic path: the branch nearest `seed` (nq, within the limits) as an IKResult
+    (``iterations``: values of the swept joint tried, 1 without one). No branch: success False
+    and q the seed."""
+    import time
+
+    from .solver import IKResult
+
+    found, tried = solver.solve(target, seed, tol, nearest_only=True, accept=accept)
+    q = found[0] if found else seed
+    data = solver._data()
+    pin.forwardKinematics(solver.model, data, q)
+    M = pin.updateFramePlacement(solver.model, data, solver.fid)
+    errors = {solver.frame: frame_errors(M, target)}
+    return IKResult(q=q, success=bool(found), errors=errors, iterations=tried, restarts=0,
+                    time=time.perf_counter() - t0, method=solver.method, reason=found.reason)
