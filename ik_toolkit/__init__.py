@@ -10,8 +10,8 @@ Quick start::
     step = ik.step(q, dt=0.01)
 """
 
-from .errors import (ConventionWarning, DimensionError, IKToolkitError, InvalidSettingError, NonFiniteError,
-                     OutsideLimitsError, UnknownNameError)
+from .errors import (ConventionWarning, DimensionError, IKToolkitError, InvalidSettingError, NoAnalyticFamilyError,
+                     NonFiniteError, OutsideLimitsError, UnknownNameError)
 from . import analysis
 from .robot import Robot, load_robot
 from .constraints import *  # noqa: F401,F403
@@ -27,7 +27,8 @@ from .trajectory import Trajectory, joint_trajectory, segment_durations, time_sc
 
 __version__ = "0.1.0"
 __all__ = ["Robot", "load_robot", "IKToolkitError", "UnknownNameError", "DimensionError", "NonFiniteError",
-           "InvalidSettingError", "OutsideLimitsError", "ConventionWarning", *_task_names, *_constraint_names, *_solver_names,
+           "InvalidSettingError", "OutsideLimitsError", "ConventionWarning", "NoAnalyticFamilyError", *_task_names,
+           *_constraint_names, *_solver_names,
            "profiles", "PosePath", "final_configuration", "interpolate_joints", "interpolate_poses", "pose_path",
            "Trajectory", "joint_trajectory", "segment_durations", "time_scale", "track"]
 __all__ += ["CollisionAvoidance", "CollisionPenetrationTask", "CollisionModel", "PairDistances", "ObstacleSet"]

@@ -1,0 +1,206 @@
+"""Closed-form IK (ik_toolkit.global_ik.analytic): exactness, branch counts against EAIK's own
+URDF reader, PUMA branches, the Panda sweep, reasons, and the numeric path where no family applies."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from eaik.IK_URDF import UrdfRobot
+
+import ik_toolkit as ikt
+from ik_toolkit import catalog
+from test_global_ik import PUMA, components, puma_wrist_analytic, within_urdf_limits
+
+EXACT = 1e-10
+
+
+def ur(name: str):
+    return ikt.Robot.from_urdf(catalog.example_robot_data_dir() / f"ur_description/urdf/{name}_robot.urdf", name=name)
+
+
+def eaik_counts(robot, urdf, frame, targets) -> list[int]:
+    """EAIK's own solution counts (its URDF reader, no least-squares ones). Its end effector is
+    the last joint's origin with the world's orientation at q = 0, so the targets are moved
+    there: ``T_eaik = (R R0ᵀ, p − R R0ᵀ (p0 − o6))`` with (R0, p0) the frame and o6 the last
+    joint's origin at q = 0."""
+    solver = UrdfRobot(str(urdf))
+    M0 = robot.frame_pose(robot.neutral(), frame)
+    robot.update(robot.neutral())
+    o6 = robot.data.oMi[robot.model.njoints - 1].translation.copy()
+    counts = []
+    for T in targets:
+        H = np.eye(4)
+        H[:3, :3] = T.rotation @ M0.rotation.T
+        H[:3, 3] = T.translation - H[:3, :3] @ (M0.translation - o6)
+        solution = solver.IK(H)
+        counts.append(int((~np.asarray(solution.is_LS, dtype=bool)).sum()))
+    return counts
+
+
+def ur_targets(robot, rng, n_uniform: int, n_wrist: int) -> list[pin.SE3]:
+    """Forward kinematics of uniform configurations, and of ones with |sin q5| < 1e-2 (the wrist
+    next to its singularity, log-uniform down to 1e-6)."""
+    configurations = [rng.uniform(-np.pi, np.pi, 6) for _ in range(n_uniform)]
+    for _ in range(n_wrist):
+        q = rng.uniform(-np.pi, np.pi, 6)
+        q[4] = rng.choice([0.0, np.pi]) + rng.choice([-1.0, 1.0]) * 10.0 ** rng.uniform(-6, -2)
+        configurations.append(q)
+    return [robot.frame_pose(q, "tool0") for q in configurations]
+
+
+@pytest.mark.parametrize("name", ["ur5", "ur10"])
+def test_ur_branches_are_exact_and_as_many_as_eaik_finds(name):
+    robot = ur(name)
+    assert robot.analytic_ik("tool0").family == "6R-THREE_INNER_PARALLEL"
+    rng = np.random.default_rng(11)
+    targets = ur_targets(robot, rng, 400, 200)
+    expected = eaik_counts(robot, catalog.example_robot_data_dir() / f"ur_description/urdf/{name}_robot.urdf", "tool0", targets)
+    histogram = {}
+    for T, count in zip(targets, expected):
+        found = ikt.all_solutions(robot, {"tool0": T}, reference=robot.neutral())
+        assert found.method == "analytic (EAIK 6R-THREE_INNER_PARALLEL)"
+        assert len(found) == count
+        histogram[count] = histogram.get(count, 0) + 1
+        for q, branch in zip(found, found.branches):
+            err = np.max(np.abs(components(robot, q, "tool0", T)))
+            assert err <= EXACT and branch.error == pytest.approx(err, abs=1e-15)
+            assert within_urdf_limits(robot, q)
+            assert branch.distance == pytest.approx(np.linalg.norm(q - robot.neutral()), rel=1e-12)
+        # No two are one branch: distinct modulo 2π, even next to the wrist singularity.
+        for i in range(len(found)):
+            for j in range(i):
+                assert np.max(np.abs((found[i] - found[j] + np.pi) % (2 * np.pi) - np.pi)) > 1e-6
+        if len(found) == 8:  # 2 shoulders x 2 elbows x 2 wrists: every label once
+            assert len({b.label for b in found.branches}) == 8
+    assert set(histogram) >= {2, 4, 8}  # targets where some elbows cannot close, as EAIK says
+
+
+def test_the_tool_offset_is_part_of_the_chain(ur5):
+    """A frame turned and shifted from tool0 (EAIK's URDF reader would drop it): exact branches."""
+    model = ur5.model.copy()
+    tool0 = model.frames[model.getFrameId("tool0")]
+    offset = pin.SE3(pin.rpy.rpyToMatrix(0.3, -0.5, 1.1), np.array([0.05, -0.02, 0.12]))
+    model.addFrame(pin.Frame("tilted", tool0.parentJoint, tool0.placement * offset, pin.FrameType.OP_FRAME))
+    robot = ikt.Robot(model, name="ur5_tilted")
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        T = robot.frame_pose(rng.uniform(-np.pi, np.pi, 6), "tilted")
+        found = ikt.all_solutions(robot, {"tilted": T})
+        assert len(found) >= 2
+        for q in found:
+            assert np.max(np.abs(components(robot, q, "tilted", T))) <= EXACT
+
+
+def test_puma_has_eight_labelled_branches():
+    """4 postures (shoulder x elbow, checked against the closed-form wrist-centre postures) x 2
+    wrist flips, each exact; limits that forbid a negative q5 leave the 4 with q5 > 0."""
+    puma = ikt.Robot.from_dh(PUMA)
+    assert puma.analytic_ik().family == "6R-SPHERICAL_SECOND_TWO_PARALLEL"
+    q_true = np.array([0.4, 0.5, -0.3, 0.2, 0.6, 0.1])
+    T = puma.frame_pose(q_true, "ee")
+    found = ikt.all_solutions(puma, {"ee": T}, reference=q_true)
+    assert len(found) == 8
+    np.testing.assert_allclose(found[0], q_true, atol=1e-12)
+    labels = [b.label for b in found.branches]
+    assert len(set(labels)) == 8
+    for q in found:
+        assert np.max(np.abs(components(puma, q, "ee", T))) <= EXACT
+    postures = puma_wrist_analytic(puma.frame_pose(q_true, "link4").translation)
+    for posture in postures:  # each posture twice (the two wrists), with the same shoulder / elbow label
+        same = [b for b in found.branches
+                if np.max(np.abs((b.q[:3] - posture + np.pi) % (2 * np.pi) - np.pi)) < 1e-9]
+        assert len(same) == 2
+        assert same[0].label.rsplit(",", 1)[0] == same[1].label.rsplit(",", 1)[0]
+        assert {b.label.split("wrist ")[1] for b in same} == {"flip", "no flip"}
+        assert np.sign(same[0].q[4]) == -np.sign(same[1].q[4])
+    wrist_up = ikt.Robot.from_dh(PUMA, lower=[-np.pi] * 4 + [0.0, -np.pi], upper=[np.pi] * 6)
+    limited = ikt.all_solutions(wrist_up, {"ee": T}, reference=q_true)
+    assert len(limited) == 4 and all(q[4] > 0 for q in limited)
+
+
+def test_out_of_reach_and_outside_the_limits_say_so(ur5):
+    far = pin.SE3(np.eye(3), np.array([3.0, 0.0, 0.5]))
+    found = ikt.all_solutions(ur5, {"tool0": far})
+    assert found == [] and found.reason.startswith("out of reach")
+    result = ikt.solve_ik(ur5, {"tool0": far}, method="analytic")
+    assert not result.success and result.reason.startswith("out of reach")
+    puma = ikt.Robot.from_dh(PUMA, lower=[-0.1] * 6, upper=[0.1] * 6)
+    T = ikt.Robot.from_dh(PUMA).frame_pose(np.array([2.0, 1.0, -1.0, 0.5, 1.0, 0.5]), "ee")
+    found = ikt.all_solutions(puma, {"ee": T})
+    assert found == [] and found.reason.startswith("outside the joint limits")
+
+
+def test_solve_ik_takes_the_branch_nearest_the_seed(ur5):
+    rng = np.random.default_rng(5)
+    for _ in range(100):
+        T = ur5.frame_pose(rng.uniform(-np.pi, np.pi, 6), "tool0")
+        seed = rng.uniform(-np.pi, np.pi, 6)
+        result = ikt.solve_ik(ur5, {"tool0": T}, seed=seed)
+        branches = ikt.all_solutions(ur5, {"tool0": T}, reference=seed)
+        assert result.success and result.method.startswith("analytic")
+        np.testing.assert_array_equal(result.q, branches[0])
+        assert result.errors["tool0"]["max"] <= EXACT
+        assert np.max(np.abs(components(ur5, result.q, "tool0", T))) <= EXACT
+
+
+def test_panda_tcp_on_the_trac_ik_protocol(panda):
+    """Uniform samples within the limits, seed mid-range (benchmarks/analytic_ik.py runs 10 000):
+    the sweep of the locked joint finds a branch for every one of 1000 targets here."""
+    solver = panda.analytic_ik("panda_hand_tcp")
+    assert solver.swept is not None
+    lim = panda.limits
+    mid = panda.neutral()
+    mid[lim.q_index] = 0.5 * (lim.lower + lim.upper)
+    rng = np.random.default_rng(7)
+    solved = 0
+    for _ in range(1000):
+        q_sample = mid.copy()
+        q_sample[lim.q_index] = rng.uniform(lim.lower, lim.upper)
+        T = panda.frame_pose(q_sample, "panda_hand_tcp")
+        result = ikt.solve_ik(panda, {"panda_hand_tcp": T}, seed=mid, method="analytic")
+        if result.success:
+            solved += 1
+            assert np.max(np.abs(components(panda, result.q, "panda_hand_tcp", T))) <= 1e-9
+            assert within_urdf_limits(panda, result.q)
+            np.testing.assert_array_equal(result.q[7:], mid[7:])  # the fingers stay at the seed
+    assert solved >= 999
+
+
+def test_panda_branches_hold_the_swept_joint_at_the_reference(panda):
+    solver = panda.analytic_ik()
+    q_true = panda.home.copy()
+    T = panda.frame_pose(q_true, "panda_hand_tcp")
+    found = ikt.all_solutions(panda, {"panda_hand_tcp": T}, reference=q_true)
+    assert len(found) >= 1
+    np.testing.assert_allclose(found[0], q_true, atol=1e-9)
+    k = solver.swept
+    for q in found:
+        assert q[k] == pytest.approx(q_true[k], abs=1e-12)
+        assert np.max(np.abs(components(panda, q, "panda_hand_tcp", T))) <= 1e-9
+
+
+def test_no_family_gives_the_reason_and_the_descent_still_solves():
+    """A 6R arm with skewed, offset axes (no two intersecting or parallel)."""
+    rows = [(0.1, 0.7, 0.3, 0.0), (0.4, -0.4, 0.05, 0.2), (0.3, 1.1, 0.1, 0.0),
+            (0.05, -0.8, 0.25, 0.0), (0.07, 0.6, 0.04, 0.0), (0.02, 0.3, 0.1, 0.0)]
+    arm = ikt.Robot.from_dh(rows)
+    with pytest.raises(ikt.NoAnalyticFamilyError, match="no known subproblem decomposition"):
+        arm.analytic_ik()
+    T = arm.frame_pose(np.array([0.3, -0.2, 0.5, 0.1, -0.4, 0.2]), "ee")
+    with pytest.raises(ikt.NoAnalyticFamilyError, match="no known subproblem decomposition"):
+        ikt.all_solutions(arm, {"ee": T}, method="analytic")
+    result = ikt.solve_ik(arm, {"ee": T}, timeout=None, max_iterations=500)
+    assert result.success and result.method == "numeric"
+    assert np.max(np.abs(components(arm, result.q, "ee", T))) <= 1e-5
+    found = ikt.all_solutions(arm, {"ee": T}, attempts=30, timeout=None)
+    assert found.method == "numeric" and len(found) >= 1
+
+
+def test_chains_that_are_not_revolute_or_targets_that_are_not_poses(ur5, talos):
+    with pytest.raises(ikt.NoAnalyticFamilyError, match="FreeFlyer.*not revolute"):
+        talos.analytic_ik("gripper_left_base_link")
+    with pytest.raises(ikt.NoAnalyticFamilyError, match="one pose target"):
+        ikt.solve_ik(ur5, {"tool0": np.array([0.3, 0.2, 0.4])}, method="analytic")
+    with pytest.raises(ikt.InvalidSettingError, match="method"):
+        ikt.solve_ik(ur5, {"tool0": np.array([0.3, 0.2, 0.4])}, method="closed")
+    position = ikt.solve_ik(ur5, {"tool0": np.array([0.3, 0.2, 0.4])})  # a position goes to the descent
+    assert position.success and position.method == "numeric"
