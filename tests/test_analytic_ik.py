@@ -202,5 +202,44 @@ def test_chains_that_are_not_revolute_or_targets_that_are_not_poses(ur5, talos):
         ikt.solve_ik(ur5, {"tool0": np.array([0.3, 0.2, 0.4])}, method="analytic")
     with pytest.raises(ikt.InvalidSettingError, match="method"):
         ikt.solve_ik(ur5, {"tool0": np.array([0.3, 0.2, 0.4])}, method="closed")
-    position = ikt.solve_ik(ur5, {"tool0": np.array([0.3, 0.2, 0.4])})  # a position goes to the descent
+    position = ikt.solve_ik(ur5, {"tool0": np.array([0.3, 0.2, 0.4])}, timeout=None, max_iterations=300)  # to the descent
     assert position.success and position.method == "numeric"
+
+
+def test_a_target_eaik_misses_at_the_wrist_singularity_goes_to_the_descents(ur5):
+    """|sin q5| < 1e-7: EAIK returns only least-squares solutions for some reachable targets;
+    all_solutions then runs the descents, solve_ik its descent."""
+    solver = ur5.analytic_ik("tool0")
+    rng = np.random.default_rng(2)
+    for _ in range(400):
+        q = rng.uniform(-np.pi, np.pi, 6)
+        q[4] = 1e-9
+        T = ur5.frame_pose(q, "tool0")
+        if solver.solve(T, q)[0] == []:
+            break
+    else:
+        pytest.fail("no target that EAIK misses")
+    assert solver.solve(T, q)[0].reason.startswith("out of reach")
+    found = ikt.all_solutions(ur5, {"tool0": T}, reference=q, attempts=40, timeout=None)
+    assert found.method == "numeric" and len(found) >= 1
+    for p in found:
+        assert np.max(np.abs(components(ur5, p, "tool0", T))) <= 1e-5
+    result = ikt.solve_ik(ur5, {"tool0": T}, seed=q, timeout=None, max_iterations=300)
+    assert result.success and result.method == "numeric"
+
+
+def test_solve_many_and_reachability_take_the_closed_form(ur5):
+    rng = np.random.default_rng(8)
+    targets = [{"tool0": ur5.frame_pose(rng.uniform(-np.pi, np.pi, 6), "tool0")} for _ in range(50)]
+    targets.append({"tool0": pin.SE3(np.eye(3), np.array([3.0, 0.0, 0.5]))})  # out of reach
+    results = ikt.solve_many(ur5, targets, progress=False)
+    assert [r.success for r in results] == [True] * 50 + [False]
+    for t, r in zip(targets[:50], results):
+        assert r.method.startswith("analytic")
+        np.testing.assert_array_equal(r.q, ikt.solve_ik(ur5, t).q)
+    positions = ikt.global_ik.grid([0.2, -0.2, 0.2], [1.2, 0.2, 0.4], 0.2)
+    reach = ikt.reachability_map(ur5, "tool0", positions, orientations=4, progress=False)
+    for i, p in enumerate(positions):
+        for j, R in enumerate(reach.orientations):
+            assert reach.reachable[i, j] == bool(ur5.analytic_ik().solve(pin.SE3(R, p), ur5.home)[0])
+    assert 0 < reach.fraction.mean() < 1

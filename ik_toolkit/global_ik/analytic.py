@@ -42,6 +42,9 @@ LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 POLISH_ERROR = 1e-12  # m, rad: EAIK's solutions above this are refined by Gauss-Newton
 SAME_BRANCH = 1e-9  # rad: two exact solutions closer than this are one branch (at a singularity)
+# m, rad: no exact branch but a least-squares one this close: solve_ik and all_solutions
+# hand over to the descents (EAIK misses some reachable UR5 targets at |sin q5| < 1e-7).
+NEAR_MISS = 0.1
 SWEEP_STEP = 0.1  # rad: spacing of the swept joint's values (then a fifth of it)
 _AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
 
@@ -639,8 +642,9 @@ def frame_errors(M: pin.SE3, target: np.ndarray) -> dict[str, float]:
 
 def solve_nearest(solver: AnalyticIK, target: np.ndarray, seed: np.ndarray, tol: float, t0: float, accept=None):
     """solve_ik's analytic path: the branch nearest `seed` (nq, within the limits) as an IKResult
-    (``iterations``: values of the swept joint tried, 1 without one). No branch: success False
-    and q the seed."""
+    (``iterations``: values of the swept joint tried, 1 without one), and the smallest error of
+    EAIK's least-squares solutions when there is no branch (inf otherwise, see NEAR_MISS).
+    No branch: success False and q the seed."""
     import time
 
     from .solver import IKResult
@@ -652,4 +656,4 @@ def solve_nearest(solver: AnalyticIK, target: np.ndarray, seed: np.ndarray, tol:
     M = pin.updateFramePlacement(solver.model, data, solver.fid)
     errors = {solver.frame: frame_errors(M, target)}
     return IKResult(q=q, success=bool(found), errors=errors, iterations=tried, restarts=0,
-                    time=time.perf_counter() - t0, method=solver.method, reason=found.reason)
+                    time=time.perf_counter() - t0, method=solver.method, reason=found.reason), found.residual

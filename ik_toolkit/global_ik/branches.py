@@ -100,7 +100,11 @@ def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeou
     reference = robot.check_q(robot.home if reference is None else reference, "reference")
     if closed_form is not None:
         solver, target = closed_form
-        return solver.solve(target, robot.clip_to_limits(reference.copy()), check_positive(tol, "tol (m, rad)"))[0]
+        found = solver.solve(target, robot.clip_to_limits(reference.copy()), check_positive(tol, "tol (m, rad)"))[0]
+        if found or method == "analytic" or not found.residual < analytic.NEAR_MISS:
+            return found
+        # EAIK found no exact branch but came close: next to a singularity it can miss a
+        # reachable target (UR5 at |sin q5| < 1e-7). The descents decide.
     problem = IKProblem(robot, targets, tol, scratch=scratch_robot(robot), length_scale=settings.length_scale)
     generator = as_generator(rng)
     start = problem.joints.into_limits(reference.copy())

@@ -26,6 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import DimensionError, InvalidSettingError
+from . import analytic
 from .problem import IKProblem
 from .solver import IKResult, check_budget, scratch_robot, solve_ik
 
@@ -72,7 +73,9 @@ def solve_many(robot, targets: Sequence, seed=None, *, workers: int | None = Non
         robot: the Robot.
         targets: sequence of solve_ik targets (dicts frame -> pose / position, or task lists).
         seed: start configuration(s): None (``robot.home``), one (nq,) or one per target (N, nq).
-        workers: local processes; default ``os.cpu_count()``; 1 solves in this process.
+        workers: local processes; default ``os.cpu_count()``; 1 solves in this process. By
+            default, targets that all take the closed form (``ik_toolkit.global_ik.analytic``)
+            are solved in this process (about 0.1 ms each: less than shipping them).
         client: a ``dask.distributed.Client`` or a scheduler address (``"tcp://host:8786"``);
             then the cluster does the work and `workers` is ignored.
         chunk_size: targets per task sent to a worker (default: about 8 tasks per worker).
@@ -90,9 +93,14 @@ def solve_many(robot, targets: Sequence, seed=None, *, workers: int | None = Non
     n = len(targets)
     seeds = _seeds(robot, seed, n)
     tol = options.get("tol", 1e-5)
-    scratch = scratch_robot(robot)
-    for t in targets:  # malformed targets (unknown frame, NaN ...) fail here, not in a worker
-        IKProblem(robot, t, tol, scratch=scratch)
+    # Poses with a closed form (tens of µs each) are solved here: shipping them to processes
+    # costs more than solving them. Their dispatch validates them.
+    closed_form = client is None and workers is None and n > 0 and \
+        all(analytic.dispatch(robot, t, options.get("method", "auto")) is not None for t in targets)
+    if not closed_form:
+        scratch = scratch_robot(robot)
+        for t in targets:  # malformed targets (unknown frame, NaN ...) fail here, not in a worker
+            IKProblem(robot, t, tol, scratch=scratch)
     if n == 0:
         return []
     entropy = np.random.SeedSequence(rng).entropy
@@ -106,7 +114,7 @@ def solve_many(robot, targets: Sequence, seed=None, *, workers: int | None = Non
             if owned:
                 client.close()
     workers = workers or os.cpu_count() or 1
-    if workers == 1 or n == 1:
+    if workers == 1 or n == 1 or closed_form:
         return _serial(robot, targets, seeds, entropy, options, progress)
     size = chunk_size or _chunk_size(n, workers)
     return _on_processes(workers, robot, _chunks(targets, seeds, size), entropy, options, progress, n)

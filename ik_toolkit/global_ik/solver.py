@@ -429,8 +429,8 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
         settings: LMSettings.
         method: ``"auto"``: one pose of a frame whose chain decomposes (see
             ``ik_toolkit.global_ik.analytic``) takes the closed-form branch nearest the seed,
-            and the descent if none is found (next to a singularity); anything else the
-            descent. ``"analytic"``: the closed form only (NoAnalyticFamilyError if it does
+            and the descent if none is found but EAIK's least-squares solutions come within
+            ``analytic.NEAR_MISS`` (next to a singularity); anything else the descent. ``"analytic"``: the closed form only (NoAnalyticFamilyError if it does
             not apply). ``"numeric"``: the descent only.
 
     Returns:
@@ -442,9 +442,9 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
     closed_form = analytic.dispatch(robot, targets, method)
     if closed_form is not None:
         start = robot.clip_to_limits(robot.check_q(robot.home if seed is None else seed, "seed"))
-        result = analytic.solve_nearest(*closed_form, start, check_positive(tol, "tol (m, rad)"), t0)
-        if result.success or method == "analytic":
-            return result
+        result, residual = analytic.solve_nearest(*closed_form, start, check_positive(tol, "tol (m, rad)"), t0)
+        if result.success or method == "analytic" or not residual < analytic.NEAR_MISS:
+            return result  # a miss by more than NEAR_MISS is out of reach: no descent
     problem = IKProblem(robot, targets, tol, scratch=scratch_robot(robot), length_scale=settings.length_scale)
     q0 = problem.joints.into_limits(robot.check_q(robot.home if seed is None else seed, "seed"))
     # The clock starts after the set-up: a first call also builds the robot's cached joint
