@@ -121,8 +121,12 @@ def test_out_of_reach_and_outside_the_limits_say_so(ur5):
     far = pin.SE3(np.eye(3), np.array([3.0, 0.0, 0.5]))
     found = ikt.all_solutions(ur5, {"tool0": far})
     assert found == [] and found.reason.startswith("out of reach")
-    result = ikt.solve_ik(ur5, {"tool0": far}, method="analytic")
-    assert not result.success and result.reason.startswith("out of reach")
+    result = ikt.solve_ik(ur5, {"tool0": far})
+    assert not result.success and result.reason.startswith("out of reach") and result.method.startswith("analytic")
+    # The best effort: EAIK's nearest least-squares solution, pointing at the target.
+    assert within_urdf_limits(ur5, result.q)
+    start_error = np.linalg.norm(ur5.frame_pose(ur5.home, "tool0").translation - far.translation)
+    assert result.errors["tool0"]["position"] < start_error - 0.3
     puma = ikt.Robot.from_dh(PUMA, lower=[-0.1] * 6, upper=[0.1] * 6)
     T = ikt.Robot.from_dh(PUMA).frame_pose(np.array([2.0, 1.0, -1.0, 0.5, 1.0, 0.5]), "ee")
     found = ikt.all_solutions(puma, {"ee": T})

@@ -284,7 +284,7 @@ def test_continuous_joints():
 
 def test_unreachable_target_returns_the_best_configuration(ur5):
     far = pin.SE3(np.eye(3), np.array([3.0, 0.0, 0.5]))
-    result = ikt.solve_ik(ur5, {"tool0": far}, timeout=None, max_iterations=200)
+    result = ikt.solve_ik(ur5, {"tool0": far}, timeout=None, max_iterations=200, method="numeric")
     assert not result.success
     assert result.restarts >= 1 and result.iterations == 200
     assert within_urdf_limits(ur5, result.q)
@@ -298,7 +298,7 @@ def test_unreachable_target_returns_the_best_configuration(ur5):
 def test_unreachable_within_timeout(ur5):
     """With a wall-time budget only, an unreachable target ends (no exception) with the best q."""
     far = pin.SE3(np.eye(3), np.array([3.0, 0.0, 0.5]))
-    result = ikt.solve_ik(ur5, {"tool0": far}, timeout=0.01)
+    result = ikt.solve_ik(ur5, {"tool0": far}, timeout=0.01, method="numeric")
     assert not result.success and result.iterations >= 1
     assert within_urdf_limits(ur5, result.q)
     assert 2.0 < result.errors["tool0"]["position"] < 3.0

@@ -98,6 +98,7 @@ class Solutions(list):
         self.reason = reason
         self.method = method
         self.residual = math.inf  # empty closed-form result: the smallest least-squares error (m, rad)
+        self.nearest = None  # and its configuration, within the limits (a best effort)
 
 
 @dataclass
@@ -112,6 +113,7 @@ class _Candidates:
     exact: int = 0  # exact solutions before the limits
     outside: int = 0  # of those, outside the joint limits
     residual: float = math.inf  # no exact solution: the smallest error of EAIK's least-squares ones (m, rad)
+    nearest: np.ndarray | None = None  # its configuration
 
 
 class AnalyticIK:
@@ -288,8 +290,8 @@ class AnalyticIK:
                 err = self.error(q, target)
             if err > tol:
                 out.exact -= bool(flagged[k])
-                if not flagged[k] and fixed is None:
-                    out.residual = min(out.residual, err)
+                if not flagged[k] and fixed is None and err < out.residual:
+                    out.residual, out.nearest = err, q
                 continue
             out.exact += not flagged[k]
             kept.append(row)
@@ -334,7 +336,7 @@ class AnalyticIK:
         rejected branch counts as "rejected" in the reason of an empty result.
         """
         H = target.homogeneous if isinstance(target, pin.SE3) else np.asarray(target, dtype=float)
-        tried, exact, outside, rejected, residual = 0, 0, 0, 0, math.inf
+        tried, exact, outside, rejected, residual, nearest = 0, 0, 0, 0, math.inf, None
         ref_angles = self.angles_of(reference)
         values = [None] if self.swept is None else self.sweep(float(ref_angles[self.swept]))
         for fixed in values:
@@ -342,7 +344,8 @@ class AnalyticIK:
             found = self.candidates(H, reference, tol, fixed, nearest_only and accept is None, ref_angles, tried == 1)
             exact += found.exact
             outside += found.outside
-            residual = min(residual, found.residual)
+            if found.residual < residual:
+                residual, nearest = found.residual, found.nearest
             branches = []
             labels = self.labels(np.array(found.angles), H) if self.named and found.angles else [None] * len(found.q)
             for q, label, err, distance in zip(found.q, labels, found.errors, found.distances):
@@ -355,7 +358,7 @@ class AnalyticIK:
             if branches:
                 return Solutions(branches, "", self.method), tried
         empty = Solutions([], _reason(exact, outside, rejected, self.swept is not None, residual), self.method)
-        empty.residual = residual
+        empty.residual, empty.nearest = residual, nearest
         return empty, tried
 
     # ------------------------------------------------------------------ labels
@@ -644,13 +647,16 @@ def solve_nearest(solver: AnalyticIK, target: np.ndarray, seed: np.ndarray, tol:
     """solve_ik's analytic path: the branch nearest `seed` (nq, within the limits) as an IKResult
     (``iterations``: values of the swept joint tried, 1 without one), and the smallest error of
     EAIK's least-squares solutions when there is no branch (inf otherwise, see NEAR_MISS).
-    No branch: success False and q the seed."""
+    No branch: success False and q the least-squares solution of smallest error within the
+    limits (6 joints) if better than the seed, else the seed."""
     import time
 
     from .solver import IKResult
 
     found, tried = solver.solve(target, seed, tol, nearest_only=True, accept=accept)
     q = found[0] if found else seed
+    if not found and found.nearest is not None and found.residual < solver.error(seed, target):
+        q = found.nearest
     data = solver._data()
     pin.forwardKinematics(solver.model, data, q)
     M = pin.updateFramePlacement(solver.model, data, solver.fid)
