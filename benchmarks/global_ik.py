@@ -1,5 +1,6 @@
 """docs/benchmarks.md §3: global IK on the TRAC-IK protocol, side by side with roboticstoolbox's ik_LM,
-and solve_many throughput against the number of workers.
+and solve_many throughput against the number of workers: the numeric descent
+(``method="numeric"``; the closed forms are in benchmarks/analytic_ik.py).
 
     python benchmarks/global_ik.py [--samples 10000] [--repeats 3] [--robots ur5 panda xarm7] [--throughput 2000]
 
@@ -75,11 +76,11 @@ def summary(label: str, ok: list[bool], times: list[float], extra: str = "") -> 
     return row
 
 
-def run_ours(robot, frame, mid, targets) -> dict:
+def run_ours(robot, frame, mid, targets, method: str = "numeric") -> dict:
     ok, times, iters, restarts = [], [], [], []
     for i, target in enumerate(targets):
         t0 = time.perf_counter()
-        result = ikt.solve_ik(robot, {frame: target}, seed=mid, timeout=TIMEOUT, tol=TOL, rng=i)
+        result = ikt.solve_ik(robot, {frame: target}, seed=mid, timeout=TIMEOUT, tol=TOL, rng=i, method=method)
         times.append(time.perf_counter() - t0)
         good = result.success and meets_protocol(robot, result.q, frame, target)
         if result.success and not good:
@@ -90,7 +91,7 @@ def run_ours(robot, frame, mid, targets) -> dict:
     good = np.array(ok)
     it, rs = np.array(iters), np.array(restarts)
     failed = f", failures ran {it[~good].mean():.0f} iterations" if (~good).any() else ""
-    return summary("ik_toolkit solve_ik", ok, times,
+    return summary(f"ik_toolkit solve_ik {method}", ok, times,
                    f"iterations mean {it[good].mean():.1f}, restarts mean {rs[good].mean():.2f}{failed}")
 
 
@@ -98,7 +99,8 @@ def iteration_curve(robot, frame, mid, targets, budgets=(50, 100, 150, 200, 300,
     """Success within a number of iterations: the machine-independent side of the 5 ms figure."""
     needed = np.full(len(targets), np.inf)
     for i, target in enumerate(targets):
-        result = ikt.solve_ik(robot, {frame: target}, seed=mid, timeout=None, tol=TOL, max_iterations=max(budgets), rng=i)
+        result = ikt.solve_ik(robot, {frame: target}, seed=mid, timeout=None, tol=TOL, max_iterations=max(budgets), rng=i,
+                              method="numeric")
         if result.success:
             needed[i] = result.iterations
     print("  solved within N iterations (no timeout): " + ", ".join(f"{b}: {100 * np.mean(needed <= b):.2f} %" for b in budgets),
@@ -148,7 +150,7 @@ def throughput(n: int, max_workers: int) -> None:
     rows = []
     for workers in range(1, max_workers + 1):
         t0 = time.perf_counter()
-        results = ikt.solve_many(robot, jobs, seed=mid, workers=workers, progress=False)
+        results = ikt.solve_many(robot, jobs, seed=mid, workers=workers, progress=False, method="numeric")
         rows.append((f"processes, {workers} worker(s)", time.perf_counter() - t0, results))
     try:
         import dask
@@ -163,7 +165,7 @@ def throughput(n: int, max_workers: int) -> None:
             with LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None) as cluster, Client(cluster) as client:
                 client.run(_import_toolkit)  # a long-lived cluster has the package imported
                 t0 = time.perf_counter()
-                results = ikt.solve_many(robot, jobs, seed=mid, client=client, progress=False)
+                results = ikt.solve_many(robot, jobs, seed=mid, client=client, progress=False, method="numeric")
                 rows.append((f"Dask LocalCluster, {workers} worker(s)", time.perf_counter() - t0, results))
     base = rows[0][1]
     for label, seconds, results in rows:

@@ -187,12 +187,12 @@ class AnalyticIK:
             a[c] = np.arctan2(q[self.q_index[c] + 1], q[self.q_index[c]])
         return a
 
-    def error(self, q: np.ndarray, target: np.ndarray) -> float:
-        """Largest TRAC-IK error component (m, rad) of the frame at q against the 4x4 `target`:
+    def residual(self, q: np.ndarray, target: np.ndarray) -> list[float]:
+        """TRAC-IK's six error components (m, rad) of the frame at q against the 4x4 `target`:
         position difference and rotation vector of ``R R_tᵀ``, world axes.
 
         On Python floats (a tenth of the cost of numpy on 3-vectors): for an error rotation of
-        less than 1e-4 rad its rotation vector is ``vee(R_e − R_eᵀ) / 2`` to a relative 2e-9
+        less than 7e-5 rad its rotation vector is ``vee(R_e − R_eᵀ) / 2`` to a relative 1e-9
         (``sin θ ≈ θ``); larger ones go through ``pin.log3``.
         """
         self.work += 1
@@ -200,16 +200,25 @@ class AnalyticIK:
         pin.forwardKinematics(model, data, q)
         (a, b, c, x), (d, e, f, y), (g, h, i, z) = pin.updateFramePlacement(model, data, self.fid).homogeneous[:3].tolist()
         (ta, tb, tc, tx), (td, te, tf, ty), (tg, th, ti, tz) = target[:3].tolist()
-        position = max(abs(x - tx), abs(y - ty), abs(z - tz))
-        # R_e = R R_tᵀ: entry (m, n) = row m of R · row n of R_t.
-        e21, e12 = g * td + h * te + i * tf, d * tg + e * th + f * ti
-        e02, e20 = a * tg + b * th + c * ti, g * ta + h * tb + i * tc
-        e10, e01 = d * ta + e * tb + f * tc, a * td + b * te + c * tf
         trace = a * ta + b * tb + c * tc + d * td + e * te + f * tf + g * tg + h * th + i * ti
         if trace > 3.0 - 5e-9:  # cos θ = (trace − 1) / 2 > 1 − 2.5e-9: θ < 7e-5 rad
-            return max(position, 0.5 * abs(e21 - e12), 0.5 * abs(e02 - e20), 0.5 * abs(e10 - e01))
-        R = np.array(((a, b, c), (d, e, f), (g, h, i)))
-        return max(position, float(np.abs(pin.log3(R.dot(target[:3, :3].T))).max()))
+            # R_e = R R_tᵀ: entry (m, n) = row m of R · row n of R_t.
+            rotation = [0.5 * ((g * td + h * te + i * tf) - (d * tg + e * th + f * ti)),
+                        0.5 * ((a * tg + b * th + c * ti) - (g * ta + h * tb + i * tc)),
+                        0.5 * ((d * ta + e * tb + f * tc) - (a * td + b * te + c * tf))]
+        else:
+            R = np.array(((a, b, c), (d, e, f), (g, h, i)))
+            rotation = pin.log3(R.dot(target[:3, :3].T)).tolist()
+        return [x - tx, y - ty, z - tz] + rotation
+
+    def error(self, q: np.ndarray, target: np.ndarray) -> float:
+        """Largest TRAC-IK error component at q (m, rad), see ``residual``."""
+        return max(map(abs, self.residual(q, target)))
+
+    def errors(self, q: np.ndarray, target: np.ndarray) -> dict[str, float]:
+        """IKResult's error summary of the frame at q: position (m), orientation (rad), max."""
+        r = self.residual(q, target)
+        return {"position": math.hypot(*r[:3]), "orientation": math.hypot(*r[3:]), "max": max(map(abs, r))}
 
     def polish(self, q: np.ndarray, target: np.ndarray, steps: int = 4) -> tuple[np.ndarray, float]:
         """Gauss-Newton steps on the chain's joints towards `target`: (q, error)."""
@@ -243,9 +252,12 @@ class AnalyticIK:
         """EAIK's solutions (rows of chain angles) and their least-squares flags."""
         self.work += 1
         solver = self._solver
-        if fixed is not None:
-            solver = self._EAIK.Robot(self._HT, self._PT, self.R_tool, [(self.swept, fixed)], True)
-        solution = solver.calculate_IK(target)
+        try:
+            if fixed is not None:
+                solver = self._EAIK.Robot(self._HT, self._PT, self.R_tool, [(self.swept, fixed)], True)
+            solution = solver.calculate_IK(target)
+        except RuntimeError:  # EAIK finds no decomposition at this value of the locked joint
+            return np.empty((0, self.n)), np.empty(0, dtype=bool)
         return solution.Q.reshape(-1, self.n), np.asarray(solution.is_LS, dtype=bool)
 
     def candidates(self, target: np.ndarray, reference: np.ndarray, tol: float, fixed: float | None = None,
@@ -347,7 +359,8 @@ class AnalyticIK:
             if found.residual < residual:
                 residual, nearest = found.residual, found.nearest
             branches = []
-            labels = self.labels(np.array(found.angles), H) if self.named and found.angles else [None] * len(found.q)
+            named = self.named and found.angles and not nearest_only  # solve_ik reports no label
+            labels = self.labels(np.array(found.angles), H) if named else [None] * len(found.q)
             for q, label, err, distance in zip(found.q, labels, found.errors, found.distances):
                 if accept is not None and not accept(q):
                     rejected += 1
@@ -513,20 +526,23 @@ def build(robot, frame: str) -> AnalyticIK | str:
     if n > 7:
         return f"the chain to '{frame}' has {n} joints: analytic IK covers up to 6, or 7 by sweeping one"
     if n <= 6:
-        solver = EAIK.Robot(H.T, P.T, R, [], True)
-        if not solver.has_known_decomposition():
+        solver = _eaik_robot(EAIK, H, P, R, [])
+        if isinstance(solver, str) or not solver.has_known_decomposition():
+            family = solver if isinstance(solver, str) else solver.get_kinematic_family()
             return (f"no known subproblem decomposition of the {n} joint axes to '{frame}' "
-                    f"(EAIK: {solver.get_kinematic_family()}): no spherical wrist, three parallel or intersecting axes")
+                    f"(EAIK: {family}): no spherical wrist, three parallel or intersecting axes")
         return AnalyticIK(robot, frame, joints, H, P, R, continuous, None, solver.get_kinematic_family())
     # Seven joints: lock one whose locking leaves a known decomposition at every probed value;
     # of those, the one whose sweep solves the most sample targets in the fewest values.
     probes = np.linspace(-2.5, 2.5, 5)
-    best, best_score = None, None
+    best, best_score, seen = None, None, set()
     for k in reversed(range(n)):
         families = set()
         for value in probes:
-            locked = EAIK.Robot(H.T, P.T, R, [(k, float(value))], True)
-            families.add(locked.get_kinematic_family() if locked.has_known_decomposition() else None)
+            locked = _eaik_robot(EAIK, H, P, R, [(k, float(value))])
+            known = not isinstance(locked, str) and locked.has_known_decomposition()
+            families.add(locked.get_kinematic_family() if known else None)
+            seen.add(locked if isinstance(locked, str) else locked.get_kinematic_family())
         if None in families:
             continue
         solver = AnalyticIK(robot, frame, joints, H, P, R, continuous, k, "/".join(sorted(families)))
@@ -535,8 +551,16 @@ def build(robot, frame: str) -> AnalyticIK | str:
             best, best_score = solver, score
     if best is None:
         return (f"the chain to '{frame}' has 7 joints and locking none of them leaves a known subproblem "
-                "decomposition for every value")
+                f"decomposition for every value (EAIK: {'; '.join(sorted(seen))}): offsets between the axes")
     return best
+
+
+def _eaik_robot(EAIK, H: np.ndarray, P: np.ndarray, R: np.ndarray, fixed: list):
+    """EAIK's solver of the chain, or its error message (it raises on some degenerate geometries)."""
+    try:
+        return EAIK.Robot(H.T, P.T, R, fixed, True)
+    except RuntimeError as exc:
+        return str(exc)
 
 
 def _sweep_score(solver: AnalyticIK, samples: int = 64) -> tuple[int, int]:
@@ -604,12 +628,9 @@ def pose_target(robot, targets) -> tuple[AnalyticIK, np.ndarray] | None:
     solver = find(robot, frame)
     if isinstance(solver, str):
         return None
-    from .problem import frame_goals
+    from .problem import pose_matrix
 
-    goal = frame_goals(robot, {frame: target})[0]  # raises on NaN, a non-rotation, ...
-    H = np.eye(4)
-    H[:3, :3], H[:3, 3] = goal.rotation, goal.translation
-    return solver, H
+    return solver, pose_matrix(target, frame)  # raises on NaN, a non-rotation, ... as the numeric path
 
 
 METHODS = ("auto", "analytic", "numeric")
@@ -635,14 +656,6 @@ def dispatch(robot, targets, method: str) -> tuple[AnalyticIK, np.ndarray] | Non
     return found
 
 
-def frame_errors(M: pin.SE3, target: np.ndarray) -> dict[str, float]:
-    """IKResult's error summary of a frame at M against a 4x4 target: position (m), orientation (rad), max."""
-    dp = M.translation - target[:3, 3]
-    dr = pin.log3(M.rotation.dot(target[:3, :3].T))
-    return {"position": float(np.linalg.norm(dp)), "orientation": float(np.linalg.norm(dr)),
-            "max": float(max(np.abs(dp).max(), np.abs(dr).max()))}
-
-
 def solve_nearest(solver: AnalyticIK, target: np.ndarray, seed: np.ndarray, tol: float, t0: float, accept=None):
     """solve_ik's analytic path: the branch nearest `seed` (nq, within the limits) as an IKResult
     (``iterations``: values of the swept joint tried, 1 without one), and the smallest error of
@@ -657,9 +670,6 @@ def solve_nearest(solver: AnalyticIK, target: np.ndarray, seed: np.ndarray, tol:
     q = found[0] if found else seed
     if not found and found.nearest is not None and found.residual < solver.error(seed, target):
         q = found.nearest
-    data = solver._data()
-    pin.forwardKinematics(solver.model, data, q)
-    M = pin.updateFramePlacement(solver.model, data, solver.fid)
-    errors = {solver.frame: frame_errors(M, target)}
+    errors = {solver.frame: solver.errors(q, target)}
     return IKResult(q=q, success=bool(found), errors=errors, iterations=tried, restarts=0,
                     time=time.perf_counter() - t0, method=solver.method, reason=found.reason), found.residual

@@ -100,6 +100,14 @@ def _is_pose(H: np.ndarray) -> bool:
     return abs(det - 1.0) < 1e-6 and max(abs(v) for v in gram) < 1e-6
 
 
+def pose_matrix(target, frame: str) -> np.ndarray:
+    """The 4x4 matrix of a pose target (pinocchio.SE3 or 4x4), checked: finite, a proper rotation."""
+    H = target.homogeneous if isinstance(target, pin.SE3) else np.asarray(target, dtype=float)
+    if not _is_pose(H):
+        H = as_se3(target, f"target of frame '{frame}'").homogeneous  # raises the precise error
+    return H
+
+
 def frame_goals(robot, targets: dict) -> list[FrameGoal]:
     """Goals from a dict frame -> pinocchio.SE3 / 4x4 pose or (3,) position (m)."""
     if not targets:
@@ -108,9 +116,7 @@ def frame_goals(robot, targets: dict) -> list[FrameGoal]:
     for frame, target in targets.items():
         fid = robot.frame_id(frame)  # UnknownNameError with suggestions
         if isinstance(target, pin.SE3) or np.shape(target) == (4, 4):
-            H = target.homogeneous if isinstance(target, pin.SE3) else np.asarray(target, dtype=float)
-            if not _is_pose(H):
-                H = as_se3(target, f"target of frame '{frame}'").homogeneous  # raises the precise error
+            H = pose_matrix(target, frame)
             goals.append(FrameGoal(frame, fid, slice(row, row + 6), H[:3, 3].copy(), H[:3, :3].copy()))
             row += 6
         elif np.shape(target) == (3,):

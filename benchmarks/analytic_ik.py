@@ -1,0 +1,259 @@
+"""Closed-form IK (ik_toolkit.global_ik.analytic) side by side: EAIK called directly,
+roboticstoolbox's ik_LM, TRAC-IK (pytracik) and the numeric descent, on the TRAC-IK protocol;
+all_solutions per target; solve_many throughput; which example-robot-data arms decompose.
+
+    python benchmarks/analytic_ik.py [--samples 10000] [--repeats 3] [--robots ur5 panda] [--branches 2000]
+    python benchmarks/analytic_ik.py --catalog      # which robots get a closed form, and why not
+
+Protocol (as benchmarks/global_ik.py): joint configurations uniform within the URDF limits,
+target = FK pose of the end effector, every query from the mid-range configuration; success
+= each Cartesian component within 1e-5 and the joints within the limits (re-checked here with
+Robot.frame_pose), 5 ms timeout for the iterative solvers. Times: time.perf_counter around
+each call, mean over the successful queries. The solvers alternate within each repeat, so
+that they see the same load; quote the ratios.
+
+"EAIK direct" is the least a caller of EAIK must do for one answer within the limits: its
+C++ ``calculate_IK`` on the chain built by ik_toolkit (EAIK's URDF reader drops the tool
+offset), the least-squares rows dropped, the 2π representatives nearest the seed within the
+limits (AnalyticIK.into_limits), the nearest taken; on the Panda, the same per value of the
+locked joint's sweep. No forward-kinematics check, no error report.
+
+TRAC-IK (pytracik, extra ``bench``): ``TRAC_IK(base, tip, urdf, 5 ms, 1e-5, Speed)``; its URDF
+reader returns wrong joint limits for the Panda (all 0 but one), so the URDF limits are set
+with ``set_joint_limits``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+import warnings
+
+import numpy as np
+import pinocchio as pin
+
+import ik_toolkit as ikt
+from ik_toolkit import catalog
+from global_ik import ROBOTS, TIMEOUT, TOL, load, meets_protocol, protocol_targets, run_ours, run_rtb, summary
+
+BASES = {"ur5": "base_link", "panda": "panda_link0", "xarm7": "link_base"}
+
+
+def run_analytic(robot, frame, mid, targets) -> dict:
+    ok, times, values = [], [], []
+    for i, target in enumerate(targets):
+        t0 = time.perf_counter()
+        result = ikt.solve_ik(robot, {frame: target}, seed=mid, tol=TOL)
+        times.append(time.perf_counter() - t0)
+        good = result.success and meets_protocol(robot, result.q, frame, target)
+        if result.success and not good:
+            raise AssertionError(f"solve_ik claimed a success that fails the protocol check (target {i})")
+        ok.append(good)
+        values.append(result.iterations if result.method != "numeric" else 0)
+    extra = f"closed form, {np.mean(values):.1f} values of the swept joint" if robot.analytic_ik(frame).swept is not None else "closed form"
+    return summary("ik_toolkit solve_ik auto", ok, times, extra)
+
+
+def eaik_direct(solver, target: np.ndarray, mid: np.ndarray):
+    """The branch nearest `mid` within the limits from EAIK's C++ solver, None if there is none."""
+    ref = solver.angles_of(mid)
+    values = [None] if solver.swept is None else solver.sweep(float(ref[solver.swept]))
+    for fixed in values:
+        Q, ls = solver._raw(target, fixed)
+        A, inside = solver.into_limits(Q, ref)
+        inside &= ~ls
+        if inside.any():
+            A = A[inside]
+            return A[np.argmin(((A - ref) ** 2).sum(axis=1))]
+    return None
+
+
+def run_eaik(robot, frame, mid, targets) -> dict:
+    solver = robot.analytic_ik(frame)
+    ok, times = [], []
+    for target in targets:
+        H = target.homogeneous
+        t0 = time.perf_counter()
+        angles = eaik_direct(solver, H, mid)
+        times.append(time.perf_counter() - t0)
+        ok.append(angles is not None and meets_protocol(robot, solver.configuration(angles, mid), frame, target))
+    return summary("EAIK direct (C++)", ok, times)
+
+
+def run_tracik(name, robot, frame, mid, targets) -> dict | None:
+    try:
+        import pytracik
+    except ImportError:
+        print("  pytracik not installed (pip install ik_toolkit[bench]): skipped")
+        return None
+    urdf = (catalog.example_robot_data_dir() / ROBOTS[name][0]).read_text()
+    solver = pytracik.TRAC_IK(BASES[name], frame, urdf, TIMEOUT, TOL, pytracik.SolveType.Speed)
+    n = pytracik.get_num_joints(solver)
+    lim = robot.limits
+    pytracik.set_joint_limits(solver, list(lim.lower[:n]), list(lim.upper[:n]))  # its URDF reader gets the Panda's wrong
+    q0 = mid[:n].copy()
+    ok, times = [], []
+    for target in targets:
+        x = pin.Quaternion(target.rotation)
+        p = target.translation
+        t0 = time.perf_counter()
+        out = pytracik.ik(solver, q0, p[0], p[1], p[2], x.x, x.y, x.z, x.w)  # [status, q...]
+        times.append(time.perf_counter() - t0)
+        q = mid.copy()
+        q[:n] = out[1:]
+        ok.append(out[0] >= 0 and meets_protocol(robot, q, frame, target))
+    return summary("TRAC-IK (pytracik, C++)", ok, times)
+
+
+def branches(n: int, numeric: int, seed: int = 5) -> None:
+    """all_solutions per UR5 target: closed form, EAIK's raw call, the descents (a few targets)."""
+    robot = ikt.load_robot("ur5")
+    solver = robot.analytic_ik("tool0")
+    rng = np.random.default_rng(seed)
+    targets = [robot.frame_pose(rng.uniform(-np.pi, np.pi, 6), "tool0") for _ in range(n)]
+    print(f"\nall_solutions, {n} UR5 targets (uniform joints), reference = home")
+    rows = {"analytic": [], "eaik": [], "numeric": []}
+    counts = {}
+    for T in targets:
+        H = T.homogeneous
+        t0 = time.perf_counter()
+        found = ikt.all_solutions(robot, {"tool0": T})
+        rows["analytic"].append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        raw = solver._solver.calculate_IK(H)
+        rows["eaik"].append(time.perf_counter() - t0)
+        assert len(found) == int((~np.asarray(raw.is_LS)).sum())
+        counts[len(found)] = counts.get(len(found), 0) + 1
+    agree = 0
+    for T in targets[:numeric]:
+        t0 = time.perf_counter()
+        found = ikt.all_solutions(robot, {"tool0": T}, method="numeric")
+        rows["numeric"].append(time.perf_counter() - t0)
+        agree += len(found) == len(ikt.all_solutions(robot, {"tool0": T}))
+    print(f"  branch counts {dict(sorted(counts.items()))} (equal to EAIK's own on every target)")
+    for key, label in (("analytic", "ik_toolkit all_solutions (closed form)"), ("eaik", "EAIK calculate_IK alone"),
+                       ("numeric", f"ik_toolkit all_solutions numeric ({numeric} targets)")):
+        t = np.array(rows[key]) * 1e3
+        if t.size:
+            print(f"  {label:<44} median {np.median(t):8.3f} ms   mean {t.mean():8.3f} ms")
+    print(f"  numeric branch counts equal to the closed form's on {agree}/{numeric} targets")
+    ratio = np.median(rows["analytic"]) / np.median(rows["eaik"])
+    print(f"  median-time ratio all_solutions / EAIK calculate_IK: {ratio:.1f}")
+
+
+def throughput(n: int) -> None:
+    """solve_many on the closed form against a loop of solve_ik; a reachability map."""
+    robot = ikt.load_robot("ur5")
+    mid, _, targets = protocol_targets(robot, "tool0", n, seed=99)
+    jobs = [{"tool0": T} for T in targets]
+    t0 = time.perf_counter()
+    loop = [ikt.solve_ik(robot, job, seed=mid) for job in jobs]
+    t_loop = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    many = ikt.solve_many(robot, jobs, seed=mid, progress=False)
+    t_many = time.perf_counter() - t0
+    same = all(np.array_equal(a.q, b.q) for a, b in zip(loop, many))
+    print(f"\nsolve_many, {n} UR5 TRAC-IK targets: {n / t_many:.0f} targets/s ({n / t_loop:.0f} for a loop of solve_ik; "
+          f"identical: {same}; success {np.mean([r.success for r in many]):.4f})")
+    positions = ikt.global_ik.grid([-1.0, -1.0, -0.2], [1.0, 1.0, 1.0], 0.1)
+    t0 = time.perf_counter()
+    reach = ikt.reachability_map(robot, "tool0", positions, orientations=20, progress=False)
+    seconds = time.perf_counter() - t0
+    print(f"reachability_map UR5 tool0: {reach.reachable.size} poses ({len(positions)} positions x 20 orientations) "
+          f"in {seconds:.2f} s ({reach.reachable.size / seconds:.0f} poses/s), {100 * reach.fraction.mean():.1f} % reachable")
+
+
+# example-robot-data arms: (label, URDF below robots/, frame, floating base)
+CATALOG = [
+    ("UR3", "ur_description/urdf/ur3_robot.urdf", "tool0", False),
+    ("UR5", "ur_description/urdf/ur5_robot.urdf", "tool0", False),
+    ("UR10", "ur_description/urdf/ur10_robot.urdf", "tool0", False),
+    ("Panda", "panda_description/urdf/panda.urdf", "panda_hand_tcp", False),
+    ("xArm7", "xarm_description/urdf/xarm7.urdf", "link_eef", False),
+    ("Kinova Gen2 (j2s6s200)", "kinova_description/robots/kinova.urdf", "j2s6s200_end_effector", False),
+    ("Unitree Z1", "z1_description/urdf/z1.urdf", "link06", False),
+    ("SO-100", "so_arm_description/urdf/so100.urdf", "gripper", False),
+    ("Baxter left arm", "baxter_description/urdf/baxter.urdf", "left_gripper", False),
+    ("PR2 left arm", "pr2_description/urdf/pr2.urdf", "l_gripper_tool_frame", False),
+    ("Tiago arm", "tiago_description/robots/tiago.urdf", "arm_tool_link", False),
+    ("Talos left arm (fixed base)", "talos_data/robots/talos_left_arm.urdf", "gripper_left_base_link", False),
+    ("Talos left arm (floating base)", "talos_data/robots/talos_reduced.urdf", "gripper_left_base_link", True),
+    ("Double pendulum", "double_pendulum_description/urdf/double_pendulum.urdf", "link2", False),
+]
+
+
+def catalog_report() -> None:
+    root = catalog.example_robot_data_dir()
+    print("example-robot-data arms: closed form (EAIK family) or why not")
+    for label, urdf, frame, floating in CATALOG:
+        path = root / urdf
+        if not path.is_file():
+            print(f"  {label:<32} (no {urdf} in this example-robot-data)")
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            robot = ikt.Robot.from_urdf(path, floating_base=floating, name=label)
+        if frame not in robot.frame_names:
+            print(f"  {label:<32} (no frame {frame})")
+            continue
+        from ik_toolkit.global_ik.analytic import find
+
+        entry = find(robot, frame)
+        if isinstance(entry, str):
+            print(f"  {label:<32} {frame:<24} none: {entry}")
+        else:
+            swept = "" if entry.swept is None else f", sweeping {robot.model.names[entry.joints[entry.swept]]}"
+            print(f"  {label:<32} {frame:<24} {entry.family}{swept}")
+
+
+def _median(rows: list[dict], key: str) -> float:
+    return float(np.median([row[key] for row in rows]))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=10000)
+    parser.add_argument("--robots", nargs="+", default=["ur5", "panda"], choices=["ur5", "panda"])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeats", type=int, default=3, help="protocol runs per robot; medians are quoted")
+    parser.add_argument("--branches", type=int, default=2000, help="UR5 targets for all_solutions (0: skip)")
+    parser.add_argument("--numeric-branches", type=int, default=20, help="of which solved by the descents too")
+    parser.add_argument("--throughput", type=int, default=10000, help="targets for solve_many (0: skip)")
+    parser.add_argument("--catalog", action="store_true", help="only list which robots get a closed form")
+    args = parser.parse_args()
+    if args.catalog:
+        catalog_report()
+        return
+    print(f"TRAC-IK protocol: {args.samples} samples, tol {TOL}, timeout {TIMEOUT * 1e3:.0f} ms for the iterative "
+          f"solvers, load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    for name in args.robots:
+        robot = load(name)
+        frame = ROBOTS[name][1]
+        mid, _, targets = protocol_targets(robot, frame, args.samples, args.seed)
+        print(f"{name} ({frame}): {robot.analytic_ik(frame)}")
+        runs = {"auto": [], "eaik": [], "rtb": [], "tracik": [], "numeric": []}
+        for _ in range(args.repeats):
+            runs["auto"].append(run_analytic(robot, frame, mid, targets))
+            runs["eaik"].append(run_eaik(robot, frame, mid, targets))
+            for key, row in (("rtb", run_rtb(name, robot, frame, mid, targets)),
+                             ("tracik", run_tracik(name, robot, frame, mid, targets)),
+                             ("numeric", run_ours(robot, frame, mid, targets, method="numeric"))):
+                if row is not None:
+                    runs[key].append(row)
+        print(f"  medians of {args.repeats} runs (success %, mean ms, ratio of mean times to ik_toolkit auto):")
+        base = [row["mean_ms"] for row in runs["auto"]]
+        for key, label in (("auto", "ik_toolkit solve_ik auto"), ("eaik", "EAIK direct"), ("rtb", "roboticstoolbox ik_LM"),
+                           ("tracik", "TRAC-IK"), ("numeric", "ik_toolkit solve_ik numeric")):
+            if runs[key]:
+                ratio = np.median([row["mean_ms"] / b for row, b in zip(runs[key], base)])
+                print(f"    {label:<28} {100 * _median(runs[key], 'success'):7.2f} %   {_median(runs[key], 'mean_ms'):7.3f} ms"
+                      f"   x{ratio:6.2f}")
+    if args.branches:
+        branches(args.branches, args.numeric_branches)
+    if args.throughput:
+        throughput(args.throughput)
+
+
+if __name__ == "__main__":
+    main()
