@@ -247,3 +247,65 @@ def test_solve_many_and_reachability_take_the_closed_form(ur5):
         for j, R in enumerate(reach.orientations):
             assert reach.reachable[i, j] == bool(ur5.analytic_ik().solve(pin.SE3(R, p), ur5.home)[0])
     assert 0 < reach.fraction.mean() < 1
+
+
+def panda_at_a_table():
+    """A Panda with a table in front of it: a box from x = 0.35 m, its top 0.45 m above the base."""
+    import coal
+
+    panda = ikt.load_robot("panda")
+    panda.add_obstacle("table", coal.Box(0.8, 1.2, 0.1), pin.SE3(np.eye(3), np.array([0.75, 0.0, 0.4])))
+    return panda
+
+
+def test_collision_checked_solutions_do_not_touch_the_table():
+    """TCP targets just above the table, reachable without contact, solved from random seeds:
+    with collision=True no answer (closed form, or descent) has an original mesh in contact,
+    self or table; all_solutions drops the branches that do touch (several targets have some)."""
+    from ik_toolkit.collision.validity import ValidityChecker
+
+    panda = panda_at_a_table()
+    checker = ValidityChecker(panda, margin=0.0)
+    rng = np.random.default_rng(4)
+    frame = "panda_hand_tcp"
+    targets = []
+    while len(targets) < 30:
+        q = panda.random_configuration(rng)
+        T = panda.frame_pose(q, frame)
+        if 0.47 < T.translation[2] < 0.7 and T.translation[0] > 0.4 and checker.is_valid_on_meshes(q):
+            targets.append((q, T, panda.random_configuration(rng)))
+    solved = {"analytic": 0, "numeric": 0}
+    pruned = touching = 0
+    for q, T, seed in targets:
+        plain = ikt.solve_ik(panda, {frame: T}, seed=seed)
+        touching += checker.mesh_collision(plain.q) is not None
+        for method in ("analytic", "numeric"):
+            result = ikt.solve_ik(panda, {frame: T}, seed=seed, collision=True, method=method,
+                                  timeout=None, max_iterations=2000)
+            if result.success:
+                solved[method] += 1
+                assert checker.mesh_collision(result.q) is None and checker.mesh_clearance(result.q) > 0.0
+                assert np.max(np.abs(components(panda, result.q, frame, T))) <= 1e-5
+        every = ikt.all_solutions(panda, {frame: T}, reference=q)
+        free = ikt.all_solutions(panda, {frame: T}, reference=q, collision=True)
+        assert all(checker.mesh_collision(p) is None for p in free)
+        assert all(any(np.array_equal(p, e) for e in every) for p in free)
+        pruned += len(free) < len(every)
+    assert solved["analytic"] == 30 and solved["numeric"] >= 27
+    assert pruned >= 3 and touching >= 3  # the check matters here
+
+
+def test_an_answer_only_in_collision_is_no_answer():
+    """The UR5 told to put tool0 inside a box obstacle: every branch touches it."""
+    import coal
+
+    ur5 = ikt.load_robot("ur5")
+    T = ur5.frame_pose(np.array([0.3, -1.0, 1.2, -0.5, 0.8, 0.1]), "tool0")
+    ur5.add_obstacle("block", coal.Box(0.1, 0.1, 0.1), pin.SE3(np.eye(3), T.translation))
+    assert len(ikt.all_solutions(ur5, {"tool0": T})) >= 2
+    found = ikt.all_solutions(ur5, {"tool0": T}, collision=True)
+    assert found == [] and "collision" in found.reason
+    result = ikt.solve_ik(ur5, {"tool0": T}, collision=True)
+    assert not result.success and "collision" in result.reason
+    with pytest.raises(ikt.InvalidSettingError, match="collision"):
+        ikt.solve_ik(ur5, {"tool0": T}, collision="yes")

@@ -186,6 +186,10 @@ class ValidityChecker:
             return self._colliding_pair(gm, gd)
         return None
 
+    def is_valid_on_meshes(self, q) -> bool:
+        """:meth:`is_valid`, then no original mesh in contact (the final check of an IK answer)."""
+        return self.is_valid(q) and self.mesh_collision(q) is None
+
     def mesh_clearance(self, q) -> float:
         """Smallest distance (m) between enabled pairs of the original meshes and the obstacles (ms per call)."""
         q = self.robot.check_q(q)

@@ -18,6 +18,7 @@ import pinocchio as pin
 from ..errors import InvalidSettingError, check_positive
 from . import analytic
 from .analytic import Branch, Solutions
+from .collision_check import configuration_filter
 from .joints import TWO_PI
 from .problem import IKProblem
 from .solver import Budget, LMSettings, as_generator, descend, scratch_robot
@@ -56,7 +57,7 @@ def branch_difference(problem: IKProblem, q0: np.ndarray, q1: np.ndarray) -> np.
 
 def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeout: float | None = 2.0,
                   tol: float = 1e-5, min_distance: float = 1e-3, patience: int | None = 100, rng=0,
-                  settings: LMSettings = LMSettings(), method: str = "auto") -> Solutions:
+                  settings: LMSettings = LMSettings(), method: str = "auto", collision=False) -> Solutions:
     """The distinct solution branches of `targets`, nearest to `reference` first.
 
     One pose of a frame whose chain decomposes (``ik_toolkit.global_ik.analytic``) is solved
@@ -81,6 +82,8 @@ def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeou
         method: ``"auto"``, ``"analytic"`` (NoAnalyticFamilyError where it does not apply)
             or ``"numeric"``; see above. `attempts`, `timeout`, `min_distance`, `patience`,
             `rng` and `settings` are the descents' (unused by the closed form).
+        collision: True (or a ValidityChecker) drops the branches in self-collision or
+            touching the robot's obstacles (``ik_toolkit.global_ik.collision_check``).
 
     Returns:
         Solutions: a list of configurations (size nq), each within the joint limits and
@@ -97,10 +100,12 @@ def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeou
     if patience is not None and (not isinstance(patience, (int, np.integer)) or patience < 1):
         raise InvalidSettingError(f"patience must be an integer >= 1 or None, got {patience!r}")
     closed_form = analytic.dispatch(robot, targets, method)
+    accept = configuration_filter(robot, collision)
     reference = robot.check_q(robot.home if reference is None else reference, "reference")
     if closed_form is not None:
         solver, target = closed_form
-        found = solver.solve(target, robot.clip_to_limits(reference.copy()), check_positive(tol, "tol (m, rad)"))[0]
+        found = solver.solve(target, robot.clip_to_limits(reference.copy()), check_positive(tol, "tol (m, rad)"),
+                             accept=accept)[0]
         if found or method == "analytic" or not found.residual < analytic.NEAR_MISS:
             return found
         # EAIK found no exact branch but came close: next to a singularity it can miss a
@@ -136,15 +141,18 @@ def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeou
                 break
         if budget.exhausted:
             break
-    branches = []
+    branches, rejected = [], 0
     for q in found:
         success, errors = problem.report(q, problem.evaluate(q)[0])
-        if success:
+        if success and accept is not None and not accept(q):
+            rejected += 1
+        elif success:
             # The motion to the representative (nearest the reference within the limits), as the closed form's.
             distance = float(np.linalg.norm(pin.difference(problem.model, reference, q)[problem.joints.active]))
             branches.append(Branch(q, None, max(e["max"] for e in errors.values() if "max" in e), distance))
     branches.sort(key=lambda b: b.distance)
-    reason = "" if branches else f"no solution found by {k + 1} descents (unreachable, or outside the joint limits)"
+    reason = "" if branches else (f"every solution found is in collision ({rejected} rejected)" if rejected else
+                                  f"no solution found by {k + 1} descents (unreachable, or outside the joint limits)")
     return Solutions(branches, reason, "numeric")
 
 

@@ -34,6 +34,7 @@ from scipy.linalg.lapack import dposv
 
 from ..errors import InvalidSettingError, check_positive
 from . import analytic
+from .collision_check import configuration_filter
 from .problem import IKProblem
 
 # Keeps J Jᵀ + λ I invertible when a row or a column of J vanishes (a finger that does
@@ -407,7 +408,7 @@ def as_generator(rng) -> np.random.Generator:
 
 def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: float = 1e-5, *,
              max_iterations: int | None = None, rng=0, settings: LMSettings = LMSettings(),
-             method: str = "auto") -> IKResult:
+             method: str = "auto", collision=False) -> IKResult:
     """A configuration that meets `targets`, from `seed` then from random restarts.
 
     Args:
@@ -430,8 +431,12 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
         method: ``"auto"``: one pose of a frame whose chain decomposes (see
             ``ik_toolkit.global_ik.analytic``) takes the closed-form branch nearest the seed,
             and the descent if none is found but EAIK's least-squares solutions come within
-            ``analytic.NEAR_MISS`` (next to a singularity); anything else the descent. ``"analytic"``: the closed form only (NoAnalyticFamilyError if it does
-            not apply). ``"numeric"``: the descent only.
+            ``analytic.NEAR_MISS`` (next to a singularity); anything else the descent.
+            ``"analytic"``: the closed form only (NoAnalyticFamilyError if it does not
+            apply). ``"numeric"``: the descent only.
+        collision: True (or a ValidityChecker) rejects configurations in self-collision or
+            touching the robot's obstacles (``ik_toolkit.global_ik.collision_check``): the
+            next closed-form branch, or a restart of the descent, is tried instead.
 
     Returns:
         IKResult. An unreachable target is not an error: success is False and q is the
@@ -440,9 +445,10 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
     t0 = time.perf_counter()
     check_budget(timeout, max_iterations)
     closed_form = analytic.dispatch(robot, targets, method)
+    accept = configuration_filter(robot, collision)
     if closed_form is not None:
         start = robot.clip_to_limits(robot.check_q(robot.home if seed is None else seed, "seed"))
-        result, residual = analytic.solve_nearest(*closed_form, start, check_positive(tol, "tol (m, rad)"), t0)
+        result, residual = analytic.solve_nearest(*closed_form, start, check_positive(tol, "tol (m, rad)"), t0, accept)
         if result.success or method == "analytic" or not residual < analytic.NEAR_MISS:
             return result  # a miss by more than NEAR_MISS is out of reach: no descent
     problem = IKProblem(robot, targets, tol, scratch=scratch_robot(robot), length_scale=settings.length_scale)
@@ -452,11 +458,16 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
     budget = Budget(timeout, max_iterations)
     generator = None
     best, restarts = None, 0
-    failed = []  # where the descents so far ended, short of the goals
+    failed = []  # where the descents so far ended, short of the goals (or in collision)
+    rejected, best_rejected = 0, False
     result = descend(problem, q0, budget, settings, settings.seed_damping)
     while True:
-        if best is None or result.G < best.G:
-            best = result
+        valid = not (result.converged and accept is not None and not accept(result.q))
+        if not valid:  # a solution in collision: restart elsewhere
+            rejected += 1
+            result = Descent(result.q, result.r, result.G, False)
+        if best is None or (valid and (best_rejected or result.G < best.G)):
+            best, best_rejected = result, not valid
         if result.converged or budget.exhausted:
             break
         failed.append(result.q)
@@ -469,8 +480,11 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
         result = descend(problem, start[0], budget, settings, evaluated=start[1], avoid=avoid)
     q, r = best.q, best.r
     if best.converged and problem.preferences:
-        q = refine(problem, q, budget, settings)
-        r = problem.evaluate(q)[0]
+        refined = refine(problem, q, budget, settings)
+        if accept is None or accept(refined):
+            q, r = refined, problem.evaluate(refined)[0]
     success, errors = problem.report(q, r)
+    success = success and not best_rejected
+    reason = f"in collision: {rejected} solution(s) rejected" if rejected and not success else ""
     return IKResult(q=q, success=success, errors=errors, iterations=budget.iterations, restarts=restarts,
-                    time=time.perf_counter() - t0)
+                    time=time.perf_counter() - t0, reason=reason)
