@@ -1,8 +1,10 @@
 """Closed-form IK (ik_toolkit.global_ik.analytic) side by side: EAIK called directly,
 roboticstoolbox's ik_LM, TRAC-IK (pytracik) and the numeric descent, on the TRAC-IK protocol;
-all_solutions per target; solve_many throughput; which example-robot-data arms decompose.
+all_solutions per target; solve_many throughput; collision-checked solves of a Panda at a
+table; which example-robot-data arms decompose.
 
     python benchmarks/analytic_ik.py [--samples 10000] [--repeats 3] [--robots ur5 panda] [--branches 2000]
+                                     [--throughput 10000] [--collision 1000]
     python benchmarks/analytic_ik.py --catalog      # which robots get a closed form, and why not
 
 Protocol (as benchmarks/global_ik.py): joint configurations uniform within the URDF limits,
@@ -35,7 +37,7 @@ import pinocchio as pin
 
 import ik_toolkit as ikt
 from ik_toolkit import catalog
-from global_ik import ROBOTS, TIMEOUT, TOL, load, meets_protocol, protocol_targets, run_ours, run_rtb, summary
+from global_ik import ROBOTS, TIMEOUT, TOL, meets_protocol, protocol_robots, protocol_targets, run_ours, run_rtb, summary
 
 BASES = {"ur5": "base_link", "panda": "panda_link0", "xarm7": "link_base"}
 
@@ -147,21 +149,60 @@ def throughput(n: int) -> None:
     robot = ikt.load_robot("ur5")
     mid, _, targets = protocol_targets(robot, "tool0", n, seed=99)
     jobs = [{"tool0": T} for T in targets]
-    t0 = time.perf_counter()
-    loop = [ikt.solve_ik(robot, job, seed=mid) for job in jobs]
-    t_loop = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    many = ikt.solve_many(robot, jobs, seed=mid, progress=False)
-    t_many = time.perf_counter() - t0
+    t_loop, t_many = [], []
+    for _ in range(3):  # alternated; the fastest of each is quoted
+        t0 = time.perf_counter()
+        loop = [ikt.solve_ik(robot, job, seed=mid) for job in jobs]
+        t_loop.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        many = ikt.solve_many(robot, jobs, seed=mid, progress=False)
+        t_many.append(time.perf_counter() - t0)
     same = all(np.array_equal(a.q, b.q) for a, b in zip(loop, many))
-    print(f"\nsolve_many, {n} UR5 TRAC-IK targets: {n / t_many:.0f} targets/s ({n / t_loop:.0f} for a loop of solve_ik; "
-          f"identical: {same}; success {np.mean([r.success for r in many]):.4f})")
-    positions = ikt.global_ik.grid([-1.0, -1.0, -0.2], [1.0, 1.0, 1.0], 0.1)
+    print(f"\nsolve_many, {n} UR5 TRAC-IK targets (fastest of 3): {n / min(t_many):.0f} targets/s "
+          f"({n / min(t_loop):.0f} for a loop of solve_ik; identical: {same}; success {np.mean([r.success for r in many]):.4f})")
+    positions = ikt.global_ik.grid([-1.0, -1.0, -0.2], [1.0, 1.0, 1.0], 0.15)
     t0 = time.perf_counter()
     reach = ikt.reachability_map(robot, "tool0", positions, orientations=20, progress=False)
     seconds = time.perf_counter() - t0
     print(f"reachability_map UR5 tool0: {reach.reachable.size} poses ({len(positions)} positions x 20 orientations) "
           f"in {seconds:.2f} s ({reach.reachable.size / seconds:.0f} poses/s), {100 * reach.fraction.mean():.1f} % reachable")
+
+
+def collision_checked(n: int, seed: int = 4) -> None:
+    """Panda with a table in front (a box from x = 0.35 m, top 0.45 m above the base): TCP
+    targets 2-25 cm above it from configurations free of contact, seeds uniform within the
+    limits; every answer checked on the original meshes (contact, and exact clearance > 0)."""
+    import coal
+
+    from ik_toolkit.collision.validity import ValidityChecker
+
+    panda = ikt.load_robot("panda")
+    panda.add_obstacle("table", coal.Box(0.8, 1.2, 0.1), pin.SE3(np.eye(3), np.array([0.75, 0.0, 0.4])))
+    checker = ValidityChecker(panda, margin=0.0)
+    frame = "panda_hand_tcp"
+    rng = np.random.default_rng(seed)
+    cases = []
+    while len(cases) < n:
+        q = panda.random_configuration(rng)
+        T = panda.frame_pose(q, frame)
+        if 0.47 < T.translation[2] < 0.7 and T.translation[0] > 0.4 and checker.is_valid_on_meshes(q):
+            cases.append((T, panda.random_configuration(rng)))
+    print(f"\ncollision-checked solve_ik, Panda in front of a table, {n} targets just above it, random seeds")
+    for collision in (False, True):
+        ok, times, touching, clearance = [], [], 0, np.inf
+        for T, seed_q in cases:
+            t0 = time.perf_counter()
+            result = ikt.solve_ik(panda, {frame: T}, seed=seed_q, collision=collision)
+            times.append(time.perf_counter() - t0)
+            good = result.success and meets_protocol(panda, result.q, frame, T)
+            ok.append(good)
+            if good:
+                contact = checker.mesh_collision(result.q) is not None
+                touching += contact
+                if not contact:
+                    clearance = min(clearance, checker.mesh_clearance(result.q))
+        summary(f"collision={collision}", ok, times,
+                f"answers touching (original meshes): {touching}, smallest clearance of the others {1e3 * clearance:.2f} mm")
 
 
 # example-robot-data arms: (label, URDF below robots/, frame, floating base)
@@ -220,6 +261,7 @@ def main() -> None:
     parser.add_argument("--branches", type=int, default=2000, help="UR5 targets for all_solutions (0: skip)")
     parser.add_argument("--numeric-branches", type=int, default=20, help="of which solved by the descents too")
     parser.add_argument("--throughput", type=int, default=10000, help="targets for solve_many (0: skip)")
+    parser.add_argument("--collision", type=int, default=1000, help="Panda-and-table targets (0: skip)")
     parser.add_argument("--catalog", action="store_true", help="only list which robots get a closed form")
     args = parser.parse_args()
     if args.catalog:
@@ -227,10 +269,7 @@ def main() -> None:
         return
     print(f"TRAC-IK protocol: {args.samples} samples, tol {TOL}, timeout {TIMEOUT * 1e3:.0f} ms for the iterative "
           f"solvers, load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    for name in args.robots:
-        robot = load(name)
-        frame = ROBOTS[name][1]
-        mid, _, targets = protocol_targets(robot, frame, args.samples, args.seed)
+    for name, robot, frame, mid, targets in protocol_robots(args.robots, args.samples, args.seed):
         print(f"{name} ({frame}): {robot.analytic_ik(frame)}")
         runs = {"auto": [], "eaik": [], "rtb": [], "tracik": [], "numeric": []}
         for _ in range(args.repeats):
@@ -253,6 +292,8 @@ def main() -> None:
         branches(args.branches, args.numeric_branches)
     if args.throughput:
         throughput(args.throughput)
+    if args.collision:
+        collision_checked(args.collision)
 
 
 if __name__ == "__main__":

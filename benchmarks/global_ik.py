@@ -57,6 +57,15 @@ def protocol_targets(robot, frame: str, n: int, seed: int) -> tuple[np.ndarray, 
     return mid, samples, [robot.frame_pose(q, frame) for q in samples]
 
 
+def protocol_robots(names, samples: int, seed: int):
+    """(name, robot, frame, mid-range start, targets) of each robot of `names`, as the protocol runs need."""
+    for name in names:
+        robot = load(name)
+        frame = ROBOTS[name][1]
+        mid, _, targets = protocol_targets(robot, frame, samples, seed)
+        yield name, robot, frame, mid, targets
+
+
 def meets_protocol(robot, q: np.ndarray, frame: str, target: pin.SE3) -> bool:
     M = robot.frame_pose(q, frame)
     err = np.concatenate((M.translation - target.translation, pin.log3(M.rotation @ target.rotation.T)))
@@ -190,10 +199,7 @@ def main() -> None:
     args = parser.parse_args()
     print(f"TRAC-IK protocol: {args.samples} samples, tol {TOL}, timeout {TIMEOUT * 1e3:.0f} ms, "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    for name in args.robots:
-        robot = load(name)
-        frame = ROBOTS[name][1]
-        mid, _, targets = protocol_targets(robot, frame, args.samples, args.seed)
+    for name, robot, frame, mid, targets in protocol_robots(args.robots, args.samples, args.seed):
         print(f"{name} ({frame}, {len(robot.limits.q_index)} bounded joints)")
         runs = {"ours": [], "rtb": []}
         for _ in range(args.repeats):  # the two libraries alternate, so both see the same load

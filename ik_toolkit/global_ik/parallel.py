@@ -28,7 +28,8 @@ import numpy as np
 from ..errors import DimensionError, InvalidSettingError
 from . import analytic
 from .problem import IKProblem
-from .solver import IKResult, check_budget, scratch_robot, solve_ik
+from .collision_check import configuration_filter
+from .solver import IKResult, check_budget, scratch_robot, solve_closed_form, solve_ik
 
 
 def _portable(robot) -> tuple[str, bytes]:
@@ -95,9 +96,12 @@ def solve_many(robot, targets: Sequence, seed=None, *, workers: int | None = Non
     tol = options.get("tol", 1e-5)
     # Poses with a closed form (tens of µs each) are solved here: shipping them to processes
     # costs more than solving them. Their dispatch validates them.
-    closed_form = client is None and workers is None and n > 0 and \
-        all(analytic.dispatch(robot, t, options.get("method", "auto")) is not None for t in targets)
-    if not closed_form:
+    closed_form = None
+    if client is None and workers is None and n > 0 and options.get("method", "auto") != "numeric":
+        closed_form = [analytic.dispatch(robot, t, options.get("method", "auto")) for t in targets]
+        if any(c is None for c in closed_form):
+            closed_form = None
+    if closed_form is None:
         scratch = scratch_robot(robot)
         for t in targets:  # malformed targets (unknown frame, NaN ...) fail here, not in a worker
             IKProblem(robot, t, tol, scratch=scratch)
@@ -113,8 +117,10 @@ def solve_many(robot, targets: Sequence, seed=None, *, workers: int | None = Non
         finally:
             if owned:
                 client.close()
+    if closed_form is not None:
+        return _closed_forms(robot, closed_form, targets, seeds, entropy, options, progress)
     workers = workers or os.cpu_count() or 1
-    if workers == 1 or n == 1 or closed_form:
+    if workers == 1 or n == 1:
         return _serial(robot, targets, seeds, entropy, options, progress)
     size = chunk_size or _chunk_size(n, workers)
     return _on_processes(workers, robot, _chunks(targets, seeds, size), entropy, options, progress, n)
@@ -152,6 +158,21 @@ def _serial(robot, targets, seeds, entropy, options, progress) -> list[IKResult]
     with _bar(progress, len(targets)) as bar:
         for i, (t, s) in enumerate(zip(targets, seeds)):
             results.extend(_solve_chunk(robot, i, [t], [s], entropy, options))
+            bar.update(1)
+    return results
+
+
+def _closed_forms(robot, closed_form, targets, seeds, entropy, options, progress) -> list[IKResult]:
+    """Every target by its dispatched closed form, in this process; solve_ik for the near misses."""
+    import time
+
+    accept = configuration_filter(robot, options.get("collision", False))
+    tol, method = options.get("tol", 1e-5), options.get("method", "auto")
+    results = []
+    with _bar(progress, len(targets)) as bar:
+        for i, (dispatched, t, s) in enumerate(zip(closed_form, targets, seeds)):
+            result = solve_closed_form(robot, dispatched, s, tol, method, accept, time.perf_counter())
+            results.append(result if result is not None else _solve_chunk(robot, i, [t], [s], entropy, options)[0])
             bar.update(1)
     return results
 

@@ -406,6 +406,16 @@ def as_generator(rng) -> np.random.Generator:
     return rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
 
 
+def solve_closed_form(robot, closed_form, seed, tol: float, method: str, accept, t0: float) -> IKResult | None:
+    """solve_ik's closed-form path for ``analytic.dispatch``'s (solver, 4x4 target): its IKResult,
+    or None when the descent should try (no branch, but a near miss: see ``analytic.NEAR_MISS``)."""
+    start = robot.clip_to_limits(robot.check_q(robot.home if seed is None else seed, "seed"))
+    result, residual = analytic.solve_nearest(*closed_form, start, check_positive(tol, "tol (m, rad)"), t0, accept)
+    if result.success or method == "analytic" or not residual < analytic.NEAR_MISS:
+        return result  # a miss by more than NEAR_MISS is out of reach: no descent
+    return None
+
+
 def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: float = 1e-5, *,
              max_iterations: int | None = None, rng=0, settings: LMSettings = LMSettings(),
              method: str = "auto", collision=False) -> IKResult:
@@ -447,10 +457,9 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
     closed_form = analytic.dispatch(robot, targets, method)
     accept = configuration_filter(robot, collision)
     if closed_form is not None:
-        start = robot.clip_to_limits(robot.check_q(robot.home if seed is None else seed, "seed"))
-        result, residual = analytic.solve_nearest(*closed_form, start, check_positive(tol, "tol (m, rad)"), t0, accept)
-        if result.success or method == "analytic" or not residual < analytic.NEAR_MISS:
-            return result  # a miss by more than NEAR_MISS is out of reach: no descent
+        result = solve_closed_form(robot, closed_form, seed, tol, method, accept, t0)
+        if result is not None:
+            return result
     problem = IKProblem(robot, targets, tol, scratch=scratch_robot(robot), length_scale=settings.length_scale)
     q0 = problem.joints.into_limits(robot.check_q(robot.home if seed is None else seed, "seed"))
     # The clock starts after the set-up: a first call also builds the robot's cached joint
