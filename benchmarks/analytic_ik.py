@@ -53,7 +53,7 @@ def run_analytic(robot, frame, mid, targets) -> dict:
             raise AssertionError(f"solve_ik claimed a success that fails the protocol check (target {i})")
         ok.append(good)
         values.append(result.iterations if result.method != "numeric" else 0)
-    extra = f"closed form, {np.mean(values):.1f} values of the swept joint" if robot.analytic_ik(frame).swept is not None else "closed form"
+    extra = f"closed form, {np.mean(values):.1f} values of the swept joint" if ikt.analytic_ik(robot, frame).swept is not None else "closed form"
     return summary("ik_toolkit solve_ik auto", ok, times, extra)
 
 
@@ -72,7 +72,7 @@ def eaik_direct(solver, target: np.ndarray, mid: np.ndarray):
 
 
 def run_eaik(robot, frame, mid, targets) -> dict:
-    solver = robot.analytic_ik(frame)
+    solver = ikt.analytic_ik(robot, frame)
     ok, times = [], []
     for target in targets:
         H = target.homogeneous
@@ -111,7 +111,7 @@ def run_tracik(name, robot, frame, mid, targets) -> dict | None:
 def branches(n: int, numeric: int, seed: int = 5) -> None:
     """all_solutions per UR5 target: closed form, EAIK's raw call, the descents (a few targets)."""
     robot = ikt.load_robot("ur5")
-    solver = robot.analytic_ik("tool0")
+    solver = ikt.analytic_ik(robot, "tool0")
     rng = np.random.default_rng(seed)
     targets = [robot.frame_pose(rng.uniform(-np.pi, np.pi, 6), "tool0") for _ in range(n)]
     print(f"\nall_solutions, {n} UR5 targets (uniform joints), reference = home")
@@ -270,7 +270,7 @@ def main() -> None:
     print(f"TRAC-IK protocol: {args.samples} samples, tol {TOL}, timeout {TIMEOUT * 1e3:.0f} ms for the iterative "
           f"solvers, load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     for name, robot, frame, mid, targets in protocol_robots(args.robots, args.samples, args.seed):
-        print(f"{name} ({frame}): {robot.analytic_ik(frame)}")
+        print(f"{name} ({frame}): {ikt.analytic_ik(robot, frame)}")
         runs = {"auto": [], "eaik": [], "rtb": [], "tracik": [], "numeric": []}
         for _ in range(args.repeats):
             runs["auto"].append(run_analytic(robot, frame, mid, targets))

@@ -33,9 +33,9 @@ __all__ = ["Robot", "load_robot", "IKToolkitError", "UnknownNameError", "Dimensi
            "Trajectory", "joint_trajectory", "segment_durations", "time_scale", "track"]
 __all__ += ["CollisionAvoidance", "CollisionPenetrationTask", "CollisionModel", "PairDistances", "ObstacleSet"]
 __all__ += ["Viewer"]
-from .global_ik import IKResult, ReachabilityMap, all_solutions, reachability_map, solve_ik, solve_many
+from .global_ik import IKResult, ReachabilityMap, all_solutions, analytic_ik, reachability_map, solve_ik, solve_many
 
-__all__ += ["solve_ik", "IKResult", "all_solutions", "solve_many", "reachability_map", "ReachabilityMap"]
+__all__ += ["solve_ik", "IKResult", "all_solutions", "analytic_ik", "solve_many", "reachability_map", "ReachabilityMap"]
 
 
 def __getattr__(name: str):

@@ -439,14 +439,6 @@ class Robot:
     def remove_obstacle(self, name: str) -> None:
         self.obstacles.remove(name)
 
-    def analytic_ik(self, frame: str | None = None):
-        """The closed-form IK of `frame` (default: the ``tool`` end effector): an
-        :class:`ik_toolkit.global_ik.analytic.AnalyticIK` whose ``family`` names EAIK's
-        decomposition. Raises NoAnalyticFamilyError saying why when the chain does not decompose."""
-        from .global_ik.analytic import analytic_solver
-
-        return analytic_solver(self, frame)
-
     def copy(self) -> "Robot":
         """An independent Robot over the same (immutable) model, with its own data."""
         other = Robot.__new__(Robot)

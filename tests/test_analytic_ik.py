@@ -50,7 +50,7 @@ def ur_targets(robot, rng, n_uniform: int, n_wrist: int) -> list[pin.SE3]:
 @pytest.mark.parametrize("name", ["ur5", "ur10"])
 def test_ur_branches_are_exact_and_as_many_as_eaik_finds(name):
     robot = ur(name)
-    assert robot.analytic_ik("tool0").family == "6R-THREE_INNER_PARALLEL"
+    assert ikt.analytic_ik(robot, "tool0").family == "6R-THREE_INNER_PARALLEL"
     rng = np.random.default_rng(11)
     targets = ur_targets(robot, rng, 400, 200)
     expected = eaik_counts(robot, catalog.example_robot_data_dir() / f"ur_description/urdf/{name}_robot.urdf", "tool0", targets)
@@ -94,7 +94,7 @@ def test_puma_has_eight_labelled_branches():
     """4 postures (shoulder x elbow, checked against the closed-form wrist-centre postures) x 2
     wrist flips, each exact; limits that forbid a negative q5 leave the 4 with q5 > 0."""
     puma = ikt.Robot.from_dh(PUMA)
-    assert puma.analytic_ik().family == "6R-SPHERICAL_SECOND_TWO_PARALLEL"
+    assert ikt.analytic_ik(puma).family == "6R-SPHERICAL_SECOND_TWO_PARALLEL"
     q_true = np.array([0.4, 0.5, -0.3, 0.2, 0.6, 0.1])
     T = puma.frame_pose(q_true, "ee")
     found = ikt.all_solutions(puma, {"ee": T}, reference=q_true)
@@ -149,7 +149,7 @@ def test_solve_ik_takes_the_branch_nearest_the_seed(ur5):
 def test_panda_tcp_on_the_trac_ik_protocol(panda):
     """Uniform samples within the limits, seed mid-range (benchmarks/analytic_ik.py runs 10 000):
     the sweep of the locked joint finds a branch for every one of 1000 targets here."""
-    solver = panda.analytic_ik("panda_hand_tcp")
+    solver = ikt.analytic_ik(panda, "panda_hand_tcp")
     assert solver.swept is not None
     lim = panda.limits
     mid = panda.neutral()
@@ -170,7 +170,7 @@ def test_panda_tcp_on_the_trac_ik_protocol(panda):
 
 
 def test_panda_branches_hold_the_swept_joint_at_the_reference(panda):
-    solver = panda.analytic_ik()
+    solver = ikt.analytic_ik(panda)
     q_true = panda.home.copy()
     T = panda.frame_pose(q_true, "panda_hand_tcp")
     found = ikt.all_solutions(panda, {"panda_hand_tcp": T}, reference=q_true)
@@ -188,7 +188,7 @@ def test_no_family_gives_the_reason_and_the_descent_still_solves():
             (0.05, -0.8, 0.25, 0.0), (0.07, 0.6, 0.04, 0.0), (0.02, 0.3, 0.1, 0.0)]
     arm = ikt.Robot.from_dh(rows)
     with pytest.raises(ikt.NoAnalyticFamilyError, match="no known subproblem decomposition"):
-        arm.analytic_ik()
+        ikt.analytic_ik(arm)
     T = arm.frame_pose(np.array([0.3, -0.2, 0.5, 0.1, -0.4, 0.2]), "ee")
     with pytest.raises(ikt.NoAnalyticFamilyError, match="no known subproblem decomposition"):
         ikt.all_solutions(arm, {"ee": T}, method="analytic")
@@ -201,7 +201,7 @@ def test_no_family_gives_the_reason_and_the_descent_still_solves():
 
 def test_chains_that_are_not_revolute_or_targets_that_are_not_poses(ur5, talos):
     with pytest.raises(ikt.NoAnalyticFamilyError, match="FreeFlyer.*not revolute"):
-        talos.analytic_ik("gripper_left_base_link")
+        ikt.analytic_ik(talos, "gripper_left_base_link")
     with pytest.raises(ikt.NoAnalyticFamilyError, match="one pose target"):
         ikt.solve_ik(ur5, {"tool0": np.array([0.3, 0.2, 0.4])}, method="analytic")
     with pytest.raises(ikt.InvalidSettingError, match="method"):
@@ -213,7 +213,7 @@ def test_chains_that_are_not_revolute_or_targets_that_are_not_poses(ur5, talos):
 def test_a_target_eaik_misses_at_the_wrist_singularity_goes_to_the_descents(ur5):
     """|sin q5| < 1e-7: EAIK returns only least-squares solutions for some reachable targets;
     all_solutions then runs the descents, solve_ik its descent."""
-    solver = ur5.analytic_ik("tool0")
+    solver = ikt.analytic_ik(ur5, "tool0")
     rng = np.random.default_rng(2)
     for _ in range(400):
         q = rng.uniform(-np.pi, np.pi, 6)
@@ -245,7 +245,7 @@ def test_solve_many_and_reachability_take_the_closed_form(ur5):
     reach = ikt.reachability_map(ur5, "tool0", positions, orientations=4, progress=False)
     for i, p in enumerate(positions):
         for j, R in enumerate(reach.orientations):
-            assert reach.reachable[i, j] == bool(ur5.analytic_ik().solve(pin.SE3(R, p), ur5.home)[0])
+            assert reach.reachable[i, j] == bool(ikt.analytic_ik(ur5).solve(pin.SE3(R, p), ur5.home)[0])
     assert 0 < reach.fraction.mean() < 1
 
 

@@ -117,7 +117,7 @@ class _Candidates:
 
 
 class AnalyticIK:
-    """The closed-form IK of one frame of a robot (built by :func:`analytic_solver`).
+    """The closed-form IK of one frame of a robot (``ikt.analytic_ik(robot, frame)``).
 
     Attributes:
         robot, frame: what it solves for.
@@ -599,7 +599,7 @@ def find(robot, frame: str) -> AnalyticIK | str:
     return entry
 
 
-def analytic_solver(robot, frame: str | None = None) -> AnalyticIK:
+def analytic_ik(robot, frame: str | None = None) -> AnalyticIK:
     """The closed-form solver of `frame` (default: the robot's ``tool`` end effector, else its
     only one); raises NoAnalyticFamilyError saying why when the chain does not decompose."""
     if frame is None:
@@ -650,26 +650,7 @@ def dispatch(robot, targets, method: str) -> tuple[AnalyticIK, np.ndarray] | Non
         if isinstance(targets, dict) and len(targets) == 1:
             (frame, target), = targets.items()
             if isinstance(target, pin.SE3) or np.shape(target) == (4, 4):
-                analytic_solver(robot, frame)  # raises with the reason
+                analytic_ik(robot, frame)  # raises with the reason
         raise NoAnalyticFamilyError("analytic IK takes one pose target {frame: SE3 or 4x4}; positions, several "
                                     "frames and task lists use method='numeric'")
     return found
-
-
-def solve_nearest(solver: AnalyticIK, target: np.ndarray, seed: np.ndarray, tol: float, t0: float, accept=None):
-    """solve_ik's analytic path: the branch nearest `seed` (nq, within the limits) as an IKResult
-    (``iterations``: values of the swept joint tried, 1 without one), and the smallest error of
-    EAIK's least-squares solutions when there is no branch (inf otherwise, see NEAR_MISS).
-    No branch: success False and q the least-squares solution of smallest error within the
-    limits (6 joints) if better than the seed, else the seed."""
-    import time
-
-    from .solver import IKResult
-
-    found, tried = solver.solve(target, seed, tol, nearest_only=True, accept=accept)
-    q = found[0] if found else seed
-    if not found and found.nearest is not None and found.residual < solver.error(seed, target):
-        q = found.nearest
-    errors = {solver.frame: solver.errors(q, target)}
-    return IKResult(q=q, success=bool(found), errors=errors, iterations=tried, restarts=0,
-                    time=time.perf_counter() - t0, method=solver.method, reason=found.reason), found.residual

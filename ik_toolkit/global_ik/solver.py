@@ -407,13 +407,21 @@ def as_generator(rng) -> np.random.Generator:
 
 
 def solve_closed_form(robot, closed_form, seed, tol: float, method: str, accept, t0: float) -> IKResult | None:
-    """solve_ik's closed-form path for ``analytic.dispatch``'s (solver, 4x4 target): its IKResult,
-    or None when the descent should try (no branch, but a near miss: see ``analytic.NEAR_MISS``)."""
+    """solve_ik's closed-form path for ``analytic.dispatch``'s (solver, 4x4 target): the branch
+    nearest the seed as an IKResult (``iterations``: values of the swept joint tried, 1 without
+    one), or None when the descent should try (no branch, but a near miss: ``analytic.NEAR_MISS``).
+    No branch and no near miss: success False, q the least-squares solution of smallest error
+    within the limits (6 joints) if better than the seed, else the seed."""
+    solver, target = closed_form
     start = robot.clip_to_limits(robot.check_q(robot.home if seed is None else seed, "seed"))
-    result, residual = analytic.solve_nearest(*closed_form, start, check_positive(tol, "tol (m, rad)"), t0, accept)
-    if result.success or method == "analytic" or not residual < analytic.NEAR_MISS:
-        return result  # a miss by more than NEAR_MISS is out of reach: no descent
-    return None
+    found, tried = solver.solve(target, start, check_positive(tol, "tol (m, rad)"), nearest_only=True, accept=accept)
+    if not found and method != "analytic" and found.residual < analytic.NEAR_MISS:
+        return None
+    q = found[0] if found else start
+    if not found and found.nearest is not None and found.residual < solver.error(start, target):
+        q = found.nearest  # the best effort: EAIK's nearest least-squares solution, if nearer than the seed
+    return IKResult(q=q, success=bool(found), errors={solver.frame: solver.errors(q, target)}, iterations=tried,
+                    restarts=0, time=time.perf_counter() - t0, method=solver.method, reason=found.reason)
 
 
 def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: float = 1e-5, *,
