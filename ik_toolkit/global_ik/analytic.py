@@ -13,13 +13,16 @@ subproblems where one exists (spherical wrist, three parallel axes, 3R, …) and
 every branch in closed form. EAIK's own URDF reader places the end effector at the last
 joint with the world's orientation (it drops the tool offset): the chain is built here.
 
-A chain of seven joints is solved by fixing one of them (the *swept* joint: the one
-farthest from the base whose locking leaves a known decomposition for every value) and
-sweeping its value outwards from the seed's within its limits.
+A chain of seven joints is solved by locking one of them (the *swept* joint: of those whose
+locking leaves a known decomposition at every probed value, the one whose sweep solves
+sample targets with the least work) and sweeping its value outwards from the seed's within
+its limits.
 
 Every solution is checked by Pinocchio's forward kinematics; one that EAIK returns with
 an error above ``POLISH_ERROR`` (close to a singularity its closed forms lose digits,
-1e-10 at |sin q5| = 1e-6 on a UR5) is refined by Gauss-Newton steps. Revolute
+1e-10 at |sin q5| = 1e-6 on a UR5) is refined by Gauss-Newton steps. EAIK's flag of a
+least-squares solution (the target out of reach for that branch) is checked too: at a
+singular configuration it also flags exact ones. Revolute
 coordinates are brought into their limits by a multiple of 2π (the representative
 nearest the reference); branches are the same when their coordinates agree to
 ``SAME_BRANCH`` modulo 2π.
@@ -120,13 +123,13 @@ class AnalyticIK:
     """The closed-form IK of one frame of a robot (``ikt.analytic_ik(robot, frame)``).
 
     Attributes:
-        robot, frame: what it solves for.
+        robot_name, frame: what it solves for.
         family: EAIK's kinematic family, e.g. ``"6R-THREE_INNER_PARALLEL"`` (UR5),
             ``"6R-SPHERICAL_SECOND_TWO_PARALLEL"`` (PUMA).
         joints: Pinocchio ids of the chain's joints, base first.
         swept: index in the chain of the joint swept on a 7-joint chain, else None.
         H: (n, 3) joint axes at q = 0 (world); P: (n + 1, 3) offsets (m); R_tool: frame rotation at q = 0.
-        named: whether branches get labels (see ``label``).
+        named: whether branches get labels (see ``labels``).
     """
 
     def __init__(self, robot, frame: str, joints: list[int], axes: np.ndarray, offsets: np.ndarray,
@@ -134,7 +137,8 @@ class AnalyticIK:
         import eaik.pybindings.EAIK as EAIK
 
         self._EAIK = EAIK
-        self.robot, self.frame, self.fid = robot, frame, robot.frame_id(frame)
+        # No reference to the robot: the cache is keyed by it (weakly).
+        self.robot_name, self.frame, self.fid = robot.name, frame, robot.frame_id(frame)
         self.model = robot.model
         self.joints, self.H, self.P, self.R_tool = joints, axes, offsets, R_tool
         self.n = len(joints)
@@ -154,7 +158,7 @@ class AnalyticIK:
 
     def __repr__(self) -> str:
         swept = "" if self.swept is None else f", sweeping joint '{self.model.names[self.joints[self.swept]]}'"
-        return f"AnalyticIK('{self.robot.name}', '{self.frame}', family={self.family}{swept})"
+        return f"AnalyticIK('{self.robot_name}', '{self.frame}', family={self.family}{swept})"
 
     @property
     def method(self) -> str:
@@ -210,6 +214,12 @@ class AnalyticIK:
             R = np.array(((a, b, c), (d, e, f), (g, h, i)))
             rotation = pin.log3(R.dot(target[:3, :3].T)).tolist()
         return [x - tx, y - ty, z - tz] + rotation
+
+    def pose_at(self, q: np.ndarray) -> np.ndarray:
+        """The 4x4 pose of the frame at q (a target that q meets exactly)."""
+        model, data = self.model, self._data()
+        pin.forwardKinematics(model, data, q)
+        return pin.updateFramePlacement(model, data, self.fid).homogeneous
 
     def error(self, q: np.ndarray, target: np.ndarray) -> float:
         """Largest TRAC-IK error component at q (m, rad), see ``residual``."""
@@ -546,7 +556,7 @@ def build(robot, frame: str) -> AnalyticIK | str:
         if None in families:
             continue
         solver = AnalyticIK(robot, frame, joints, H, P, R, continuous, k, "/".join(sorted(families)))
-        score = _sweep_score(solver)
+        score = _sweep_score(robot, solver)
         if best_score is None or score < best_score:
             best, best_score = solver, score
     if best is None:
@@ -563,7 +573,7 @@ def _eaik_robot(EAIK, H: np.ndarray, P: np.ndarray, R: np.ndarray, fixed: list):
         return str(exc)
 
 
-def _sweep_score(solver: AnalyticIK, samples: int = 64) -> tuple[int, int]:
+def _sweep_score(robot, solver: AnalyticIK, samples: int = 64) -> tuple[int, int]:
     """(targets missed, EAIK calls + forward kinematics) of the sweep from mid-range on
     `samples` targets: configurations uniform within the limits (fixed seed). Panda, 1000
     TRAC-IK targets: joint 6 locked, 7.9 values tried per target, 0.39 ms; joint 5, 5.7
@@ -573,10 +583,10 @@ def _sweep_score(solver: AnalyticIK, samples: int = 64) -> tuple[int, int]:
     rng = np.random.default_rng(0)
     lo = np.where(np.isfinite(solver.lower), solver.lower, -np.pi)
     hi = np.where(np.isfinite(solver.upper), solver.upper, np.pi)
-    middle = solver.configuration(0.5 * (lo + hi), solver.robot.clip_to_limits(pin.neutral(solver.model)))
+    middle = solver.configuration(0.5 * (lo + hi), robot.clip_to_limits(pin.neutral(solver.model)))
     missed, solver.work = 0, 0
     for _ in range(samples):
-        target = solver.robot.frame_pose(solver.configuration(rng.uniform(lo, hi), middle), solver.frame)
+        target = solver.pose_at(solver.configuration(rng.uniform(lo, hi), middle))
         missed += not solver.solve(target, middle, 1e-6, nearest_only=True)[0]
     return missed, solver.work
 
