@@ -294,6 +294,8 @@ class AnalyticIK:
         if not check_flagged:
             inside &= flagged
         out.exact, out.outside = int(flagged.sum()), int((flagged & ~inside).sum())
+        if not inside.any():
+            return out  # the common case of a sweep's value: nothing to check
         distance = ((A - ref_angles) ** 2).sum(axis=1)
         kept: list[list[float]] = []
         for k in np.argsort(distance).tolist():
