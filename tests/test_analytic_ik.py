@@ -309,3 +309,37 @@ def test_an_answer_only_in_collision_is_no_answer():
     assert not result.success and "collision" in result.reason
     with pytest.raises(ikt.InvalidSettingError, match="collision"):
         ikt.solve_ik(ur5, {"tool0": T}, collision="yes")
+
+
+def test_continuous_joints_and_chains_whose_closed_form_is_partial(ur5):
+    """A UR5 whose shoulder pan is a continuous joint (cos, sin in q): the same exact branches as
+    the revolute one. A double pendulum's frame on its last axis: EAIK's 2R form does not take
+    the orientation, so its empty answer goes to the descents, which solve it."""
+    import tempfile
+    from pathlib import Path
+
+    urdf = (catalog.example_robot_data_dir() / "ur_description/urdf/ur5_robot.urdf").read_text()
+    start = urdf.index('<joint name="shoulder_pan_joint" type="revolute">')
+    urdf = urdf[:start] + urdf[start:].replace('type="revolute"', 'type="continuous"', 1)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "ur5_continuous.urdf"
+        path.write_text(urdf)
+        continuous = ikt.Robot.from_urdf(path)
+    assert continuous.nq == 7 and ikt.analytic_ik(continuous, "tool0").continuous[0]
+    rng = np.random.default_rng(6)
+    for _ in range(30):
+        q = rng.uniform(-np.pi, np.pi, 6)
+        T = ur5.frame_pose(q, "tool0")
+        found = ikt.all_solutions(continuous, {"tool0": T})
+        assert len(found) == len(ikt.all_solutions(ur5, {"tool0": T}))
+        for p in found:
+            assert np.hypot(p[0], p[1]) == pytest.approx(1.0, abs=1e-12)
+            assert np.max(np.abs(components(continuous, p, "tool0", T))) <= EXACT
+    pendulum = ikt.Robot.from_urdf(catalog.example_robot_data_dir() / "double_pendulum_description/urdf/double_pendulum.urdf")
+    solver = ikt.analytic_ik(pendulum, "link2")
+    assert solver.family == "2R" and not solver.complete
+    T = pendulum.frame_pose(np.array([0.7, -1.4]), "link2")
+    assert solver.solve(T, pendulum.neutral())[0] == []
+    result = ikt.solve_ik(pendulum, {"link2": T}, timeout=None, max_iterations=300)
+    assert result.success and result.method == "numeric"
+    assert np.max(np.abs(components(pendulum, result.q, "link2", T))) <= 1e-5

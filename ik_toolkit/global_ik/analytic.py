@@ -161,6 +161,15 @@ class AnalyticIK:
         return f"AnalyticIK('{self.robot_name}', '{self.frame}', family={self.family}{swept})"
 
     @property
+    def complete(self) -> bool:
+        """Whether an empty answer is final: on a 6-joint chain EAIK returns every branch (up to
+        its misses next to a singularity, see NEAR_MISS). A swept chain can miss a narrow
+        interval of the locked joint; on fewer joints EAIK's closed forms may not take the
+        whole pose (a 2R chain whose frame sits on its last axis): solve_ik and all_solutions
+        then hand an empty answer to the descents."""
+        return self.n == 6 and self.swept is None
+
+    @property
     def method(self) -> str:
         return f"analytic (EAIK {self.family})"
 

@@ -106,7 +106,7 @@ def all_solutions(robot, targets, reference=None, *, attempts: int = 300, timeou
         solver, target = closed_form
         found = solver.solve(target, robot.clip_to_limits(reference.copy()), check_positive(tol, "tol (m, rad)"),
                              accept=accept)[0]
-        if found or method == "analytic" or not found.residual < analytic.NEAR_MISS:
+        if found or method == "analytic" or (solver.complete and not found.residual < analytic.NEAR_MISS):
             return found
         # EAIK found no exact branch but came close: next to a singularity it can miss a
         # reachable target (UR5 at |sin q5| < 1e-7). The descents decide.

@@ -111,8 +111,8 @@ def reachability_map(robot, frame: str, positions, orientations=None, **solve_op
         orientations: None (position-only targets), an int (that many uniform random
             rotations, seeded by ``rng``), or an (O, 3, 3) array of rotations.
         **solve_options: passed to :func:`solve_many` (workers, client, seed, rng,
-            max_iterations, tol, progress, method ...). Poses of a frame with a closed form
-            default to ``method="analytic"``.
+            max_iterations, tol, progress, method ...). Poses of a frame with a complete
+            closed form (``AnalyticIK.complete``: 6 joints) default to ``method="analytic"``.
     """
     robot.frame_id(frame)
     positions = np.asarray(positions, dtype=float)
@@ -133,7 +133,8 @@ def reachability_map(robot, frame: str, positions, orientations=None, **solve_op
             if rotations.ndim != 3 or rotations.shape[1:] != (3, 3):
                 raise DimensionError(f"orientations has shape {rotations.shape}, expected (O, 3, 3)")
         targets = [{frame: pin.SE3(R, p)} for p in positions for R in rotations]
-        if not isinstance(analytic.find(robot, frame), str):
+        solver = analytic.find(robot, frame)
+        if not isinstance(solver, str) and solver.complete:
             # The closed form alone: a map has many poses just out of reach, which the descent
             # would be handed as near misses (analytic.NEAR_MISS) and spend its budget on.
             solve_options.setdefault("method", "analytic")

@@ -415,7 +415,7 @@ def solve_closed_form(robot, closed_form, seed, tol: float, method: str, accept,
     solver, target = closed_form
     start = robot.clip_to_limits(robot.check_q(robot.home if seed is None else seed, "seed"))
     found, tried = solver.solve(target, start, check_positive(tol, "tol (m, rad)"), nearest_only=True, accept=accept)
-    if not found and method != "analytic" and found.residual < analytic.NEAR_MISS:
+    if not found and method != "analytic" and (not solver.complete or found.residual < analytic.NEAR_MISS):
         return None
     q = found[0] if found else start
     if not found and found.nearest is not None and found.residual < solver.error(start, target):
