@@ -11,7 +11,7 @@ Quick start::
 """
 
 from .errors import (ConventionWarning, DimensionError, FileFormatError, IKToolkitError, InvalidSettingError,
-                     NonFiniteError, OutsideLimitsError, UnknownNameError, WorkersLostError)
+                     NoAnalyticFamilyError, NonFiniteError, OutsideLimitsError, UnknownNameError, WorkersLostError)
 from . import analysis
 from .robot import Robot, load_robot
 from .constraints import *  # noqa: F401,F403
@@ -28,14 +28,14 @@ from .trajectory import Trajectory, joint_trajectory, segment_durations, time_sc
 __version__ = "0.1.0"
 __all__ = ["Robot", "load_robot", "IKToolkitError", "UnknownNameError", "DimensionError", "NonFiniteError",
            "InvalidSettingError", "FileFormatError", "WorkersLostError", "OutsideLimitsError", "ConventionWarning",
-           *_task_names, *_constraint_names, *_solver_names,
+           "NoAnalyticFamilyError", *_task_names, *_constraint_names, *_solver_names,
            "profiles", "PosePath", "final_configuration", "interpolate_joints", "interpolate_poses", "pose_path",
            "Trajectory", "joint_trajectory", "segment_durations", "time_scale", "track"]
 __all__ += ["CollisionAvoidance", "CollisionPenetrationTask", "CollisionModel", "PairDistances", "ObstacleSet"]
 __all__ += ["Viewer"]
-from .global_ik import IKResult, ReachabilityMap, all_solutions, reachability_map, solve_ik, solve_many
+from .global_ik import IKResult, ReachabilityMap, all_solutions, analytic_ik, reachability_map, solve_ik, solve_many
 
-__all__ += ["solve_ik", "IKResult", "all_solutions", "solve_many", "reachability_map", "ReachabilityMap"]
+__all__ += ["solve_ik", "IKResult", "all_solutions", "analytic_ik", "solve_many", "reachability_map", "ReachabilityMap"]
 
 
 def __getattr__(name: str):

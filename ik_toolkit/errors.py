@@ -45,6 +45,10 @@ class FileFormatError(IKToolkitError):
     """A file that cannot be read as what it should be (damaged, truncated, another format)."""
 
 
+class NoAnalyticFamilyError(IKToolkitError):
+    """Closed-form IK asked of a chain whose axes do not decompose (the message says why)."""
+
+
 def unknown_name(kind: str, name: str, candidates: Iterable[str], aliases: dict[str, str] | None = None) -> UnknownNameError:
     """Build an error naming `name` and suggesting the closest of `candidates`.
 

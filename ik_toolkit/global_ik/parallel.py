@@ -28,8 +28,10 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import DimensionError, InvalidSettingError, WorkersLostError, as_array, as_list, check_flag, check_int
+from . import analytic
+from .collision_check import configuration_filter
 from .problem import IKProblem
-from .solver import IKResult, LMSettings, check_budget, check_solve, scratch_robot, solve_ik
+from .solver import IKResult, LMSettings, check_budget, check_solve, scratch_robot, solve_closed_form, solve_ik
 
 
 def _portable(robot) -> tuple[str, bytes]:
@@ -74,7 +76,9 @@ def solve_many(robot, targets: Sequence, seed=None, *, workers: int | None = Non
         robot: the Robot.
         targets: sequence of solve_ik targets (dicts frame -> pose / position, or task lists).
         seed: start configuration(s): None (``robot.home``), one (nq,) or one per target (N, nq).
-        workers: local processes; default ``os.cpu_count()``; 1 solves in this process.
+        workers: local processes; default ``os.cpu_count()``; 1 solves in this process. By
+            default, targets that all take the closed form (``ik_toolkit.global_ik.analytic``)
+            are solved in this process (about 0.1 ms each: less than shipping them).
         client: a ``dask.distributed.Client`` or a scheduler address (``"tcp://host:8786"``);
             then the cluster does the work and `workers` is ignored.
         chunk_size: targets per task sent to a worker, ≥ 1 (default: about 8 tasks per worker).
@@ -112,9 +116,17 @@ def solve_many(robot, targets: Sequence, seed=None, *, workers: int | None = Non
     n = len(targets)
     seeds = _seeds(robot, seed, n)
     tol = options.get("tol", 1e-5)
-    scratch = scratch_robot(robot)
-    for t in targets:  # malformed targets (unknown frame, NaN ...) fail here, not in a worker
-        IKProblem(robot, t, tol, scratch=scratch, length_scale=settings.length_scale)
+    # Poses with a closed form (tens of µs each) are solved here: shipping them to processes
+    # costs more than solving them. Their dispatch validates them.
+    closed_form = None
+    if client is None and workers is None and n > 0 and options.get("method", "auto") != "numeric":
+        closed_form = [analytic.dispatch(robot, t, options.get("method", "auto")) for t in targets]
+        if any(c is None for c in closed_form):
+            closed_form = None
+    if closed_form is None:
+        scratch = scratch_robot(robot)
+        for t in targets:  # malformed targets (unknown frame, NaN ...) fail here, not in a worker
+            IKProblem(robot, t, tol, scratch=scratch, length_scale=settings.length_scale)
     if n == 0:
         return []
     entropy = np.random.SeedSequence(rng).entropy if not isinstance(rng, np.random.SeedSequence) else rng.entropy
@@ -127,6 +139,8 @@ def solve_many(robot, targets: Sequence, seed=None, *, workers: int | None = Non
         finally:
             if owned:
                 client.close()
+    if closed_form is not None:
+        return _closed_forms(robot, closed_form, targets, seeds, entropy, options, progress)
     workers = workers or os.cpu_count() or 1
     if workers == 1 or n == 1:
         return _serial(robot, targets, seeds, entropy, options, progress)
@@ -135,7 +149,7 @@ def solve_many(robot, targets: Sequence, seed=None, *, workers: int | None = Non
 
 
 #: solve_ik's options that solve_many passes on (budget and rng are its own arguments)
-SOLVE_OPTIONS = frozenset({"tol", "settings"})
+SOLVE_OPTIONS = frozenset({"tol", "settings", "method", "collision"})
 #: seconds a Dask cluster may be without any worker before solve_many gives up
 DASK_WORKER_WAIT = 30.0
 
@@ -183,6 +197,21 @@ def _serial(robot, targets, seeds, entropy, options, progress) -> list[IKResult]
     with _bar(progress, len(targets)) as bar:
         for i, (t, s) in enumerate(zip(targets, seeds)):
             results.extend(_solve_chunk(robot, i, [t], [s], entropy, options))
+            bar.update(1)
+    return results
+
+
+def _closed_forms(robot, closed_form, targets, seeds, entropy, options, progress) -> list[IKResult]:
+    """Every target by its dispatched closed form, in this process; solve_ik for the near misses."""
+    import time
+
+    accept = configuration_filter(robot, options.get("collision", False))
+    tol, method = options.get("tol", 1e-5), options.get("method", "auto")
+    results = []
+    with _bar(progress, len(targets)) as bar:
+        for i, (dispatched, t, s) in enumerate(zip(closed_form, targets, seeds)):
+            result = solve_closed_form(robot, dispatched, s, tol, method, accept, time.perf_counter())
+            results.append(result if result is not None else _solve_chunk(robot, i, [t], [s], entropy, options)[0])
             bar.update(1)
     return results
 

@@ -33,6 +33,8 @@ import numpy as np
 from scipy.linalg.lapack import dposv
 
 from ..errors import InvalidSettingError, check_fraction, check_int, check_positive, check_rng
+from . import analytic
+from .collision_check import configuration_filter
 from .problem import IKProblem
 
 # Keeps J Jᵀ + λ I invertible when a row or a column of J vanishes (a finger that does
@@ -165,6 +167,11 @@ class IKResult:
         failure: why the solve did not run, or None: :func:`solve_many` reports a target
             whose worker process died (then q is the seed within the limits and errors is
             empty) instead of discarding the other results.
+        method: ``"numeric"`` (the descent) or ``"analytic (EAIK <family>)"``; on the
+            analytic path ``iterations`` counts the values of the swept joint tried (1 on a
+            6-joint chain) and ``restarts`` is 0.
+        reason: why no solution was found ("" on success or from the descent): out of
+            reach, outside the joint limits, in collision.
     """
 
     q: np.ndarray
@@ -174,6 +181,8 @@ class IKResult:
     restarts: int
     time: float
     failure: str | None = None
+    method: str = "numeric"
+    reason: str = ""
 
 
 _clock = time.perf_counter  # a module global: one lookup fewer per iteration
@@ -428,8 +437,27 @@ def as_generator(rng) -> np.random.Generator:
     return rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
 
 
+def solve_closed_form(robot, closed_form, seed, tol: float, method: str, accept, t0: float) -> IKResult | None:
+    """solve_ik's closed-form path for ``analytic.dispatch``'s (solver, 4x4 target): the branch
+    nearest the seed as an IKResult (``iterations``: values of the swept joint tried, 1 without
+    one), or None when the descent should try (no branch, but a near miss: ``analytic.NEAR_MISS``).
+    No branch and no near miss: success False, q the least-squares solution of smallest error
+    within the limits (6 joints) if better than the seed, else the seed."""
+    solver, target = closed_form
+    start = robot.clip_to_limits(robot.check_q(robot.home if seed is None else seed, "seed"))
+    found, tried = solver.solve(target, start, check_positive(tol, "tol (m, rad)"), nearest_only=True, accept=accept)
+    if not found and method != "analytic" and (not solver.complete or found.residual < analytic.NEAR_MISS):
+        return None
+    q = found[0] if found else start
+    if not found and found.nearest is not None and found.residual < solver.error(start, target):
+        q = found.nearest  # the best effort: EAIK's nearest least-squares solution, if nearer than the seed
+    return IKResult(q=q, success=bool(found), errors={solver.frame: solver.errors(q, target)}, iterations=tried,
+                    restarts=0, time=time.perf_counter() - t0, method=solver.method, reason=found.reason)
+
+
 def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: float = 1e-5, *,
-             max_iterations: int | None = None, rng=0, settings: LMSettings = LMSettings()) -> IKResult:
+             max_iterations: int | None = None, rng=0, settings: LMSettings = LMSettings(),
+             method: str = "auto", collision=False) -> IKResult:
     """A configuration that meets `targets`, from `seed` then from random restarts.
 
     Args:
@@ -449,6 +477,15 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
             unlike the timeout), or None.
         rng: seed or numpy Generator of the restarts (default 0: reproducible).
         settings: LMSettings.
+        method: ``"auto"``: one pose of a frame whose chain decomposes (see
+            ``ik_toolkit.global_ik.analytic``) takes the closed-form branch nearest the seed,
+            and the descent if none is found but EAIK's least-squares solutions come within
+            ``analytic.NEAR_MISS`` (next to a singularity); anything else the descent.
+            ``"analytic"``: the closed form only (NoAnalyticFamilyError if it does not
+            apply). ``"numeric"``: the descent only.
+        collision: True (or a ValidityChecker) rejects configurations in self-collision or
+            touching the robot's obstacles (``ik_toolkit.global_ik.collision_check``): the
+            next closed-form branch, or a restart of the descent, is tried instead.
 
     Returns:
         IKResult. An unreachable target is not an error: success is False and q is the
@@ -457,6 +494,12 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
     t0 = time.perf_counter()
     check_solve(robot, rng, settings)
     check_budget(timeout, max_iterations)
+    closed_form = analytic.dispatch(robot, targets, method)
+    accept = configuration_filter(robot, collision)
+    if closed_form is not None:
+        result = solve_closed_form(robot, closed_form, seed, tol, method, accept, t0)
+        if result is not None:
+            return result
     problem = IKProblem(robot, targets, tol, scratch=scratch_robot(robot), length_scale=settings.length_scale)
     q0 = problem.joints.into_limits(robot.check_q(robot.home if seed is None else seed, "seed"))
     # The clock starts after the set-up: a first call also builds the robot's cached joint
@@ -464,11 +507,16 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
     budget = Budget(timeout, max_iterations)
     generator = None
     best, restarts = None, 0
-    failed = []  # where the descents so far ended, short of the goals
+    failed = []  # where the descents so far ended, short of the goals (or in collision)
+    rejected, best_rejected = 0, False
     result = descend(problem, q0, budget, settings, settings.seed_damping)
     while True:
-        if best is None or result.G < best.G:
-            best = result
+        valid = not (result.converged and accept is not None and not accept(result.q))
+        if not valid:  # a solution in collision: restart elsewhere
+            rejected += 1
+            result = Descent(result.q, result.r, result.G, False)
+        if best is None or (valid and (best_rejected or result.G < best.G)):
+            best, best_rejected = result, not valid
         if result.converged or budget.exhausted:
             break
         failed.append(result.q)
@@ -481,8 +529,11 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
         result = descend(problem, start[0], budget, settings, evaluated=start[1], avoid=avoid)
     q, r = best.q, best.r
     if best.converged and problem.preferences:
-        q = refine(problem, q, budget, settings)
-        r = problem.evaluate(q)[0]
+        refined = refine(problem, q, budget, settings)
+        if accept is None or accept(refined):
+            q, r = refined, problem.evaluate(refined)[0]
     success, errors = problem.report(q, r)
+    success = success and not best_rejected
+    reason = f"in collision: {rejected} solution(s) rejected" if rejected and not success else ""
     return IKResult(q=q, success=success, errors=errors, iterations=budget.iterations, restarts=restarts,
-                    time=time.perf_counter() - t0)
+                    time=time.perf_counter() - t0, reason=reason)
