@@ -39,6 +39,22 @@ def test_valid_means_margin_kept_on_hulls_and_free_on_meshes(panda_box, rng):
     assert outcomes == {True, False}
 
 
+def test_configurations_inside_the_margin_are_invalid(panda_box):
+    """The broad phase keeps the margin: near the box, valid exactly when every GJK distance exceeds it."""
+    checker = ValidityChecker(panda_box, margin=0.01)
+    q0 = panda_box.home
+    q1 = q0.copy()
+    q1[1], q1[3] = 1.0, -1.2  # forearm down into the box
+    near = 0
+    for t in np.linspace(0.0, 1.0, 400):
+        q = pin.interpolate(panda_box.model, q0, q1, t)
+        clearance = checker.clearance(q)
+        if abs(clearance - checker.margin) > 1e-6:
+            assert checker.is_valid(q) == (clearance > checker.margin), (t, clearance)
+        near += 0.0 < clearance < checker.margin
+    assert near >= 3
+
+
 def test_verdict_names_the_pair_and_the_limit(panda_box):
     checker = ValidityChecker(panda_box)
     q = panda_box.home

@@ -93,9 +93,9 @@ class ValidityChecker:
             resolution = self.margin if self.margin > 0 else 0.005
         self.resolution = check_positive(resolution, "resolution (m)")
         self.angular_resolution = check_positive(angular_resolution, "angular_resolution (rad)")
+        self.collision = CollisionModel.of(robot)  # loads the meshes before the copy, which then shares them
         self.robot = robot.copy()
         self.model = robot.model
-        self.collision = CollisionModel.of(robot)
         self._levers = self.collision.levers.T.copy()  # G x nv
         self._linear = robot.nq == robot.nv  # every joint a vector space: samples by one product
         self._hull_model = None
@@ -103,13 +103,16 @@ class ValidityChecker:
         self.checks = 0  # configurations checked on the real-time geometry
 
     # ---------------------------------------------------------------- geometries
-    def _hulls(self) -> tuple[pin.GeometryModel, pin.GeometryData]:
+    def _hulls(self) -> tuple[pin.GeometryModel, pin.GeometryData, object]:
+        """The real-time geometry, its data and a broad phase over it (an AABB tree: ~5x fewer narrow phases)."""
         gm = self.collision.mirror(self.robot.obstacles)
         if gm is not self._hull_model:  # rebuilt after obstacles were added or removed
-            self._hull_model, self._hull_data = gm, gm.createData()
-            for request in self._hull_data.collisionRequests:
+            gd = gm.createData()
+            for request in gd.collisionRequests:
                 request.security_margin = self.margin
-        return self._hull_model, self._hull_data
+            self._hull_model, self._hull_data = gm, gd
+            self._hull_broad_phase = _broad_phase(self.model, gm, gd)
+        return self._hull_model, self._hull_data, self._hull_broad_phase
 
     def _meshes(self) -> tuple[pin.GeometryModel, pin.GeometryData]:
         """The URDF meshes, their enabled pairs, and one pair per (moving object, obstacle)."""
@@ -125,14 +128,17 @@ class ValidityChecker:
                 index = gm.addGeometryObject(pin.GeometryObject(obs.name, 0, 0, obs.placement, obs.geometry))
                 for g in moving:
                     gm.addCollisionPair(pin.CollisionPair(g, index))
-            self._mesh_model, self._mesh_data, self._mesh_key = gm, gm.createData(), key
+            gd = gm.createData()
+            self._mesh_model, self._mesh_data, self._mesh_key = gm, gd, key
+            self._mesh_broad_phase = _broad_phase(self.model, gm, gd)
             self._mesh_obstacles = meshes.ngeoms
         for i, obs in enumerate(obstacles):  # poses may have moved since
             self._mesh_model.geometryObjects[self._mesh_obstacles + i].placement = obs.placement
-        return self._mesh_model, self._mesh_data
+        return self._mesh_model, self._mesh_data, self._mesh_broad_phase
 
-    @staticmethod
-    def _colliding_pair(gm: pin.GeometryModel, gd: pin.GeometryData) -> tuple[str, str]:
+    def _colliding_pair(self, q: np.ndarray, gm: pin.GeometryModel, gd: pin.GeometryData) -> tuple[str, str]:
+        """The first pair in contact at q, every pair checked (the broad phase leaves no per-pair record)."""
+        pin.computeCollisions(self.model, self.robot.data, gm, gd, q, True)
         for k, result in enumerate(gd.collisionResults):
             if result.isCollision():
                 pair = gm.collisionPairs[k]
@@ -152,9 +158,8 @@ class ValidityChecker:
 
     def _free(self, q: np.ndarray) -> bool:
         """Hull pairs all ≥ margin apart at q (q assumed finite and normalised)."""
-        gm, gd = self._hulls()
         self.checks += 1
-        return not pin.computeCollisions(self.model, self.robot.data, gm, gd, q, True)
+        return not pin.computeCollisions(self.model, self.robot.data, self._hulls()[2], q, True)
 
     def is_valid(self, q) -> bool:
         """q within the limits and every pair ≥ margin apart on the real-time geometry."""
@@ -169,7 +174,7 @@ class ValidityChecker:
             return Verdict(False, reason)
         if self._free(q):
             return Verdict(True)
-        pair = self._colliding_pair(*self._hulls())
+        pair = self._colliding_pair(q, *self._hulls()[:2])
         return Verdict(False, f"'{pair[0]}' and '{pair[1]}' are closer than the margin ({self.margin:g} m)", pair)
 
     def clearance(self, q) -> float:
@@ -181,15 +186,15 @@ class ValidityChecker:
     def mesh_collision(self, q) -> tuple[str, str] | None:
         """The first pair of original meshes (or mesh and obstacle) in contact at q, or None."""
         q = self.robot.check_q(q)
-        gm, gd = self._meshes()
-        if pin.computeCollisions(self.model, self.robot.data, gm, gd, q, True):
-            return self._colliding_pair(gm, gd)
+        meshes = self._meshes()
+        if pin.computeCollisions(self.model, self.robot.data, meshes[2], q, True):
+            return self._colliding_pair(q, *meshes[:2])
         return None
 
     def mesh_clearance(self, q) -> float:
         """Smallest distance (m) between enabled pairs of the original meshes and the obstacles (ms per call)."""
         q = self.robot.check_q(q)
-        gm, gd = self._meshes()
+        gm, gd, _ = self._meshes()
         pin.computeDistances(self.model, self.robot.data, gm, gd, q)
         return min((r.min_distance for r in gd.distanceResults), default=math.inf)
 
@@ -220,7 +225,19 @@ class ValidityChecker:
         if not (self.robot.within_limits(q1) and self._free(q1)):
             return False
         n = self.sample_count(q0, q1)
-        return all(self._free(self._sample(q0, q1, k / n)) for k in _bisection_order(n))
+        if n == 1:
+            return True
+        order = _bisection_order(n)
+        broad_phase, model, data = self._hulls()[2], self.model, self.robot.data
+        if self._linear:  # all samples in one product
+            samples = q0 + np.asarray(order, dtype=float)[:, None] / n * (q1 - q0)
+        else:
+            samples = (pin.interpolate(model, q0, q1, k / n) for k in order)
+        for q in samples:
+            self.checks += 1
+            if pin.computeCollisions(model, data, broad_phase, q, True):
+                return False
+        return True
 
     def check_path(self, path, resolution: float = 1e-3, angular_resolution: float = 0.01) -> PathCheck:
         """Every sample of the piecewise-straight `path` (K x nq), on the original meshes.
@@ -232,7 +249,7 @@ class ValidityChecker:
         res = check_positive(resolution, "resolution (m)")
         ang = check_positive(angular_resolution, "angular_resolution (rad)")
         path = [self.robot.check_q(q, f"path[{i}]") for i, q in enumerate(np.atleast_2d(np.asarray(path, dtype=float)))]
-        gm, gd = self._meshes()
+        meshes = self._meshes()
         data, samples = self.robot.data, 0
         for i in range(len(path)):
             if i == 0:
@@ -243,12 +260,17 @@ class ValidityChecker:
             for q in pieces:
                 samples += 1
                 reason = self._limits_reason(q)
-                if not reason and pin.computeCollisions(self.model, data, gm, gd, q, True):
-                    pair = self._colliding_pair(gm, gd)
+                if not reason and pin.computeCollisions(self.model, data, meshes[2], q, True):
+                    pair = self._colliding_pair(q, *meshes[:2])
                     reason = f"'{pair[0]}' touches '{pair[1]}'"
                 if reason:
                     return PathCheck(False, samples, max(i - 1, 0), q.copy(), reason)
         return PathCheck(True, samples)
+
+
+def _broad_phase(model: pin.Model, gm: pin.GeometryModel, gd: pin.GeometryData):
+    """Pinocchio's AABB-tree broad phase over (gm, gd): the same verdicts as every enabled pair checked."""
+    return pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(model, gm, gd)
 
 
 @lru_cache(maxsize=256)
