@@ -1,0 +1,244 @@
+"""Collision-free joint paths with OMPL's geometric planners.
+
+``plan(robot, start, goal)`` searches the planned joints (:mod:`.space`) with an OMPL
+planner (RRT-Connect by default, any geometric planner by name). A state is valid when
+:class:`~ik_toolkit.collision.ValidityChecker` says so on the real-time geometry (margin
+kept); a motion when all its samples are, at the checker's resolution (with resolution =
+margin, free all along). The path found is simplified (OMPL's rope shortcut and vertex
+reduction: fixed work, so that a seed fixes the result), its ends set to the exact start and goal, and
+re-checked densely on the original meshes (1 mm / 0.01 rad by default). Failures are a
+:class:`PlanResult` with a status and a reason, never an exception for a valid query.
+
+Reproducibility: OMPL draws every random number from one process-wide generator, which
+``seed`` resets before the planner is made; the same query with the same seed gives the
+same path as long as the planner stops on success (not on the time budget).
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+from ompl import base as ob
+from ompl import geometric as og
+from ompl import util as ou
+
+from ..collision.validity import ValidityChecker
+from ..errors import InvalidSettingError, check_positive, unknown_name
+from .goals import goal_configurations
+from .space import PlanningSpace
+
+# OMPL's geometric planners, by class name ("RRTConnect", "PRM", "BITstar", ...).
+PLANNERS = sorted(name for name in dir(og) if isinstance(getattr(og, name), type)
+                  and issubclass(getattr(og, name), ob.Planner))
+SIMPLIFY = ("shortcut", "max", None)
+STATUSES = ("success", "start_invalid", "goal_invalid", "no_path", "path_invalid")
+
+
+@dataclass
+class PlanResult:
+    """The outcome of a planning query.
+
+    Attributes:
+        success: a valid path from start to goal was found.
+        status: one of ``"success"``, ``"start_invalid"``, ``"goal_invalid"`` (no goal
+            configuration valid, or an IK goal unreachable), ``"no_path"`` (budget spent),
+            ``"path_invalid"`` (the dense check on the meshes failed).
+        reason: what went wrong, in words ("" on success).
+        path: (K, nq) waypoints, straight segments in between; path[0] is the start and
+            path[-1] the goal, exactly (empty when failed, except for path_invalid).
+        goal: the goal configuration reached (one of ``goals``), or None.
+        goals: the valid goal configurations the planner was given.
+        planner: OMPL planner name; planning_time and simplify_time in s.
+        checks: configurations checked on the real-time geometry.
+        dense_samples: samples of the final check on the meshes.
+        tree: (configurations (V, nq), edges (E, 2)) of the planner's graph, if asked for.
+    """
+
+    success: bool
+    status: str
+    reason: str = ""
+    path: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    goal: np.ndarray | None = None
+    goals: list = field(default_factory=list)
+    planner: str = ""
+    planning_time: float = 0.0
+    simplify_time: float = 0.0
+    checks: int = 0
+    dense_samples: int = 0
+    tree: tuple[np.ndarray, np.ndarray] | None = None
+
+    def __bool__(self) -> bool:
+        return self.success
+
+    @property
+    def length(self) -> float:
+        """Σ ‖q_k+1 ⊖ q_k‖ over the waypoints (rad, m in the tangent space)."""
+        if len(self.path) < 2:
+            return 0.0
+        return float(np.sum(np.linalg.norm(np.diff(self.path, axis=0), axis=1)))
+
+
+class _Motions(ob.MotionValidator):
+    """OMPL's motion check delegated to the ValidityChecker's sampled segments."""
+
+    def __init__(self, si, space: PlanningSpace, checker: ValidityChecker):
+        super().__init__(si)
+        self._space, self._checker = space, checker
+
+    def checkMotion(self, s1, s2, *last_valid):
+        space = self._space
+        return self._checker._motion_free(space.to_q(space.read(s1)), space.to_q(space.read(s2)))
+
+
+def check_planner(name: str) -> type:
+    if name not in PLANNERS:
+        raise unknown_name("OMPL geometric planner", str(name), PLANNERS)
+    return getattr(og, name)
+
+
+@contextmanager
+def ompl_log(level):
+    """OMPL's console messages at `level` (``ompl.util.LOG_WARN``, ...) inside the block."""
+    before = ou.getLogLevel()
+    ou.setLogLevel(level)
+    try:
+        yield
+    finally:
+        ou.setLogLevel(before)
+
+
+def check_seed(seed) -> int:
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise InvalidSettingError(f"seed must be an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
+def seed_ompl(seed: int) -> None:
+    """Reset OMPL's process-wide random generator to `seed` (an int ≥ 0)."""
+    with ompl_log(ou.LOG_NONE):  # OMPL reports a reseed after first use as an error: here it is the point
+        ou.RNG.setSeed(check_seed(seed) + 1)  # OMPL reads seed 0 as "random"
+
+
+def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float = 2.0, seed: int = 0,
+         simplify: str | None = "shortcut", joints=None, margin: float = 0.005, resolution: float | None = None,
+         checker: ValidityChecker | None = None, verify: tuple[float, float] | None = (1e-3, 0.01),
+         ik_timeout: float = 0.5, max_goals: int = 1, tree: bool = False, planner_settings: dict | None = None) -> PlanResult:
+    """A collision-free joint path from `start` to `goal`.
+
+    Args:
+        robot: the Robot; its obstacles are the environment.
+        start: (nq,) start configuration.
+        goal: a configuration, a pose goal ``{frame: pose}`` (SE3 or 4x4, world ← frame;
+            the goal set is the valid branches of :func:`ik_toolkit.all_solutions`), or a
+            list of either (any of them will do).
+        planner: an OMPL geometric planner's class name (see ``PLANNERS``).
+        time_limit: planning budget (s).
+        seed: resets OMPL's random generator (and seeds the IK of pose goals).
+        simplify: ``"shortcut"`` (OMPL's rope shortcut, then vertex reduction), ``"max"``
+            (PathSimplifier.simplifyMax: every method until no change) or None.
+        joints: names of the joints to plan; default all but a floating base. The others
+            keep the start's values; a goal configuration must agree with them.
+        margin, resolution: of the ValidityChecker built when `checker` is None (m).
+        checker: a ValidityChecker to use instead (its margin and resolutions).
+        verify: (m, rad) sampling of the final check on the original meshes; None skips it.
+        ik_timeout: budget (s) of the IK of each pose goal.
+        max_goals: how many valid goal configurations are kept (IK branches nearest the
+            start first; given configurations in their order). One by default: on the
+            shelf, RRT-Connect with 4 or 8 Panda branches as goal roots failed a seed in 4
+            that the nearest branch alone solved in 0.2 s.
+        tree: keep the planner's graph in the result (for display).
+        planner_settings: OMPL parameters by name, e.g. ``{"range": "0.5"}``.
+
+    Raises:
+        IKToolkitError subclasses for bad input: NaN or wrongly sized configurations, an
+        unknown planner or joint name, settings out of range. Nothing is changed.
+    """
+    planner_class = check_planner(planner)
+    if simplify not in SIMPLIFY:
+        raise InvalidSettingError(f"simplify must be one of {', '.join(map(repr, SIMPLIFY))}, got {simplify!r}")
+    time_limit = check_positive(time_limit, "time_limit (s)")
+    ik_timeout = check_positive(ik_timeout, "ik_timeout (s)")
+    if not isinstance(max_goals, (int, np.integer)) or max_goals < 1:
+        raise InvalidSettingError(f"max_goals must be an integer >= 1, got {max_goals!r}")
+    if verify is not None:
+        verify = (check_positive(verify[0], "verify resolution (m)"), check_positive(verify[1], "verify resolution (rad)"))
+    seed = check_seed(seed)
+    start = robot.check_q(start, "start")
+    if checker is None:
+        checker = ValidityChecker(robot, margin=margin, resolution=resolution)
+    space = PlanningSpace(robot, start, joints)
+    seed_ompl(seed)
+    name = planner
+    verdict = checker.check(start)
+    if not verdict:
+        return PlanResult(False, "start_invalid", f"start: {verdict.reason}", planner=name)
+    goals = goal_configurations(space, checker, goal, ik_timeout, seed, max_goals)
+    if not goals.configurations:
+        return PlanResult(False, "goal_invalid", "no valid goal configuration: " + "; ".join(goals.rejected), planner=name)
+
+    setup = og.SimpleSetup(space.space)
+    si = setup.getSpaceInformation()
+    setup.setStateValidityChecker(lambda s: checker._free(space.to_q(space.read(s))))
+    motions = _Motions(si, space, checker)
+    si.setMotionValidator(motions)
+    setup.setStartState(space.state(space.to_x(start)))
+    goal_x = [space.to_x(q) for q in goals.configurations]
+    if len(goal_x) == 1:
+        setup.setGoalState(space.state(goal_x[0]))
+    else:
+        states = ob.GoalStates(si)
+        for x in goal_x:
+            states.addState(space.state(x))
+        setup.setGoal(states)
+    ompl_planner = planner_class(si)
+    for key, value in (planner_settings or {}).items():
+        if not ompl_planner.params().setParam(str(key), str(value)):
+            raise InvalidSettingError(f"planner {name} has no parameter '{key}' taking {value!r}")
+    setup.setPlanner(ompl_planner)
+    checks_before = checker.checks
+    clock = time.perf_counter()
+    with ompl_log(ou.LOG_WARN):
+        status = setup.solve(time_limit)
+    planning_time = time.perf_counter() - clock
+    graph = _planner_graph(setup, si, space) if tree else None
+    common = dict(goals=goals.configurations, planner=name, planning_time=planning_time, tree=graph)
+    if not setup.haveExactSolutionPath():
+        return PlanResult(False, "no_path", f"no path within {time_limit:g} s ({status.asString()})",
+                          checks=checker.checks - checks_before, **common)
+    path = setup.getSolutionPath()
+    clock = time.perf_counter()
+    simplifier = setup.getPathSimplifier()
+    with ompl_log(ou.LOG_WARN):
+        if simplify == "shortcut":
+            simplifier.ropeShortcutPath(path)  # 8x faster than simplifyMax on the shelf, and shorter paths
+            simplifier.reduceVertices(path)
+        elif simplify == "max":
+            simplifier.simplifyMax(path)
+    simplify_time = time.perf_counter() - clock
+    xs = space.unwrap([space.read(path.getState(i)) for i in range(path.getStateCount())])
+    reached = int(np.argmin([np.linalg.norm(space.tangent(space.to_q(xs[-1]), q)) for q in goals.configurations]))
+    q_goal = goals.configurations[reached]
+    waypoints = space.q_path(xs)
+    waypoints[0], waypoints[-1] = start, q_goal  # exact ends (frozen coordinates and all)
+    common.update(path=waypoints, goal=q_goal, simplify_time=simplify_time, checks=checker.checks - checks_before)
+    if verify is None:
+        return PlanResult(True, "success", **common)
+    dense = checker.check_path(waypoints, *verify)
+    if not dense:
+        return PlanResult(False, "path_invalid", f"dense check on the meshes, segment {dense.segment}: {dense.reason}",
+                          dense_samples=dense.samples, **common)
+    return PlanResult(True, "success", dense_samples=dense.samples, **common)
+
+
+def _planner_graph(setup, si, space: PlanningSpace) -> tuple[np.ndarray, np.ndarray]:
+    data = ob.PlannerData(si)
+    setup.getPlannerData(data)
+    configurations = np.array([space.to_q(space.read(data.getVertex(i).getState())) for i in range(data.numVertices())])
+    edges = []
+    for i in range(data.numVertices()):
+        edges += [(i, j) for j in data.getEdges(i)]
+    return configurations.reshape(-1, space.robot.nq), np.array(edges, dtype=int).reshape(-1, 2)
+

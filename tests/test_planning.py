@@ -1,0 +1,209 @@
+"""Motion planning on OMPL: the shelf (Panda) and pillar (UR5) scenes, 20 seeded queries each,
+paths re-checked on the original meshes at 1 mm / 0.01 rad, timed within the limits; goals from
+poses and sets, other planners, frozen joints, bad input."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import ik_toolkit as ikt
+from ik_toolkit.collision import ValidityChecker
+from ik_toolkit.planning import PLANNERS, plan, scene, time_parameterize
+from ik_toolkit.planning.scenes import configuration
+
+QUERIES = 20
+
+
+def scene_setup(name):
+    sc = scene(name)
+    robot = ikt.load_robot(sc.robot)  # own robot: the session ones stay without obstacles
+    sc.apply(robot)
+    checker = ValidityChecker(robot)
+    confs = {k: configuration(robot, checker, sc.frame, pose) for k, pose in sc.poses.items()}
+    assert all(q is not None for q in confs.values())
+    return sc, robot, checker, confs
+
+
+@pytest.fixture(scope="module")
+def shelf():
+    return scene_setup("shelf")
+
+
+@pytest.fixture(scope="module")
+def pillar():
+    return scene_setup("pillar")
+
+
+def in_the_box(setup):
+    """A configuration with the Panda's hand inside the box of the shelf scene."""
+    sc, robot, checker, confs = setup
+    pose = pin.SE3(sc.poses["left"].rotation, np.array([0.4, 0.0, 0.2]))
+    q = ikt.all_solutions(robot, {sc.frame: pose}, confs["left"], timeout=1.0)[0]
+    assert "box" in checker.check(q).reason
+    return q
+
+
+def assert_within_limits(trajectory):
+    vmax = np.array(trajectory.info["velocity_limit"])
+    amax = np.array(trajectory.info["acceleration_limit"])
+    assert np.all(np.abs(trajectory.v) <= vmax * (1 + 1e-9))
+    acceleration = np.diff(trajectory.v, axis=0) / np.diff(trajectory.times)[:, None]
+    assert np.all(np.abs(acceleration) <= amax * (1 + 1e-9))
+
+
+def run_queries(setup):
+    sc, robot, checker, confs = setup
+    exact = ValidityChecker(robot, margin=0.0)  # a second checker: its own data and broad phases
+    successes = 0
+    for seed in range(QUERIES):
+        start, goal = (confs[k] for k in sc.queries[seed % len(sc.queries)])
+        result = plan(robot, start, goal, seed=seed, time_limit=2.0, checker=checker, verify=None)
+        if not result:
+            continue
+        successes += 1
+        assert result.planning_time <= 2.0 + 0.1  # the budget held (OMPL stops at it)
+        np.testing.assert_array_equal(result.path[0], start)
+        np.testing.assert_array_equal(result.path[-1], goal)
+        assert all(checker.is_valid(q) for q in result.path)
+        assert exact.check_path(result.path, resolution=1e-3, angular_resolution=0.01)
+        if seed % 4 == 0:  # timing every fourth (the toppra check dominates the test's time)
+            timed = time_parameterize(robot, result.path, checker=checker)
+            assert_within_limits(timed)
+            np.testing.assert_array_equal(timed.q[0], start)
+            np.testing.assert_array_equal(timed.q[-1], goal)
+            assert exact.check_path(timed.q, resolution=1e-3, angular_resolution=0.01)
+    return successes
+
+
+def test_panda_reaches_over_the_box_into_the_shelf(shelf):
+    assert run_queries(shelf) >= QUERIES - 1
+
+
+def test_ur5_goes_around_the_pillar(pillar):
+    sc, robot, checker, confs = pillar
+    # the straight joint motion of the first query hits the pillar: planning is needed
+    assert not checker.check_path([confs["left"], confs["right"]])
+    assert run_queries(pillar) >= QUERIES - 1
+
+
+def test_same_seed_same_path_other_seed_other_path(pillar):
+    sc, robot, checker, confs = pillar
+    runs = [plan(robot, confs["left"], confs["right"], seed=s, checker=checker).path for s in (3, 3, 4)]
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert runs[0].shape != runs[2].shape or not np.array_equal(runs[0], runs[2])
+
+
+def test_pose_goal_and_goal_sets(shelf):
+    sc, robot, checker, confs = shelf
+    target = sc.poses["shelf_high"]
+    result = plan(robot, confs["left"], {sc.frame: target}, seed=1, checker=checker)
+    assert result, result.reason
+    reached = robot.frame_pose(result.path[-1], sc.frame)
+    assert np.linalg.norm(pin.log6(reached.inverse() * target).vector) < 1e-4
+    assert len(result.goals) == 1 and np.array_equal(result.goal, result.goals[0])
+    wider = plan(robot, confs["left"], {sc.frame: target}, seed=0, checker=checker, max_goals=3)
+    assert len(wider.goals) == 3 and (not wider or any(np.array_equal(wider.goal, g) for g in wider.goals))
+    # a set: one goal in collision, one valid; the valid one is reached
+    blocked = in_the_box(shelf)
+    result = plan(robot, confs["left"], [blocked, confs["shelf_low"]], seed=2, checker=checker, max_goals=2)
+    assert result and np.array_equal(result.path[-1], confs["shelf_low"])
+
+
+def test_other_planners_by_name_and_the_tree(pillar):
+    sc, robot, checker, confs = pillar
+    assert {"RRTConnect", "RRT", "PRM", "BITstar", "KPIECE1"} <= set(PLANNERS)
+    for name in ("RRT", "BKPIECE1", "PRM"):
+        result = plan(robot, confs["left"], confs["right"], planner=name, seed=0, time_limit=2.0, checker=checker)
+        assert result.planner == name
+        if result:
+            assert checker.check_path(result.path)
+    result = plan(robot, confs["left"], confs["right"], seed=0, checker=checker, tree=True)
+    nodes, edges = result.tree
+    assert len(nodes) >= 2 and edges.shape[1] == 2 and edges.max() < len(nodes)
+    assert all(checker.is_valid(q) for q in nodes)
+
+
+def test_failures_are_results_with_reasons_and_change_nothing(shelf):
+    sc, robot, checker, confs = shelf
+    robot.update(confs["left"])
+    q_before, obstacles = robot.q.copy(), robot.obstacles.names
+    start, goal = confs["left"], confs["shelf_low"]
+    inside = in_the_box(shelf)
+    result = plan(robot, inside, goal, checker=checker)
+    assert result.status == "start_invalid" and "box" in result.reason and not len(result.path)
+    result = plan(robot, start, inside, checker=checker)
+    assert result.status == "goal_invalid" and "box" in result.reason
+    beyond = start.copy()
+    beyond[0] = robot.model.upperPositionLimit[0] + 0.2
+    assert plan(robot, beyond, goal, checker=checker).status == "start_invalid"
+    assert "outside its limits" in plan(robot, start, beyond, checker=checker).reason
+    far = pin.SE3(np.eye(3), np.array([3.0, 0.0, 0.5]))
+    result = plan(robot, start, {sc.frame: far}, checker=checker, ik_timeout=0.2)
+    assert result.status == "goal_invalid" and "no IK solution" in result.reason
+    result = plan(robot, start, goal, checker=checker, time_limit=1e-4, seed=0)
+    assert result.status == "no_path" and "no path within" in result.reason
+    with pytest.raises(ikt.NonFiniteError):
+        plan(robot, np.full(robot.nq, np.nan), goal)
+    with pytest.raises(ikt.DimensionError):
+        plan(robot, start, goal[:3])
+    with pytest.raises(ikt.UnknownNameError, match="RRTConnect"):
+        plan(robot, start, goal, planner="RRTconect")
+    for bad in ({"time_limit": -1.0}, {"seed": -3}, {"simplify": "fast"}, {"joints": ["elbow"]}):
+        with pytest.raises(ikt.IKToolkitError):
+            plan(robot, start, goal, **bad)
+    np.testing.assert_array_equal(robot.q, q_before)
+    assert robot.obstacles.names == obstacles
+
+
+def test_talos_arm_alone_keeps_the_rest_frozen(talos):
+    arm = [f"arm_left_{i}_joint" for i in range(1, 8)]
+    start = talos.home
+    goal = start.copy()
+    for name, value in zip(arm, (-0.9, 0.3, 0.2, -1.6, 0.3, 0.2, 0.1)):
+        goal[talos.model.idx_qs[talos.joint_id(name)]] = value
+    moving = np.zeros(talos.nq, dtype=bool)
+    for name in arm:
+        moving[talos.model.idx_qs[talos.joint_id(name)]] = True
+    result = plan(talos, start, goal, joints=arm, seed=0, time_limit=2.0)
+    assert result, result.reason
+    assert np.all(result.path[:, ~moving] == start[~moving])
+    # a pose goal of the gripper: IK over the arm only (the rest locked at the start)
+    target = talos.frame_pose(goal, "gripper_left_base_link")
+    result = plan(talos, start, {"gripper_left_base_link": target}, joints=arm, seed=0, time_limit=2.0)
+    assert result, result.reason
+    assert np.all(result.path[:, ~moving] == start[~moving])
+    reached = talos.frame_pose(result.path[-1], "gripper_left_base_link")
+    assert np.linalg.norm(pin.log6(reached.inverse() * target).vector) < 1e-4
+    other = goal.copy()
+    other[talos.model.idx_qs[talos.joint_id("arm_right_1_joint")]] += 0.3
+    result = plan(talos, start, other, joints=arm)
+    assert result.status == "goal_invalid" and "arm_right_1_joint" in result.reason
+
+
+def test_time_parameterizations(pillar):
+    sc, robot, checker, confs = pillar
+    path = plan(robot, confs["left"], confs["right"], seed=0, checker=checker).path
+    fast = time_parameterize(robot, path, method="toppra")
+    exact = time_parameterize(robot, path, method="ruckig", jerk_limit=30.0)
+    for timed in (fast, exact):
+        assert_within_limits(timed)
+    # toppra rounds the corners without stopping; ruckig stops at every waypoint
+    corners = [np.argmin(np.linalg.norm(exact.q - w, axis=1)) for w in path[1:-1]]
+    assert len(corners) and all(np.allclose(exact.q[k], w, atol=1e-12) for k, w in zip(corners, path[1:-1]))
+    assert all(np.linalg.norm(exact.v[k]) < 1e-9 for k in corners)
+    assert np.all(np.linalg.norm(fast.v[1:-1], axis=1) > 1e-3)
+    # ruckig stays on each straight segment: every sample is on the polyline
+    for q in exact.q:
+        gaps = []
+        for a, b in zip(path[:-1], path[1:]):
+            t = np.clip(np.dot(q - a, b - a) / np.dot(b - a, b - a), 0, 1)
+            gaps.append(np.linalg.norm(a + t * (b - a) - q))
+        assert min(gaps) < 1e-9
+    jerk = np.diff(np.diff(exact.v, axis=0), axis=0) / np.diff(exact.times)[1:, None] ** 2
+    assert np.max(np.abs(jerk)) <= 30.0 * 1.05  # finite differences of a jerk-limited profile
+    with pytest.raises(ikt.InvalidSettingError, match="ruckig"):
+        time_parameterize(robot, path, jerk_limit=10.0)
+    with pytest.raises(ikt.InvalidSettingError, match="does not move"):
+        time_parameterize(robot, [path[0], path[0]])
+    with pytest.raises(ikt.InvalidSettingError):
+        time_parameterize(robot, path, method="spline")
