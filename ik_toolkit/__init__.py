@@ -37,10 +37,19 @@ from .global_ik import IKResult, ReachabilityMap, all_solutions, reachability_ma
 __all__ += ["solve_ik", "IKResult", "all_solutions", "solve_many", "reachability_map", "ReachabilityMap"]
 
 
+# Motion planning imports OMPL (and toppra when timing): loaded on first use, not with the package.
+_PLANNING = ("plan", "PlanResult", "time_parameterize", "check_cartesian_path", "CartesianCheck")
+__all__ += list(_PLANNING)
+
+
 def __getattr__(name: str):
     # The viewer imports meshcat (zmq, IPython, PIL): loaded on first use, not with the package.
     if name == "Viewer":
         from .viz import Viewer
 
         return Viewer
+    if name in _PLANNING:
+        from . import planning
+
+        return getattr(planning, name)
     raise AttributeError(f"module 'ik_toolkit' has no attribute '{name}'")

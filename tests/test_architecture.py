@@ -27,6 +27,7 @@ FLOORS = [
     ["ik_toolkit.collision"],
     ["ik_toolkit.global_ik", "ik_toolkit.interpolation"],
     ["ik_toolkit.trajectory"],
+    ["ik_toolkit.planning"],
     ["ik_toolkit.viz"],
     ["ik_toolkit.demos", "ik_toolkit.experiments"],
     ["ik_toolkit.cli"],

@@ -175,7 +175,8 @@ class ValidityChecker:
         if self._free(q):
             return Verdict(True)
         pair = self._colliding_pair(q, *self._hulls()[:2])
-        return Verdict(False, f"'{pair[0]}' and '{pair[1]}' are closer than the margin ({self.margin:g} m)", pair)
+        gap = f"closer than the margin ({self.margin:g} m)" if self.margin > 0 else "in contact"
+        return Verdict(False, f"'{pair[0]}' and '{pair[1]}' are {gap}", pair)
 
     def clearance(self, q) -> float:
         """Smallest signed distance (m) over the pairs of the real-time geometry: a lower bound of the meshes'."""
