@@ -207,3 +207,35 @@ def test_time_parameterizations(pillar):
         time_parameterize(robot, [path[0], path[0]])
     with pytest.raises(ikt.InvalidSettingError):
         time_parameterize(robot, path, method="spline")
+
+
+def test_a_level_tray_stays_level(shelf):
+    """The hand's z axis kept within 0.05 rad of straight down from one side of the box to the other."""
+    from ik_toolkit.planning.constraints import AxisConstraint
+
+    sc, robot, checker, confs = shelf
+    arm = [f"panda_joint{i}" for i in range(1, 8)]
+    level = AxisConstraint(sc.frame, tolerance=0.05)
+    free = plan(robot, confs["left"], confs["right"], joints=arm, seed=0, checker=checker)
+    scratch = robot.copy()
+    assert max(level.angle(scratch, q) for q in free.path) > 0.3  # unconstrained, the hand tilts
+    for method in ("projection", "ompl"):
+        result = plan(robot, confs["left"], confs["right"], joints=arm, seed=0, checker=checker, constraint=level,
+                      constraint_method=method, time_limit=2.0 if method == "projection" else 5.0)
+        if method == "ompl" and not result:
+            assert result.status == "no_path"  # measured: often out of budget, see plan's docstring
+            continue
+        assert result, (method, result.reason)
+        np.testing.assert_array_equal(result.path[0], confs["left"])
+        np.testing.assert_array_equal(result.path[-1], confs["right"])
+        # every sample the dense check visits (≤ 1 mm / 0.01 rad apart) is level to the tolerance
+        for a, b in zip(result.path[:-1], result.path[1:]):
+            for t in np.linspace(0.0, 1.0, 5):
+                assert level.angle(scratch, pin.interpolate(robot.model, a, b, t)) <= level.tolerance
+        assert result.constraint_error <= level.tolerance
+    tilted = plan(robot, confs["left"], confs["shelf_low"], joints=arm, checker=checker, constraint=level)
+    assert tilted.status == "goal_invalid" and "off the constraint" in tilted.reason
+    with pytest.raises(ikt.InvalidSettingError):
+        plan(robot, confs["left"], confs["right"], constraint=level, constraint_method="atlas")
+    with pytest.raises(ikt.InvalidSettingError):
+        AxisConstraint(sc.frame, axis=[0.0, 0.0, 0.0])

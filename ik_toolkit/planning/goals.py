@@ -58,10 +58,11 @@ def _ik_robot(space):
     return sub, space.start[kept_q], lift
 
 
-def goal_configurations(space, checker, goal, ik_timeout: float, seed: int, max_goals: int) -> GoalSet:
+def goal_configurations(space, reject, goal, ik_timeout: float, seed: int, max_goals: int) -> GoalSet:
     """The valid goal configurations of `goal`: a configuration, ``{frame: pose}``, or a list of these.
 
-    IK branches come nearest to the start first; at most `max_goals` valid ones are kept
+    ``reject(q)`` says why a candidate is not valid ("" when it is). IK branches come
+    nearest to the start first; at most `max_goals` valid ones are kept
     (each one more is a tree root that RRT-Connect grows from, diluting its effort).
     """
     items = goal if isinstance(goal, (list, tuple)) and not _is_configuration(space, goal) else [goal]
@@ -80,7 +81,7 @@ def goal_configurations(space, checker, goal, ik_timeout: float, seed: int, max_
         candidates += [("IK branch", lift(q)) for q in branches]
     valid = []
     for origin, q in candidates:
-        reason = space.frozen_mismatch(q) or checker.check(q).reason
+        reason = space.frozen_mismatch(q) or reject(q)
         if reason:
             rejected.append(f"{origin}: {reason}")
         elif len(valid) < max_goals:

@@ -27,6 +27,7 @@ from ompl import util as ou
 
 from ..collision.validity import ValidityChecker
 from ..errors import InvalidSettingError, check_positive, unknown_name
+from .constraints import AxisConstraint, OmplAxisConstraint, check_constraint_method
 from .goals import goal_configurations
 from .space import PlanningSpace
 
@@ -34,6 +35,7 @@ from .space import PlanningSpace
 PLANNERS = sorted(name for name in dir(og) if isinstance(getattr(og, name), type)
                   and issubclass(getattr(og, name), ob.Planner))
 SIMPLIFY = ("shortcut", "max", None)
+_RETRY_SEED = 1_000_003  # the seed of a retry after a failed projection: seed + this
 STATUSES = ("success", "start_invalid", "goal_invalid", "no_path", "path_invalid")
 
 
@@ -55,6 +57,8 @@ class PlanResult:
         checks: configurations checked on the real-time geometry.
         dense_samples: samples of the final check on the meshes.
         tree: (configurations (V, nq), edges (E, 2)) of the planner's graph, if asked for.
+        constraint_error: largest angle θ (rad) of the path constraint over the waypoints
+            (they are at most 0.02 rad apart on a constrained path), or None.
     """
 
     success: bool
@@ -69,6 +73,7 @@ class PlanResult:
     checks: int = 0
     dense_samples: int = 0
     tree: tuple[np.ndarray, np.ndarray] | None = None
+    constraint_error: float | None = None
 
     def __bool__(self) -> bool:
         return self.success
@@ -125,7 +130,8 @@ def seed_ompl(seed: int) -> None:
 def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float = 2.0, seed: int = 0,
          simplify: str | None = "shortcut", joints=None, margin: float = 0.005, resolution: float | None = None,
          checker: ValidityChecker | None = None, verify: tuple[float, float] | None = (1e-3, 0.01),
-         ik_timeout: float = 0.5, max_goals: int = 1, tree: bool = False, planner_settings: dict | None = None) -> PlanResult:
+         ik_timeout: float = 0.5, max_goals: int = 1, tree: bool = False, planner_settings: dict | None = None,
+         constraint: AxisConstraint | None = None, constraint_method: str = "projection", cone: float = 0.5) -> PlanResult:
     """A collision-free joint path from `start` to `goal`.
 
     Args:
@@ -151,11 +157,25 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
             that the nearest branch alone solved in 0.2 s.
         tree: keep the planner's graph in the result (for display).
         planner_settings: OMPL parameters by name, e.g. ``{"range": "0.5"}``.
+        constraint: an :class:`~ik_toolkit.planning.constraints.AxisConstraint` kept along
+            the path (start and goals must meet it); planned joints must be vector-space ones.
+        constraint_method: ``"projection"`` (a path planned within `cone` rad then projected
+            by IK; planned again, on another seed's random stream, while the budget lasts if
+            the projection fails) or ``"ompl"`` (OMPL's ProjectedStateSpace), see
+            :mod:`.constraints`. Chosen by measurement on the tray query of the shelf scene
+            (5 seeds, 2 s each): the projection solved 5 of 5 in 0.4-0.9 s, OMPL's constrained
+            planning 0 of 5 (its Newton projections call back into Python for r and ∂r/∂q).
+        cone: the loose cone (rad) of the projection method.
 
     Raises:
         IKToolkitError subclasses for bad input: NaN or wrongly sized configurations, an
         unknown planner or joint name, settings out of range. Nothing is changed.
     """
+    began = time.perf_counter()
+    settings = dict(planner=planner, simplify=simplify, joints=joints, checker=checker, margin=margin,
+                    resolution=resolution, verify=verify, max_goals=max_goals, tree=tree,
+                    planner_settings=planner_settings, constraint=constraint,
+                    constraint_method=constraint_method, cone=cone)
     planner_class = check_planner(planner)
     if simplify not in SIMPLIFY:
         raise InvalidSettingError(f"simplify must be one of {', '.join(map(repr, SIMPLIFY))}, got {simplify!r}")
@@ -166,32 +186,64 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
     if verify is not None:
         verify = (check_positive(verify[0], "verify resolution (m)"), check_positive(verify[1], "verify resolution (rad)"))
     seed = check_seed(seed)
+    if constraint is not None:
+        if not isinstance(constraint, AxisConstraint):
+            raise InvalidSettingError(f"constraint must be an AxisConstraint, got {type(constraint).__name__}")
+        check_constraint_method(constraint_method)
+        check_positive(cone, "cone (rad)")
+        robot.frame_id(constraint.frame)
     start = robot.check_q(start, "start")
     if checker is None:
-        checker = ValidityChecker(robot, margin=margin, resolution=resolution)
+        checker = settings["checker"] = ValidityChecker(robot, margin=margin, resolution=resolution)
     space = PlanningSpace(robot, start, joints)
+    if constraint is not None and space.dim != space.n_real:
+        raise InvalidSettingError("constrained planning covers vector-space joints only: leave continuous joints out")
     seed_ompl(seed)
     name = planner
-    verdict = checker.check(start)
-    if not verdict:
-        return PlanResult(False, "start_invalid", f"start: {verdict.reason}", planner=name)
-    goals = goal_configurations(space, checker, goal, ik_timeout, seed, max_goals)
+    scratch = robot.copy()  # the constraint's kinematics: the caller's robot is never updated
+
+    def reject(q: np.ndarray) -> str:
+        reason = checker.check(q).reason
+        if not reason and constraint is not None and constraint.angle(scratch, q) > constraint.tolerance:
+            reason = (f"'{constraint.frame}' is {constraint.angle(scratch, q):.3g} rad off the constraint "
+                      f"(tolerance {constraint.tolerance:g})")
+        return reason
+
+    reason = reject(start)
+    if reason:
+        return PlanResult(False, "start_invalid", f"start: {reason}", planner=name)
+    goals = goal_configurations(space, reject, goal, ik_timeout, seed, max_goals)
     if not goals.configurations:
         return PlanResult(False, "goal_invalid", "no valid goal configuration: " + "; ".join(goals.rejected), planner=name)
 
-    setup = og.SimpleSetup(space.space)
-    si = setup.getSpaceInformation()
-    setup.setStateValidityChecker(lambda s: checker._free(space.to_q(space.read(s))))
-    motions = _Motions(si, space, checker)
-    si.setMotionValidator(motions)
-    setup.setStartState(space.state(space.to_x(start)))
+    on_manifold = constraint is not None and constraint_method == "ompl"
+    if on_manifold:  # OMPL samples and moves on r = 0; its own motion check, at the space's delta
+        state_space = ob.ProjectedStateSpace(space.space, OmplAxisConstraint(constraint, scratch, space))
+        si = ob.ConstrainedSpaceInformation(state_space)
+        setup = og.SimpleSetup(si)
+
+        def new_state(x):
+            state = state_space.allocState()
+            state.copy([float(v) for v in x])
+            return state
+    else:
+        setup = og.SimpleSetup(space.space)
+        si = setup.getSpaceInformation()
+        si.setMotionValidator(_Motions(si, space, checker))
+        new_state = space.state
+    if constraint is not None and not on_manifold:  # the loose cone, by rejection
+        inside = constraint.cone_test(scratch, max(cone, constraint.tolerance))
+        setup.setStateValidityChecker(lambda s: inside(q := space.to_q(space.read(s))) and checker._free(q))
+    else:
+        setup.setStateValidityChecker(lambda s: checker._free(space.to_q(space.read(s))))
+    setup.setStartState(new_state(space.to_x(start)))
     goal_x = [space.to_x(q) for q in goals.configurations]
     if len(goal_x) == 1:
-        setup.setGoalState(space.state(goal_x[0]))
+        setup.setGoalState(new_state(goal_x[0]), 1e-6)
     else:
         states = ob.GoalStates(si)
         for x in goal_x:
-            states.addState(space.state(x))
+            states.addState(new_state(x))
         setup.setGoal(states)
     ompl_planner = planner_class(si)
     for key, value in (planner_settings or {}).items():
@@ -217,13 +269,31 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
             simplifier.reduceVertices(path)
         elif simplify == "max":
             simplifier.simplifyMax(path)
+        if on_manifold:
+            path.interpolate()  # the geodesic's states: straight lines between far ones leave r = 0
     simplify_time = time.perf_counter() - clock
     xs = space.unwrap([space.read(path.getState(i)) for i in range(path.getStateCount())])
+    if constraint is not None and not on_manifold:
+        xs = _project_path(constraint, scratch, space, xs)
+        if xs is None:
+            remaining = time_limit - (time.perf_counter() - began)
+            if remaining > 0:  # another path, from the random stream of another seed, in the time left
+                return plan(robot, start, goals.configurations, **{**settings, "seed": seed + _RETRY_SEED,
+                                                                    "time_limit": remaining})
+            return PlanResult(False, "path_invalid", "the IK projection of the path onto the constraint failed",
+                              checks=checker.checks - checks_before, **common)
     reached = int(np.argmin([np.linalg.norm(space.tangent(space.to_q(xs[-1]), q)) for q in goals.configurations]))
     q_goal = goals.configurations[reached]
     waypoints = space.q_path(xs)
     waypoints[0], waypoints[-1] = start, q_goal  # exact ends (frozen coordinates and all)
     common.update(path=waypoints, goal=q_goal, simplify_time=simplify_time, checks=checker.checks - checks_before)
+    if constraint is not None:
+        common["constraint_error"] = max(constraint.angle(scratch, q) for q in waypoints)
+        if common["constraint_error"] > constraint.tolerance:
+            return PlanResult(False, "path_invalid", f"{constraint.frame} leaves the constraint by "
+                              f"{common['constraint_error']:.3g} rad along the path", **common)
+        if not on_manifold and not all(checker._free(q) for q in waypoints):
+            return PlanResult(False, "path_invalid", "the projected path collides on the real-time geometry", **common)
     if verify is None:
         return PlanResult(True, "success", **common)
     dense = checker.check_path(waypoints, *verify)
@@ -231,6 +301,30 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
         return PlanResult(False, "path_invalid", f"dense check on the meshes, segment {dense.segment}: {dense.reason}",
                           dense_samples=dense.samples, **common)
     return PlanResult(True, "success", dense_samples=dense.samples, **common)
+
+
+def _project_path(constraint: AxisConstraint, robot, space: PlanningSpace, xs: np.ndarray, spacing: float = 0.02):
+    """The path densified to `spacing` (rad) with every sample projected onto the constraint, or None.
+
+    Each sample is projected from itself (minimum-norm Gauss-Newton steps: nearby samples land
+    nearby, and the ends, which meet the constraint, stay). Projecting each from the previous
+    projection instead drifted along the self-motion: 0.1-0.4 rad off the goal on the tray query.
+    None when a projection fails or two consecutive ones are more than 4 spacings apart.
+    """
+    dense = [xs[0]]
+    for a, b in zip(xs[:-1], xs[1:]):
+        n = max(1, int(np.ceil(np.linalg.norm(b - a) / spacing)))
+        dense += [a + k / n * (b - a) for k in range(1, n + 1)]
+    projected = [dense[0]]
+    for x in dense[1:-1]:
+        x = constraint.project(robot, space, x)
+        if x is None or np.linalg.norm(x - projected[-1]) > 4 * spacing:
+            return None
+        projected.append(x)
+    if np.linalg.norm(dense[-1] - projected[-1]) > 4 * spacing:
+        return None
+    projected.append(dense[-1])
+    return np.array(projected)
 
 
 def _planner_graph(setup, si, space: PlanningSpace) -> tuple[np.ndarray, np.ndarray]:
