@@ -239,3 +239,28 @@ def test_a_level_tray_stays_level(shelf):
         plan(robot, confs["left"], confs["right"], constraint=level, constraint_method="atlas")
     with pytest.raises(ikt.InvalidSettingError):
         AxisConstraint(sc.frame, axis=[0.0, 0.0, 0.0])
+
+
+def test_the_plan_its_goal_and_tree_in_a_recording(pillar):
+    from ik_toolkit.viz.recording import decode_scene, scene_payload
+
+    sc, robot, checker, confs = pillar
+    result = plan(robot, confs["left"], confs["right"], seed=0, checker=checker, tree=True)
+    viewer = ikt.Viewer(robot)
+    viewer.show_plan(result, sc.frame, tree=True)
+    commands = decode_scene(scene_payload(viewer.html(result.path, dt=0.5)))
+
+    def points(path):
+        found = [c for c in commands if c.get("path") == path and c.get("type") == "set_object"]
+        assert found, path
+        data = found[-1]["object"]["geometries"][0]["data"]["attributes"]["position"]["array"].data
+        return np.frombuffer(data, dtype=np.float32).reshape(-1, 3)
+
+    tool = points("/meshcat/paths/plan")
+    np.testing.assert_allclose(tool[0], robot.frame_pose(confs["left"], sc.frame).translation, atol=1e-6)
+    np.testing.assert_allclose(tool[-1], robot.frame_pose(confs["right"], sc.frame).translation, atol=1e-6)
+    assert np.max(np.linalg.norm(np.diff(tool, axis=0), axis=1)) < 0.05  # drawn as a curve, not a chord
+    assert len(points("/meshcat/paths/tree")) == 2 * len(result.tree[1])
+    assert any(c.get("path") == "/meshcat/targets/goal_0" for c in commands if c.get("type") == "set_transform")
+    with pytest.raises(ikt.NonFiniteError):
+        viewer.show_path("bad", [[0.0, np.nan, 0.0]])

@@ -114,3 +114,10 @@ def support_polygon(vis: meshcat.Visualizer, points: np.ndarray, color: int, lif
 def path(vis: meshcat.Visualizer, points: np.ndarray, color: int) -> None:
     """A polyline through `points` (k x 3, world m)."""
     vis.set_object(mg.Line(mg.PointsGeometry(np.asarray(points, dtype=np.float32).T), mg.LineBasicMaterial(color=color)))
+
+
+def segments(vis: meshcat.Visualizer, starts: np.ndarray, ends: np.ndarray, color: int) -> None:
+    """Line segments from starts[k] to ends[k] (k x 3 each, world m), e.g. a planner's tree."""
+    points = np.empty((2 * len(starts), 3), dtype=np.float32)
+    points[0::2], points[1::2] = starts, ends
+    vis.set_object(mg.LineSegments(mg.PointsGeometry(points.T), mg.LineBasicMaterial(color=color)))

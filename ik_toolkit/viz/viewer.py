@@ -13,7 +13,8 @@ support polygon, which geometry is shown) and draws it on any meshcat node:
 Scene layout (meshcat paths under ``/meshcat``): ``robot/visuals/<joint>/<geometry>`` and
 ``robot/collisions/<joint>/<geometry>``, where only the ``<joint>`` nodes move (rigid
 transforms, so they animate exactly); ``robot/com``, ``robot/com_ground``,
-``robot/support``; ``targets/<name>``; ``obstacles/<name>``; ``ground/grid`` (meshcat's own 20 m grid is hidden).
+``robot/support``; ``targets/<name>``; ``obstacles/<name>``; ``ground/grid`` (meshcat's own 20 m grid is hidden);
+``paths/<name>`` (polylines and segments: a planned path of a frame, a planner's tree, see ``show_plan``).
 """
 
 from __future__ import annotations
@@ -39,6 +40,8 @@ OBSTACLE_COLOR = (0.85, 0.2, 0.2, 0.6)
 COM_COLOR = 0xF5C400
 SUPPORT_COLOR = 0x2E9E44
 REFERENCE_COLOR = 0x7A3DB8
+PLAN_COLOR = 0x1F6FD1
+TREE_COLOR = 0x9AA7B8
 DEFAULT_DT = 0.04  # s per frame when a plain array of configurations is given
 
 
@@ -93,6 +96,7 @@ class Viewer:
         self._com = com
         self._support = support
         self._targets: dict[str, tuple[pin.SE3, float]] = {}
+        self._paths: dict[str, tuple[np.ndarray, np.ndarray | None, int]] = {}  # name -> (points, ends, color)
         self._drawn_obstacles: tuple[str, ...] | None = None
         self._camera: tuple[np.ndarray, np.ndarray] | None = None
         self._zmq_url = zmq_url
@@ -222,6 +226,49 @@ class Viewer:
         if self._live is not None:
             self._live["targets"].delete()
 
+    def show_path(self, name: str, points, color: int = PLAN_COLOR, ends=None) -> None:
+        """Draw a polyline through `points` (k x 3, world m), or segments points[i] → ends[i]."""
+        points = np.asarray(points, dtype=float).reshape(-1, 3)
+        ends = None if ends is None else np.asarray(ends, dtype=float).reshape(-1, 3)
+        if not np.all(np.isfinite(points)) or (ends is not None and (ends.shape != points.shape or not np.all(np.isfinite(ends)))):
+            raise NonFiniteError(f"path '{name}' needs finite (k x 3) points (and as many ends)")
+        self._paths[str(name)] = (points, ends, int(color))
+        if self._live is not None:
+            _draw_path(self._live, str(name), *self._paths[str(name)])
+
+    def show_plan(self, plan, frame: str, tree: bool = False, step: float = 0.02) -> None:
+        """Draw a planned motion: the path `frame` follows, its goal frames and, optionally, the tree.
+
+        Args:
+            plan: an ``ik_toolkit.planning.PlanResult`` (its ``path``, ``goals`` and ``tree``).
+            frame: the frame whose path is drawn (the tool).
+            tree: also draw the planner's graph (``plan(..., tree=True)``), as the straight
+                segments between the frame's positions at its nodes.
+            step: the joint path is sampled every `step` rad to draw the frame's (curved) path.
+        """
+        fid = self._state.frame_id(frame)
+        position = lambda q: self._state.frame_pose(q, fid).translation
+        points = []
+        for k, q in enumerate(plan.path):
+            if k:
+                previous = plan.path[k - 1]
+                n = max(1, int(np.ceil(np.max(np.abs(self._state.difference(previous, q))) / step)))
+                points += [position(pin.interpolate(self.robot.model, previous, q, i / n)) for i in range(1, n + 1)]
+            else:
+                points.append(position(q))
+        if points:
+            self.show_path("plan", points, PLAN_COLOR)
+        self.show_targets({f"goal_{k}": self._state.frame_pose(q, fid) for k, q in enumerate(plan.goals)}, 0.08)
+        if tree and plan.tree is not None and len(plan.tree[1]):
+            nodes = np.array([position(q) for q in plan.tree[0]])
+            edges = plan.tree[1]
+            self.show_path("tree", nodes[edges[:, 0]], TREE_COLOR, ends=nodes[edges[:, 1]])
+
+    def clear_paths(self) -> None:
+        self._paths.clear()
+        if self._live is not None:
+            self._live["paths"].delete()
+
     def set_camera(self, target, position) -> None:
         """Look at `target` from `position` (world, m); the user can still orbit around target."""
         target, position = np.asarray(target, dtype=float), np.asarray(position, dtype=float)
@@ -318,6 +365,8 @@ class Viewer:
             self._drawn_obstacles = drawn
         for name, (pose, scale) in self._targets.items():
             _draw_target(vis, name, pose, scale)
+        for name, path in self._paths.items():
+            _draw_path(vis, name, *path)
         self._draw_com(vis, frames[0])
         points = [pose.translation + scale * d for pose, scale in list(self._targets.values()) + list(extra_targets)
                   for d in (np.zeros(3), *np.eye(3))]  # the target triads: origin and axis tips
@@ -412,6 +461,13 @@ def _named_targets(poses, scale: float) -> dict[str, tuple[pin.SE3, float]]:
             raise InvalidSettingError(f"target '{name}' must be a pinocchio.SE3, got {type(pose).__name__}")
         out[str(name)] = (pin.SE3(pose), check_positive(scale, "target scale"))
     return out
+
+
+def _draw_path(vis: meshcat.Visualizer, name: str, points: np.ndarray, ends: np.ndarray | None, color: int) -> None:
+    if ends is None:
+        shapes.path(vis[f"paths/{name}"], points, color)
+    else:
+        shapes.segments(vis[f"paths/{name}"], points, ends, color)
 
 
 def _draw_target(vis: meshcat.Visualizer, name: str, pose: pin.SE3, scale: float) -> None:
