@@ -152,7 +152,7 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
         verify: (m, rad) sampling of the final check on the original meshes; None skips it.
         ik_timeout: budget (s) of the IK of each pose goal.
         max_goals: how many valid goal configurations are kept (IK branches nearest the
-            start first; given configurations in their order). One by default: on the
+            robot's home first; given configurations in their order). One by default: on the
             shelf, RRT-Connect with 4 or 8 Panda branches as goal roots failed a seed in 4
             that the nearest branch alone solved in 0.2 s.
         tree: keep the planner's graph in the result (for display).
