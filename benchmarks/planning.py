@@ -38,6 +38,7 @@ from ik_toolkit.planning.scenes import configuration
 HERE = Path(__file__).resolve().parent
 VENV = HERE / ".venv-pyroboplan"
 PYROBOPLAN = "pyroboplan==1.3.1"
+NOTES: list[str] = []  # the first contact of each path found in collision, printed after the table
 
 CHILD = r'''
 import json, sys, time
@@ -121,9 +122,9 @@ def measure(robot, exact: ValidityChecker, path) -> dict:
     for a, b in zip(path[:-1], path[1:]):
         n = exact.sample_count(a, b, 0.01, 0.05)
         samples += [a + k / n * (b - a) for k in range(1, n + 1)]
-    return {"length": float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1))),
-            "free": bool(exact.check_path(path, 1e-3, 0.01)),
-            "clearance": min(exact.mesh_clearance(q) for q in samples)}
+    dense = exact.check_path(path, 1e-3, 0.01)
+    return {"length": float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1))), "free": bool(dense),
+            "reason": dense.reason, "clearance": min(exact.mesh_clearance(q) for q in samples)}
 
 
 def run_ours(robot, checker, jobs, time_limit: float) -> list[dict]:
@@ -165,6 +166,8 @@ def summary(label: str, robot, exact, results) -> str:
            f"{np.median([m['clearance'] for m in measured]) * 1000:.1f}" if measured else "-",
            f"{min(m['clearance'] for m in measured) * 1000:.1f}" if measured else "-",
            f"{rate:,.0f}"]
+    contacts = sorted({m["reason"] for m in measured if not m["free"]})
+    NOTES.extend(f"{label}: {c}" for c in contacts)
     return "| " + " | ".join(row) + " |"
 
 
@@ -189,6 +192,9 @@ def main() -> None:
         if not args.skip_pyroboplan:
             theirs = run_pyroboplan(sc.robot, robot, sc, jobs, args.time_limit)
             print(summary(f"{scene_name} ({sc.robot}), pyroboplan", robot, exact, theirs), flush=True)
+    if NOTES:
+        print("\nPaths in contact on the meshes (first contact at 1 mm / 0.01 rad):")
+        print("\n".join(f"- {note}" for note in NOTES))
 
 
 if __name__ == "__main__":

@@ -25,18 +25,12 @@ import numpy as np
 import pinocchio as pin
 from ompl import base as ob
 
-from ..errors import InvalidSettingError, as_vector, check_positive
+from ..errors import InvalidSettingError, check_positive
+from ..tasks._geometry import skew
+from ..tasks.vector import _unit
 
 CONSTRAINT_METHODS = ("ompl", "projection")
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
-
-def _unit(v, what: str) -> np.ndarray:
-    v = as_vector(v, 3, what)
-    n = np.linalg.norm(v)
-    if n < 1e-12:
-        raise InvalidSettingError(f"{what} must be a non-zero vector")
-    return v / n
 
 
 @dataclass(frozen=True)
@@ -86,8 +80,7 @@ class AxisConstraint:
         """r = B R a (2,) and ∂r/∂x on the planned velocity coordinates `v_index` (2 × n)."""
         u = self.world_axis(robot, q)
         J_omega = robot.frame_jacobian(self.frame, LWA)[3:, v_index]
-        skew = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
-        return self._basis @ u, -self._basis @ skew @ J_omega
+        return self._basis @ u, -self._basis @ skew(u) @ J_omega
 
     def project(self, robot, space, x: np.ndarray, iterations: int = 30) -> np.ndarray | None:
         """x moved onto r = 0 by Gauss-Newton within the bounds (None when it does not converge to 1e-6 rad)."""
@@ -125,8 +118,7 @@ class OmplAxisConstraint(ob.Constraint):
             c, space = self._constraint, self._space
             J = pin.computeFrameJacobian(self._model, self._data, space.to_q(np.asarray(x, dtype=float)), self._fid, LWA)
             u = self._data.oMf[self._fid].rotation @ c.axis
-            skew = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
-            self._key, self._value = key, (c._basis @ u, -c._basis @ skew @ J[3:, space.v_index])
+            self._key, self._value = key, (c._basis @ u, -c._basis @ skew(u) @ J[3:, space.v_index])
             self.evaluations += 1
         return self._value
 
