@@ -117,6 +117,12 @@ def test_other_planners_by_name_and_the_tree(pillar):
         assert result.planner == name
         if result:
             assert checker.check_path(result.path)
+    short = plan(robot, confs["left"], confs["right"], seed=0, checker=checker, planner_settings={"range": 0.3})
+    assert short and np.max(np.linalg.norm(np.diff(short.path, axis=0), axis=1)) > 0  # a path under another range
+    with pytest.raises(ikt.UnknownNameError, match="range"):
+        plan(robot, confs["left"], confs["right"], checker=checker, planner_settings={"rnage": 0.3})
+    # every segment of a path searched at 2 cm passes the checker's 5 mm motion check
+    assert all(checker.motion_valid(a, b) for a, b in zip(short.path[:-1], short.path[1:]))
     result = plan(robot, confs["left"], confs["right"], seed=0, checker=checker, tree=True)
     nodes, edges = result.tree
     assert len(nodes) >= 2 and edges.shape[1] == 2 and edges.max() < len(nodes)

@@ -156,15 +156,15 @@ class ValidityChecker:
         return (f"coordinate {lim.q_index[k]} = {x[k]:.6g} is outside its limits "
                 f"[{lim.lower[k]:.6g}, {lim.upper[k]:.6g}]")
 
-    def _free(self, q: np.ndarray) -> bool:
-        """Hull pairs all ≥ margin apart at q (q assumed finite and normalised)."""
+    def collision_free(self, q: np.ndarray) -> bool:
+        """Hull pairs all ≥ margin apart at q, limits not checked: a planner's hot path (q not validated)."""
         self.checks += 1
         return not pin.computeCollisions(self.model, self.robot.data, self._hulls()[2], q, True)
 
     def is_valid(self, q) -> bool:
         """q within the limits and every pair ≥ margin apart on the real-time geometry."""
         q = self.robot.check_q(q)
-        return self.robot.within_limits(q) and self._free(q)
+        return self.robot.within_limits(q) and self.collision_free(q)
 
     def check(self, q) -> Verdict:
         """Like :meth:`is_valid`, with the reason: the first coordinate outside its limits or a colliding pair."""
@@ -172,7 +172,7 @@ class ValidityChecker:
         reason = self._limits_reason(q)
         if reason:
             return Verdict(False, reason)
-        if self._free(q):
+        if self.collision_free(q):
             return Verdict(True)
         pair = self._colliding_pair(q, *self._hulls()[:2])
         gap = f"closer than the margin ({self.margin:g} m)" if self.margin > 0 else "in contact"
@@ -220,12 +220,13 @@ class ValidityChecker:
         Samples are visited q1 first, then by bisection, so a blocked motion fails early.
         """
         q0, q1 = self.robot.check_q(q0, "q0"), self.robot.check_q(q1, "q1")
-        return self._motion_free(q0, q1)
+        return self.segment_free(q0, q1)
 
-    def _motion_free(self, q0: np.ndarray, q1: np.ndarray) -> bool:
-        if not (self.robot.within_limits(q1) and self._free(q1)):
+    def segment_free(self, q0: np.ndarray, q1: np.ndarray, resolution: float | None = None) -> bool:
+        """:meth:`motion_valid` without validating q0 and q1 (a planner's hot path), optionally at another resolution (m)."""
+        if not (self.robot.within_limits(q1) and self.collision_free(q1)):
             return False
-        n = self.sample_count(q0, q1)
+        n = self.sample_count(q0, q1, resolution)
         if n == 1:
             return True
         order = _bisection_order(n)

@@ -89,13 +89,13 @@ class PlanResult:
 class _Motions(ob.MotionValidator):
     """OMPL's motion check delegated to the ValidityChecker's sampled segments."""
 
-    def __init__(self, si, space: PlanningSpace, checker: ValidityChecker):
+    def __init__(self, si, space: PlanningSpace, checker: ValidityChecker, resolution: float | None):
         super().__init__(si)
-        self._space, self._checker = space, checker
+        self._space, self._checker, self._resolution = space, checker, resolution
 
     def checkMotion(self, s1, s2, *last_valid):
         space = self._space
-        return self._checker._motion_free(space.to_q(space.read(s1)), space.to_q(space.read(s2)))
+        return self._checker.segment_free(space.to_q(space.read(s1)), space.to_q(space.read(s2)), self._resolution)
 
 
 def check_planner(name: str) -> type:
@@ -131,7 +131,8 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
          simplify: str | None = "shortcut", joints=None, margin: float = 0.005, resolution: float | None = None,
          checker: ValidityChecker | None = None, verify: tuple[float, float] | None = (1e-3, 0.01),
          ik_timeout: float = 0.5, max_goals: int = 1, tree: bool = False, planner_settings: dict | None = None,
-         constraint: AxisConstraint | None = None, constraint_method: str = "projection", cone: float = 0.5) -> PlanResult:
+         constraint: AxisConstraint | None = None, constraint_method: str = "projection", cone: float = 0.5,
+         search_resolution: float | None = 0.02) -> PlanResult:
     """A collision-free joint path from `start` to `goal`.
 
     Args:
@@ -156,7 +157,7 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
             shelf, RRT-Connect with 4 or 8 Panda branches as goal roots failed a seed in 4
             that the nearest branch alone solved in 0.2 s.
         tree: keep the planner's graph in the result (for display).
-        planner_settings: OMPL parameters by name, e.g. ``{"range": "0.5"}``.
+        planner_settings: OMPL planner settings by name, e.g. ``{"range": 0.5}`` (calls setRange).
         constraint: an :class:`~ik_toolkit.planning.constraints.AxisConstraint` kept along
             the path (start and goals must meet it); planned joints must be vector-space ones.
         constraint_method: ``"projection"`` (a path planned within `cone` rad then projected
@@ -166,6 +167,12 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
             (5 seeds, 2 s each): the projection solved 5 of 5 in 0.4-0.9 s, OMPL's constrained
             planning 0 of 5 (its Newton projections call back into Python for r and ∂r/∂q).
         cone: the loose cone (rad) of the projection method.
+        search_resolution: point displacement (m) between the motion samples checked during
+            the search; the path found is then checked at the checker's resolution, and
+            planned again at that resolution (in the time left) if it fails there. None:
+            the checker's resolution throughout. Measured on the shelf's 20 queries (CPU
+            time): 2 cm during the search took a median 0.07 s a query (max 0.16 s), against
+            0.17-0.20 s (max 0.54-0.78 s) searching at 5 mm; all 20 solved either way.
 
     Raises:
         IKToolkitError subclasses for bad input: NaN or wrongly sized configurations, an
@@ -175,12 +182,14 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
     settings = dict(planner=planner, simplify=simplify, joints=joints, checker=checker, margin=margin,
                     resolution=resolution, verify=verify, max_goals=max_goals, tree=tree,
                     planner_settings=planner_settings, constraint=constraint,
-                    constraint_method=constraint_method, cone=cone)
+                    constraint_method=constraint_method, cone=cone, search_resolution=search_resolution)
     planner_class = check_planner(planner)
     if simplify not in SIMPLIFY:
         raise InvalidSettingError(f"simplify must be one of {', '.join(map(repr, SIMPLIFY))}, got {simplify!r}")
     time_limit = check_positive(time_limit, "time_limit (s)")
     ik_timeout = check_positive(ik_timeout, "ik_timeout (s)")
+    if search_resolution is not None:
+        search_resolution = check_positive(search_resolution, "search_resolution (m)")
     if not isinstance(max_goals, (int, np.integer)) or max_goals < 1:
         raise InvalidSettingError(f"max_goals must be an integer >= 1, got {max_goals!r}")
     if verify is not None:
@@ -229,13 +238,13 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
     else:
         setup = og.SimpleSetup(space.space)
         si = setup.getSpaceInformation()
-        si.setMotionValidator(_Motions(si, space, checker))
+        si.setMotionValidator(_Motions(si, space, checker, search_resolution))
         new_state = space.state
     if constraint is not None and not on_manifold:  # the loose cone, by rejection
         inside = constraint.cone_test(scratch, max(cone, constraint.tolerance))
-        setup.setStateValidityChecker(lambda s: inside(q := space.to_q(space.read(s))) and checker._free(q))
+        setup.setStateValidityChecker(lambda s: inside(q := space.to_q(space.read(s))) and checker.collision_free(q))
     else:
-        setup.setStateValidityChecker(lambda s: checker._free(space.to_q(space.read(s))))
+        setup.setStateValidityChecker(lambda s: checker.collision_free(space.to_q(space.read(s))))
     setup.setStartState(new_state(space.to_x(start)))
     goal_x = [space.to_x(q) for q in goals.configurations]
     if len(goal_x) == 1:
@@ -247,8 +256,11 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
         setup.setGoal(states)
     ompl_planner = planner_class(si)
     for key, value in (planner_settings or {}).items():
-        if not ompl_planner.params().setParam(str(key), str(value)):
-            raise InvalidSettingError(f"planner {name} has no parameter '{key}' taking {value!r}")
+        setter = getattr(ompl_planner, "set" + str(key)[:1].upper() + str(key)[1:], None)
+        if setter is None:
+            known = sorted(n[3].lower() + n[4:] for n in dir(ompl_planner) if n.startswith("set") and len(n) > 3)
+            raise unknown_name(f"setting of planner {name}", str(key), known)
+        setter(value)
     setup.setPlanner(ompl_planner)
     checks_before = checker.checks
     clock = time.perf_counter()
@@ -287,12 +299,20 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
     waypoints = space.q_path(xs)
     waypoints[0], waypoints[-1] = start, q_goal  # exact ends (frozen coordinates and all)
     common.update(path=waypoints, goal=q_goal, simplify_time=simplify_time, checks=checker.checks - checks_before)
+    coarse = search_resolution is not None and not on_manifold and search_resolution > checker.resolution
+    if coarse and not all(checker.segment_free(a, b) for a, b in zip(waypoints[:-1], waypoints[1:])):
+        remaining = time_limit - (time.perf_counter() - began)
+        if remaining > 0:  # found between coarse samples: search again at the checker's resolution
+            return plan(robot, start, goals.configurations, **{**settings, "search_resolution": None,
+                                                                "time_limit": remaining})
+        return PlanResult(False, "path_invalid", f"the path fails at the checker's resolution ({checker.resolution:g} m)",
+                          **common)
     if constraint is not None:
         common["constraint_error"] = max(constraint.angle(scratch, q) for q in waypoints)
         if common["constraint_error"] > constraint.tolerance:
             return PlanResult(False, "path_invalid", f"{constraint.frame} leaves the constraint by "
                               f"{common['constraint_error']:.3g} rad along the path", **common)
-        if not on_manifold and not all(checker._free(q) for q in waypoints):
+        if not on_manifold and not all(checker.collision_free(q) for q in waypoints):
             return PlanResult(False, "path_invalid", "the projected path collides on the real-time geometry", **common)
     if verify is None:
         return PlanResult(True, "success", **common)
