@@ -6,7 +6,8 @@ Both planners get the same robot (the example-robot-data URDF, its SRDF-disabled
 same obstacles, the same start and goal configurations and the same budget, and are seeded
 per run. ik_toolkit: ``ikt.plan`` (OMPL RRT-Connect on the convex hulls with a 5 mm margin,
 certified motions, rope shortcut). pyroboplan: ``RRTPlanner`` (rrt_connect, bidirectional,
-0.05 rad collision steps on the original meshes) then ``shortcut_path`` (100 iterations).
+0.05 rad collision steps on the original meshes), measured as it returns (one row) and after
+its ``shortcut_path`` (100 iterations, another row).
 
 pyroboplan pins another Pinocchio (pin 4.0 at the time of writing) than this package: it gets
 its own virtual environment, ``benchmarks/.venv-pyroboplan``, created on first run with
@@ -74,11 +75,12 @@ for query in job["queries"]:
     path = planner.plan(np.array(query["start"]), np.array(query["goal"]))
     planning = time.perf_counter() - clock
     planning_checks = checks[0]
-    if path is not None:
+    raw = [list(map(float, q)) for q in path] if path else None  # an empty list (or None) when the budget ran out
+    if path:
         path = shortcut_path(model, collision, path, max_iters=100, max_step_size=0.05)
     total = time.perf_counter() - clock
-    out.append({"path": None if path is None else [list(map(float, q)) for q in path], "time": total,
-                "planning_time": planning, "checks": planning_checks})
+    out.append({"path": [list(map(float, q)) for q in path] if path else None, "time": total,
+                "planning_time": planning, "checks": planning_checks, "raw": raw})
 json.dump(out, open(sys.argv[2], "w"))
 '''
 
@@ -191,7 +193,9 @@ def main() -> None:
         print(summary(f"{scene_name} ({sc.robot}), ik_toolkit", robot, exact, ours), flush=True)
         if not args.skip_pyroboplan:
             theirs = run_pyroboplan(sc.robot, robot, sc, jobs, args.time_limit)
-            print(summary(f"{scene_name} ({sc.robot}), pyroboplan", robot, exact, theirs), flush=True)
+            raw = [{**r, "path": r["raw"], "time": r["planning_time"]} for r in theirs]
+            print(summary(f"{scene_name} ({sc.robot}), pyroboplan RRT-Connect", robot, exact, raw), flush=True)
+            print(summary(f"{scene_name} ({sc.robot}), pyroboplan + shortcut_path", robot, exact, theirs), flush=True)
     if NOTES:
         print("\nPaths in contact on the meshes (first contact at 1 mm / 0.01 rad):")
         print("\n".join(f"- {note}" for note in NOTES))
