@@ -96,9 +96,9 @@ class ValidityChecker:
             resolution = self.margin if self.margin > 0 else 0.005
         self.resolution = check_positive(resolution, "resolution (m)")
         self.angular_resolution = check_positive(angular_resolution, "angular_resolution (rad)")
+        self.collision = CollisionModel.of(robot)  # loads the meshes before the copy, which then shares them
         self.robot = robot.copy()
         self.model = robot.model
-        self.collision = CollisionModel.of(robot)
         self._levers = self.collision.levers.T.copy()  # G x nv
         self._linear = robot.nq == robot.nv  # every joint a vector space: samples by one product
         self._hull_model = None
@@ -106,13 +106,16 @@ class ValidityChecker:
         self.checks = 0  # configurations checked on the real-time geometry
 
     # ---------------------------------------------------------------- geometries
-    def _hulls(self) -> tuple[pin.GeometryModel, pin.GeometryData]:
+    def _hulls(self) -> tuple[pin.GeometryModel, pin.GeometryData, object]:
+        """The real-time geometry, its data and a broad phase over it (an AABB tree: ~5x fewer narrow phases)."""
         gm = self.collision.mirror(self.robot.obstacles)
         if gm is not self._hull_model:  # rebuilt after obstacles were added or removed
-            self._hull_model, self._hull_data = gm, gm.createData()
-            for request in self._hull_data.collisionRequests:
+            gd = gm.createData()
+            for request in gd.collisionRequests:
                 request.security_margin = self.margin
-        return self._hull_model, self._hull_data
+            self._hull_model, self._hull_data = gm, gd
+            self._hull_broad_phase = _broad_phase(self.model, gm, gd)
+        return self._hull_model, self._hull_data, self._hull_broad_phase
 
     def _meshes(self) -> tuple[pin.GeometryModel, pin.GeometryData]:
         """The URDF meshes, their enabled pairs, and one pair per (moving object, obstacle)."""
@@ -128,14 +131,17 @@ class ValidityChecker:
                 index = gm.addGeometryObject(pin.GeometryObject(obs.name, 0, 0, obs.placement, obs.geometry))
                 for g in moving:
                     gm.addCollisionPair(pin.CollisionPair(g, index))
-            self._mesh_model, self._mesh_data, self._mesh_key = gm, gm.createData(), key
+            gd = gm.createData()
+            self._mesh_model, self._mesh_data, self._mesh_key = gm, gd, key
+            self._mesh_broad_phase = _broad_phase(self.model, gm, gd)
             self._mesh_obstacles = meshes.ngeoms
         for i, obs in enumerate(obstacles):  # poses may have moved since
             self._mesh_model.geometryObjects[self._mesh_obstacles + i].placement = obs.placement
-        return self._mesh_model, self._mesh_data
+        return self._mesh_model, self._mesh_data, self._mesh_broad_phase
 
-    @staticmethod
-    def _colliding_pair(gm: pin.GeometryModel, gd: pin.GeometryData) -> tuple[str, str]:
+    def _colliding_pair(self, q: np.ndarray, gm: pin.GeometryModel, gd: pin.GeometryData) -> tuple[str, str]:
+        """The first pair in contact at q, every pair checked (the broad phase leaves no per-pair record)."""
+        pin.computeCollisions(self.model, self.robot.data, gm, gd, q, True)
         for k, result in enumerate(gd.collisionResults):
             if result.isCollision():
                 pair = gm.collisionPairs[k]
@@ -153,16 +159,15 @@ class ValidityChecker:
         return (f"coordinate {lim.q_index[k]} = {x[k]:.6g} is outside its limits "
                 f"[{lim.lower[k]:.6g}, {lim.upper[k]:.6g}]")
 
-    def _free(self, q: np.ndarray) -> bool:
-        """Hull pairs all ≥ margin apart at q (q assumed finite and normalised)."""
-        gm, gd = self._hulls()
+    def collision_free(self, q: np.ndarray) -> bool:
+        """Hull pairs all ≥ margin apart at q, limits not checked: a planner's hot path (q not validated)."""
         self.checks += 1
-        return not pin.computeCollisions(self.model, self.robot.data, gm, gd, q, True)
+        return not pin.computeCollisions(self.model, self.robot.data, self._hulls()[2], q, True)
 
     def is_valid(self, q) -> bool:
         """q within the limits and every pair ≥ margin apart on the real-time geometry."""
         q = self.robot.check_q(q)
-        return self.robot.within_limits(q) and self._free(q)
+        return self.robot.within_limits(q) and self.collision_free(q)
 
     def check(self, q) -> Verdict:
         """Like :meth:`is_valid`, with the reason: the first coordinate outside its limits or a colliding pair."""
@@ -170,10 +175,11 @@ class ValidityChecker:
         reason = self._limits_reason(q)
         if reason:
             return Verdict(False, reason)
-        if self._free(q):
+        if self.collision_free(q):
             return Verdict(True)
-        pair = self._colliding_pair(*self._hulls())
-        return Verdict(False, f"'{pair[0]}' and '{pair[1]}' are closer than the margin ({self.margin:g} m)", pair)
+        pair = self._colliding_pair(q, *self._hulls()[:2])
+        gap = f"closer than the margin ({self.margin:g} m)" if self.margin > 0 else "in contact"
+        return Verdict(False, f"'{pair[0]}' and '{pair[1]}' are {gap}", pair)
 
     def clearance(self, q) -> float:
         """Smallest signed distance (m) over the pairs of the real-time geometry: a lower bound of the meshes'."""
@@ -184,9 +190,9 @@ class ValidityChecker:
     def mesh_collision(self, q) -> tuple[str, str] | None:
         """The first pair of original meshes (or mesh and obstacle) in contact at q, or None."""
         q = self.robot.check_q(q)
-        gm, gd = self._meshes()
-        if pin.computeCollisions(self.model, self.robot.data, gm, gd, q, True):
-            return self._colliding_pair(gm, gd)
+        meshes = self._meshes()
+        if pin.computeCollisions(self.model, self.robot.data, meshes[2], q, True):
+            return self._colliding_pair(q, *meshes[:2])
         return None
 
     def is_valid_on_meshes(self, q) -> bool:
@@ -196,7 +202,7 @@ class ValidityChecker:
     def mesh_clearance(self, q) -> float:
         """Smallest distance (m) between enabled pairs of the original meshes and the obstacles (ms per call)."""
         q = self.robot.check_q(q)
-        gm, gd = self._meshes()
+        gm, gd, _ = self._meshes()
         pin.computeDistances(self.model, self.robot.data, gm, gd, q)
         return min((r.min_distance for r in gd.distanceResults), default=math.inf)
 
@@ -221,13 +227,26 @@ class ValidityChecker:
         Samples are visited q1 first, then by bisection, so a blocked motion fails early.
         """
         q0, q1 = self.robot.check_q(q0, "q0"), self.robot.check_q(q1, "q1")
-        return self._motion_free(q0, q1)
+        return self.segment_free(q0, q1)
 
-    def _motion_free(self, q0: np.ndarray, q1: np.ndarray) -> bool:
-        if not (self.robot.within_limits(q1) and self._free(q1)):
+    def segment_free(self, q0: np.ndarray, q1: np.ndarray, resolution: float | None = None) -> bool:
+        """:meth:`motion_valid` without validating q0 and q1 (a planner's hot path), optionally at another resolution (m)."""
+        if not (self.robot.within_limits(q1) and self.collision_free(q1)):
             return False
-        n = self.sample_count(q0, q1)
-        return all(self._free(self._sample(q0, q1, k / n)) for k in _bisection_order(n))
+        n = self.sample_count(q0, q1, resolution)
+        if n == 1:
+            return True
+        order = _bisection_order(n)
+        broad_phase, model, data = self._hulls()[2], self.model, self.robot.data
+        if self._linear:  # all samples in one product
+            samples = q0 + np.asarray(order, dtype=float)[:, None] / n * (q1 - q0)
+        else:
+            samples = (pin.interpolate(model, q0, q1, k / n) for k in order)
+        for q in samples:
+            self.checks += 1
+            if pin.computeCollisions(model, data, broad_phase, q, True):
+                return False
+        return True
 
     def check_path(self, path, resolution: float = 1e-3, angular_resolution: float = 0.01) -> PathCheck:
         """Every sample of the piecewise-straight `path` (K x nq), on the original meshes.
@@ -239,7 +258,7 @@ class ValidityChecker:
         res = check_positive(resolution, "resolution (m)")
         ang = check_positive(angular_resolution, "angular_resolution (rad)")
         path = [self.robot.check_q(q, f"path[{i}]") for i, q in enumerate(np.atleast_2d(np.asarray(path, dtype=float)))]
-        gm, gd = self._meshes()
+        meshes = self._meshes()
         data, samples = self.robot.data, 0
         for i in range(len(path)):
             if i == 0:
@@ -250,12 +269,17 @@ class ValidityChecker:
             for q in pieces:
                 samples += 1
                 reason = self._limits_reason(q)
-                if not reason and pin.computeCollisions(self.model, data, gm, gd, q, True):
-                    pair = self._colliding_pair(gm, gd)
+                if not reason and pin.computeCollisions(self.model, data, meshes[2], q, True):
+                    pair = self._colliding_pair(q, *meshes[:2])
                     reason = f"'{pair[0]}' touches '{pair[1]}'"
                 if reason:
                     return PathCheck(False, samples, max(i - 1, 0), q.copy(), reason)
         return PathCheck(True, samples)
+
+
+def _broad_phase(model: pin.Model, gm: pin.GeometryModel, gd: pin.GeometryData):
+    """Pinocchio's AABB-tree broad phase over (gm, gd): the same verdicts as every enabled pair checked."""
+    return pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(model, gm, gd)
 
 
 @lru_cache(maxsize=256)
