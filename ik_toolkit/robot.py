@@ -101,7 +101,8 @@ class Robot:
             raise unknown_name(f"posture of robot '{name}' for home", home, self.postures)
         self._home_name = home
         self.limits = _joint_limits(model)
-        self.velocity_limit = np.where(np.abs(model.velocityLimit) < _INFINITE, model.velocityLimit, np.inf)
+        # (a URDF velocity limit of 0 or none means no limit)
+        self.velocity_limit = np.where((np.abs(model.velocityLimit) < _INFINITE) & (model.velocityLimit > 0), model.velocityLimit, np.inf)
         self.floating_base_joints = [
             j for j in range(1, model.njoints)
             if model.joints[j].shortname() == "JointModelFreeFlyer" and model.parents[j] == 0

@@ -32,7 +32,7 @@ import numpy as np
 from ..constraints.base import Constraint, Inequality
 from ..constraints.joint import JointLimits
 from ..errors import InvalidSettingError, check_positive
-from ..solvers.qp import QProblem, make_backend
+from ..solvers.qp import QProblem, make_backend, rescue
 from .distance import CollisionModel, PairDistances, check_pairs
 
 _HOLD_BAND = 0.05  # fraction of d_i − d_s below d_s where a pair is held rather than pushed out
@@ -103,12 +103,30 @@ class CollisionAvoidance(Constraint):
         qp = QProblem(H, -J.T @ wanted, np.maximum(box.lower, -vmax), np.minimum(box.upper, vmax),
                       np.vstack((-J, G_other)), np.concatenate((np.zeros(len(wanted)), h_other)))
         solution = self._separation_qp.solve(qp)
+        if solution.x is None or not solution.success:  # (a tiny J: H ~ 1e-6, which DAQP calls nonconvex)
+            solution = rescue(qp)
         if solution.x is None or not np.all(np.isfinite(solution.x)):
             return np.zeros_like(wanted)  # hold: v = 0 satisfies ḋ ≥ 0 and every other row
         # Ask a little less than v* reaches, and nothing where it reaches next to nothing:
         # nearly opposed rows then keep slack, which active-set solvers need to not cycle.
         rates = _RATE_MARGIN * np.clip(J @ solution.x, 0.0, wanted)
         return np.where(rates > 1e-3 * wanted, rates, 0.0)
+
+    checked_after_step = True
+
+    def holds(self, robot, q, q_next) -> bool:
+        """No pair's real-time distance at q_next below 0, or below its distance at q when it was
+        already below 0 there (separating takes steps). The distances at q_next are those the
+        next step's ``compute`` reads (cached on the configuration)."""
+        now = CollisionModel.of(robot).compute(robot, self.pairs, self.influence_distance)
+        deep = now.distance < 0.0
+        if not deep.any():
+            return True
+        before = self.last
+        if before is None or not len(before):
+            return False
+        was = dict(zip(before.pair_index.tolist(), before.distance.tolist()))
+        return all(d >= min(0.0, was.get(k, 0.0)) - 1e-9 for k, d in zip(now.pair_index[deep].tolist(), now.distance[deep].tolist()))
 
     def __repr__(self) -> str:
         return (f"CollisionAvoidance(pairs={self.pairs!r}, safety_distance={self.safety_distance}, "

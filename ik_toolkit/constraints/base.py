@@ -62,3 +62,11 @@ class Constraint:
     @property
     def name(self) -> str:
         return type(self).__name__
+
+    #: True when the constraint can be checked at the position level after a step (``holds``).
+    checked_after_step: bool = False
+
+    def holds(self, robot, q: np.ndarray, q_next: np.ndarray) -> bool:
+        """Does the constraint hold at q_next (the robot updated there), the step's result from q?
+        Only for constraints with ``checked_after_step``; a step whose result breaks it is reduced."""
+        return True

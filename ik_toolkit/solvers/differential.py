@@ -26,8 +26,9 @@ from .conventions import warn_ignored_priorities, warn_pink_gains
 from .convergence import Convergence, converge
 from .metric import check_metric
 from .cascade import TaskHierarchy
-from .qp import Backend, QProblem, make_backend
+from .qp import Backend, QProblem, make_backend, rescue
 from .result import ByTask, StepResult, StepStatus
+from .safeguard import fallback_limits, secure
 
 
 class DifferentialIK:
@@ -112,6 +113,10 @@ class DifferentialIK:
         self._gains_checked_dt = None  # the dt at which the task gains were last checked (conventions.warn_pink_gains)
         if hierarchy == "weighted":
             warn_ignored_priorities(tasks)
+        # The guarantees every step keeps (safeguard.py): the fallback's velocity box, the constraints
+        # checked at the position level
+        self._fallback_limits = fallback_limits(robot, self.constraints)
+        self._position_checks = [c for c in self.constraints if c.checked_after_step]
         self._static_results = [c.compute(robot, None, None, None) if c.static else None for c in self.constraints]
         metric = check_metric(metric, robot.nv)
         self._metric_scale = None if metric is None else 1.0 / np.sqrt(metric)
@@ -258,24 +263,31 @@ class DifferentialIK:
             return self.cascade.step(q, dt)
         qp, values, relaxed, stack = self._build(q, dt)
         sol = self.backend.solve(qp, self._warm)
+        failed = sol.x is None or not sol.success or qp.violation(sol.x, bounds=False) > 1e-6
+        if failed:
+            # The backend may fail on a feasible problem (ill-conditioned H, a far optimum, its caps): DAQP,
+            # scaled and proximal, tells; its answer is kept when it is better (feasible)
+            again = rescue(qp, self.backend.tolerance)
+            if again.success or sol.x is None:
+                sol, failed = again, not again.success
         status = StepStatus.RELAXED if relaxed else StepStatus.OK
         if sol.x is None:
             v = np.zeros(self.robot.nv)
             status = StepStatus.SOLVER_FAILED
         else:
             v = sol.x
-            if not sol.success or qp.violation(v, bounds=False) > 1e-6:
+            if failed:
                 status = StepStatus.INFEASIBLE
         # Project onto the bounds: exact for boxes, removes the backend's tolerance-level overshoot.
         v = np.minimum(np.maximum(v, qp.lower), qp.upper)
-        q_next = self._integrate(q, v, dt)
+        # Errors that need the robot at the input configuration are taken now (secure may move it), the rest on demand.
+        eager = {t.name: t.errors(self.robot, values[t.name]) for t in self._robot_error_tasks}
+        v, q_next, status = secure(self, q, v, self._integrate(q, v, dt), dt, qp.lower, qp.upper, status, False)
         if self.damping_control is not None:
             J, r, w = stack
             self.damping_control.expect(q_next, r, self.merit_weights(w), J, v, dt)
         self.v_prev = v
         self._warm = v
-        # Errors that need the robot at the input configuration are taken now, the rest on demand.
-        eager = {t.name: t.errors(self.robot, values[t.name]) for t in self._robot_error_tasks}
         return StepResult(q_next, v, status, values, qp, sol.status, self._task_tuple, eager, self.robot)
 
     def converge(self, q, dt: float, **options) -> Convergence:

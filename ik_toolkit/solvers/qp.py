@@ -14,6 +14,7 @@ solver is reachable as ``"qpsolvers:<name>"``.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,6 +89,28 @@ class Backend:
         raise NotImplementedError
 
 
+def time_cap(n: int, m: int) -> float:
+    """Wall-time budget (s) of one QP with n variables and m constraint rows: 50 ms, or 5e-8 s per
+    (n + m)³ (some 50 dense factorisations of its size) when that is more. A backend that reaches it
+    stops and reports failure; the step then takes its bounded fallback."""
+    return max(0.05, 5e-8 * float(n + m) ** 3)
+
+
+def iteration_cap(n: int, m: int) -> int:
+    """Outer iterations allowed to an iterative backend (ProxQP, OSQP) on a QP of that size."""
+    return 50 + 2 * (n + m)
+
+
+#: ProxQP's inner (semi-smooth Newton) iterations per outer one, at most: its default, 1500,
+#: lets a QP near infeasibility run 1.5 million inner iterations (tens of seconds; some 50 µs
+#: each on a 9-variable QP).
+PROXQP_INNER_ITERATIONS = 10
+
+
+def _rows(qp: QProblem) -> int:
+    return (0 if qp.G is None else qp.G.shape[0]) + (0 if qp.A is None else qp.A.shape[0])
+
+
 def _finite_bounds(qp: QProblem) -> tuple[np.ndarray, np.ndarray]:
     n = qp.n
     if qp.lower is None:
@@ -109,6 +132,7 @@ class ProxsuiteBackend(Backend):
         import proxsuite
 
         self._proxsuite = proxsuite
+        self._iteration_cost: dict = {}  # shape -> seconds per inner iteration at its last solve
 
     def _solve(self, qp, warm_start):
         proxqp = self._proxsuite.proxqp
@@ -130,18 +154,28 @@ class ProxsuiteBackend(Backend):
             s.eps_rel = 0.0
             s.eps_primal_inf = 1e-5
             s.eps_dual_inf = 1e-5
-            s.max_iter = 1000
+            s.max_iter = iteration_cap(n, n_eq + n_in)  # (ProxQP has no time limit: its iterations are capped)
+            s.max_iter_in = PROXQP_INNER_ITERATIONS
             s.verbose = False
             s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
             solver.init(qp.H, qp.c, A, b, C, l, u, lb, ub)
             self._cache[key] = solver
         else:
             solver.update(qp.H, qp.c, A, b, C, l, u, lb, ub, update_preconditioner=False)
+        # ProxQP has no time limit: its outer iterations are capped so that, at the cost per inner
+        # iteration its last solve of this shape took, the solve stays within time_cap
+        cost = self._iteration_cost.get(key)
+        if cost is not None:
+            budget = time_cap(n, n_eq + n_in) / (cost * PROXQP_INNER_ITERATIONS)
+            solver.settings.max_iter = int(min(iteration_cap(n, n_eq + n_in), max(10.0, budget)))
+        t0 = time.perf_counter()
         if warm_start is not None:
             solver.solve(warm_start, None, None)
         else:
             solver.solve()
         info = solver.results.info
+        if info.iter:
+            self._iteration_cost[key] = (time.perf_counter() - t0) / info.iter
         ok = info.status in (proxqp.QPSolverOutput.PROXQP_SOLVED, proxqp.QPSolverOutput.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE)
         x = solver.results.x.copy()
         return QPSolution(x if np.all(np.isfinite(x)) else None, ok and np.all(np.isfinite(x)), str(info.status), int(info.iter))
@@ -187,7 +221,8 @@ class OsqpBackend(Backend):
         if entry is None:
             solver = self._osqp.OSQP()
             solver.setup(P_csc, qp.c, A_csc, l, u, verbose=False, eps_abs=self.tolerance, eps_rel=self.tolerance,
-                         polishing=False, max_iter=20000, warm_starting=True)
+                         polishing=False, max_iter=max(iteration_cap(n, M.shape[0] - n), 4000), warm_starting=True,
+                         time_limit=time_cap(n, M.shape[0] - n))
             self._cache[key] = solver
         else:
             solver = entry
@@ -240,13 +275,17 @@ def _daqp_status(exitflag: int) -> str:
 
 
 class DaqpBackend(Backend):
-    """DAQP dual active-set solver; v's bounds are passed as its simple bounds."""
+    """DAQP dual active-set solver; v's bounds are passed as its simple bounds.
 
-    def __init__(self, tolerance: float = 1e-9):
+    `proximal` > 0: DAQP's proximal-point iterations with that weight, for a Hessian that is only
+    semi-definite (or nearly so); 0 (default) factors H as it is."""
+
+    def __init__(self, tolerance: float = 1e-9, proximal: float = 0.0):
         super().__init__(name="daqp", tolerance=tolerance)
         import daqp
 
         self._daqp = daqp
+        self.proximal = float(proximal)
 
     def _solve(self, qp, warm_start):
         n = qp.n
@@ -270,9 +309,34 @@ class DaqpBackend(Backend):
         else:
             A = np.concatenate((qp.G, qp.A))
             upper, lower = np.concatenate((ub, qp.h, qp.b)), np.concatenate((lb, no_lower, qp.b))
-        x, _, exitflag, _ = self._daqp.solve(qp.H, qp.c, A, upper, lower, sense, primal_tol=self.tolerance)
+        x, _, exitflag, _ = self._daqp.solve(qp.H, qp.c, A, upper, lower, sense, primal_tol=self.tolerance,
+                                             time_limit=time_cap(n, m_in + m_eq), eps_prox=self.proximal)
         finite = math.isfinite(np.dot(x, x))
         return QPSolution(x if finite else None, exitflag >= 1 and finite, _daqp_status(exitflag))
+
+
+_RESCUE: dict = {}  # proximal weight -> the DAQP backend of `rescue`, made on first use
+_RESCUE_PROXIMAL = (1e-6, 1e-3)  # tried in turn: a larger weight takes more proximal iterations, fails less
+
+
+def rescue(qp: QProblem, tolerance: float = 1e-9) -> QPSolution:
+    """Solve a QP that another backend failed on, as it may although the QP is feasible: DAQP,
+    exact active set, on the problem scaled to a unit Hessian diagonal (the optimum is the same)
+    with proximal iterations (a semi-definite Hessian; a far optimum, where DAQP's first working
+    sets report feasible problems infeasible), then OSQP (dependent equality rows). Unsuccessful
+    when those fail too, or their answer violates the constraints by more than 1e-6."""
+    scale = 1.0 / max(float(qp.H.diagonal().max(initial=0.0)), 1e-300)
+    scaled = QProblem(qp.H * scale, qp.c * scale, qp.lower, qp.upper, qp.G, qp.h, qp.A, qp.b)
+    for proximal in _RESCUE_PROXIMAL + (None,):
+        backend = _RESCUE.get(proximal)
+        if backend is None:  # (last, OSQP: ADMM takes dependent equality rows, which DAQP calls infeasible)
+            backend = _RESCUE[proximal] = DaqpBackend(tolerance, proximal=proximal) if proximal else OsqpBackend(1e-7)
+        if proximal:
+            backend.tolerance = max(tolerance, 1e-9)
+        sol = backend.solve(scaled)
+        if sol.x is not None and sol.success and qp.violation(sol.x) <= 1e-6:
+            return sol
+    return QPSolution(None if sol.x is None else sol.x, False, sol.status, sol.iterations)
 
 
 class QpsolversBackend(Backend):

@@ -35,12 +35,15 @@ class ByTask(dict):
 class StepStatus(str, Enum):
     """Outcome of a step.
 
-    - ``ok``: the QP was solved.
+    - ``ok``: the QP was solved (a strict level that every backend failed on, though the step
+      so far met its hard rows, is ``held``: it and the levels below take no step of their own);
+      every hard constraint holds on the returned q (README, "What a step guarantees").
     - ``relaxed``: conflicting bounds (e.g. acceleration vs position limits) were resolved
       by dropping the less important one on some coordinates; then solved.
     - ``infeasible``: the hard constraints admit no v; the returned step is the bounded
       best effort (closest to feasible the backend returned, else v = 0), inside the limits.
-    - ``solver_failed``: the backend returned no solution; v = 0 (always within the bounds).
+    - ``solver_failed``: no backend (nor the DAQP/OSQP rescue) returned a solution; v = 0.
+    Either fallback is scaled into the velocity limits (a floating base: BASE_VELOCITY_LIMITS).
     """
 
     OK = "ok"
@@ -119,8 +122,9 @@ class LevelReport:
         violation: ‖√W dist(C v, [lo, hi])‖ of its inequality rows at the returned v.
         method: ``closed_form``, ``active_set``, ``qp``, ``one_shot`` (met exactly as equality rows
             of the next QP level's problem, see ``TaskHierarchy.one_shot``), ``no_freedom``
-            (nothing left to move) or ``failed`` (the backend failed at this level or above; the
-            levels above stand).
+            (nothing left to move), ``held`` (every backend failed on the level, whose hard rows the
+            levels above already meet: it takes no step and leaves no freedom below) or ``failed``
+            (the hard rows cannot be met at this level or the backend failed; the levels above stand).
         free_dims: dimension of the null space left to it by the levels above.
         seconds: wall time spent on the level (a run of closed forms is counted on its first level,
             a one-shot QP on its QP level).

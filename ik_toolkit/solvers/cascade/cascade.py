@@ -28,6 +28,7 @@ from .. import qp as qp_module
 from ..gain_ratio import GainRatioDamping
 from ..qp import make_backend
 from ..result import HierarchicalStepResult, LevelReport, StepStatus
+from ..safeguard import secure
 from .least_squares import LevelLS, closed_forms, least_squares
 from .level_qp import LevelSolver
 from .numerics import QP_TOLERANCE, inside
@@ -178,9 +179,12 @@ class TaskHierarchy:
             status = StepStatus.RELAXED
         v = np.minimum(np.maximum(v, lower), upper)
         eager = {t.name: t.errors(robot, values[t.name]) for t in ik._robot_error_tasks}
-        q_next = ik._integrate(q, v, dt)
+        q_plain = ik._integrate(q, v, dt)
+        q_next = q_plain
         if self.strict and self.projection_iterations > 0:
-            q_next = self.projection.project(q_next, v, dt, lower, upper, values, J, w, r, G)
+            q_next = self.projection.project(q_plain, v, dt, lower, upper, values, J, w, r, G)
+        # (the guarantees: a projection that breaks the velocity box or a collision distance is undone)
+        v, q_next, status = secure(ik, q, v, q_next, dt, lower, upper, status, q_next is not q_plain)
         if control is not None and self._last_moved:  # (a last level with no freedom left took no step of its own)
             control.expect(q_next, r_last, w_last, J[rows], v, dt)
         ik.v_prev = v
@@ -282,7 +286,7 @@ class TaskHierarchy:
             if not (inside(v, lower - 1e-6, upper + 1e-6) and (G is None or inside(G @ v, -np.inf, h + 1e-6))
                     and (A is None or not A.shape[0] or inside(A @ v, b - 1e-6, b + 1e-6))):
                 status = StepStatus.INFEASIBLE
-        self._last_moved = methods[-1] not in ("no_freedom", "failed")
+        self._last_moved = methods[-1] not in ("no_freedom", "held", "failed")
         reports = functools.partial(self._reports, v, Jw, ew, ineq, methods, frees, times)
         qp_last, backend_status = levels.qp_info
         return (v if scale is None else v * scale), status, reports, qp_last, backend_status

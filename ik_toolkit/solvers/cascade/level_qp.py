@@ -22,6 +22,7 @@ backend's previous answer); ``reset`` forgets them.
 from __future__ import annotations
 
 import math
+import time
 
 import daqp
 import numpy as np
@@ -63,6 +64,7 @@ class LevelSolver:
         self._active: dict[int, tuple] = {}  # per level: rows active at the previous step (ids, sides)
         self._positions: dict[int, tuple] = {}  # per level: (ids of the rows then, positions of those active)
         self._models: dict[int, tuple] = {}  # per level: (its rows and freedom, the DAQP model solving its QP)
+        self._rescued = False  # the level being solved went to the rescue after native DAQP failed on it
         self._qp_info = (None, "")
 
     @property
@@ -100,8 +102,9 @@ class LevelSolver:
             settled = self._settle(ls, rows, *self._guess(k, rows, z), self.active_set_iterations)
             if settled is not None:
                 return self._settled(k, "active_set", ls, rows, settled)
+        self._rescued = False
         z, W, sides, failure = self._level_backend(k, ls, rows)
-        if z is not None and native:  # DAQP's optimum is exact, its multipliers tell the needed rows
+        if z is not None and native and not self._rescued:  # DAQP's optimum is exact, its multipliers tell the needed rows
             if not W.size:
                 self._active.pop(k, None)
                 return "qp", z, ls.freedom(rows.D[:0]) if ls.below else None, None
@@ -125,7 +128,14 @@ class LevelSolver:
         self._active.pop(k, None)
         if method == "qp":  # the QP's answer as it is: its rows fixed, the bounds left to hold below
             return method, z, ls.freedom(rows.D[:0]) if ls.below else None, None
-        return "failed", None, None, failure
+        return self._held(ls)  # (the origin meets every hard row: the step so far stands)
+
+    @staticmethod
+    def _held(ls: LevelLS):
+        """A level every backend failed on although z = 0 meets its hard rows: it takes no step and
+        leaves no freedom below (method ``held``)."""
+        r = ls.B.shape[1]
+        return "held", np.zeros(r), (np.zeros((r, 0)) if ls.below else None), None
 
     def _settled(self, k, method, ls: LevelLS, rows: Rows, settled):
         """(method, z, freedom left below, None) of a level settled by the active set."""
@@ -171,12 +181,19 @@ class LevelSolver:
         Returns (z, W, sides, μ, |gradient|max, freedom left below), or None when it does not settle
         within `iterations` changes or the held rows are dependent (a degenerate vertex)."""
         tol = FEASIBILITY_TOL
+        # A guess may hold a row at a side it does not have (an open side, ±inf: the rows kept from a level
+        # with inequality rows change from step to step, and their ids with them): never held there
+        finite = np.isfinite(np.where(sides > 0, rows.hi[W], rows.lo[W]))
+        if not finite.all():
+            W, sides = W[finite], sides[finite]
         for _ in range(iterations + 1):
             solved = ls.solve(*rows.active(W, sides), free=ls.below)
             if solved is None:
                 return None
             z, mu, gmax, free = solved
             over, under = rows.excess(z)
+            if not over.size:  # no row moves in this freedom (the levels above fixed every bounded coordinate)
+                return z, W, sides, mu, gmax, free
             over[W] = under[W] = -np.inf
             i, j = int(np.argmax(over)), int(np.argmax(under))
             worst = max(over[i], under[j])
@@ -217,7 +234,8 @@ class LevelSolver:
         D = rows.D[rows.simple:]
         shape = (rows.ids.tobytes(), H.shape[0])
         model = self._models.get(k)
-        settings = {"primal_tol": self.backend.tolerance, "eps_prox": prox, "eta_prox": PROX_ETA}
+        settings = {"primal_tol": self.backend.tolerance, "eps_prox": prox, "eta_prox": PROX_ETA,
+                    "time_limit": qp_module.time_cap(H.shape[0], rows.lo.shape[0])}
         try:
             if model is not None and model[0] == shape:  # the same rows as at the previous step: the model
                 model = model[1]                           # keeps its working set (the warm start)
@@ -244,6 +262,12 @@ class LevelSolver:
             return None, None, None, StepStatus.SOLVER_FAILED
         self._qp_info = (None, qp_module._daqp_status(exitflag))  # (no QProblem: DAQP took the rows two-sided)
         if exitflag < 1 or not math.isfinite(np.dot(x, x)):
+            if rows.feasible(np.zeros(H.shape[0])):  # a feasible level DAQP failed on (its iteration or time cap)
+                self._rescued = True  # (answered as a generic backend's: polished by the active set)
+                qp, text, z, _ = self._level_qp(k, ls, rows, None, 1)
+                self._qp_info = (qp, text)
+                if z is not None:
+                    return (z, *rows.near_active(z), None)
             return None, None, None, StepStatus.INFEASIBLE if exitflag == -1 else StepStatus.SOLVER_FAILED
         lam = info["lam"]
         W = lam.nonzero()[0]
@@ -264,6 +288,9 @@ class LevelSolver:
         B = ls.B
         r = B.shape[1]
         p = 0 if ineq is None else ineq[0].shape[0]
+        # v0 (z = 0, the slacks taking up the level's own rows) meets the hard rows: then the level is
+        # feasible, and a backend that fails on it failed, not the problem (solver_failed, not infeasible)
+        feasible = rows.feasible(np.zeros(r))
         Hzz = B.T @ B
         mu = MU * max(1.0, float(Hzz.diagonal().max(initial=0.0)))
         H = np.zeros((r + p, r + p))
@@ -283,16 +310,21 @@ class LevelSolver:
         warm = self._warm.get(k)
         x = warm if warm is not None and warm.shape == c0.shape else None
         centre = np.zeros(r + p)
-        for _ in range(iterations):
+        t0, cap = time.perf_counter(), qp_module.time_cap(r + p, rows.D.shape[0])
+        rescued = False  # the backend failed on this feasible level: the rescue's DAQP from then on
+        for i in range(iterations):
             qp.c = c0 - mu * centre
-            sol = self.backend.solve(qp, x)
-            if sol.x is None:
-                return qp, sol.status, None, None
-            if not sol.success or qp.violation(sol.x) > 1e-6:
-                # v0 (x = 0) meets every constraint unless the hard ones cannot be met at all
-                feasible = qp.violation(np.zeros(r + p)) <= 1e-9 and p == 0
-                return qp, sol.status, None, None if feasible else np.zeros(0)
+            sol = qp_module.rescue(qp, self.backend.tolerance) if rescued else self.backend.solve(qp, x)
+            if (sol.x is None or not sol.success or qp.violation(sol.x) > 1e-6) and not rescued:
+                sol, rescued = qp_module.rescue(qp, self.backend.tolerance), True
+            if sol.x is None or not sol.success or qp.violation(sol.x) > 1e-6:
+                if i:  # (the previous proximal iterate stands: it meets every row)
+                    break
+                # no answer: the backend failed (solver_failed); no feasible one: the hard rows cannot be met
+                return qp, sol.status, None, None if sol.x is None or feasible else np.zeros(0)
             x = sol.x
+            if time.perf_counter() - t0 > cap:  # (bounded time: this iterate meets every row)
+                break
             step = abs(x - centre).max()
             centre = x
             if step <= 1e-12 * (1.0 + abs(x).max()):
@@ -319,6 +351,8 @@ class LevelSolver:
         qp, text, z, s = self._level_qp(k, ls, rows, own, _PROX_ITERATIONS)
         self._qp_info = (qp, text)
         if z is None:
+            if rows.feasible(np.zeros(ls.B.shape[1])):
+                return self._held(ls)
             return "failed", None, None, StepStatus.INFEASIBLE if s is not None else StepStatus.SOLVER_FAILED
         if not ls.below:
             return "qp", z, None, None

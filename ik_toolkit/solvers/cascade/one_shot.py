@@ -22,7 +22,7 @@ import daqp
 import numpy as np
 from scipy.linalg import lapack
 
-from ..qp import DAQP_EQUALITY, daqp_active
+from ..qp import DAQP_EQUALITY, daqp_active, time_cap
 from .least_squares import least_squares
 from .numerics import MU, PROX_ETA, RANK_RCOND, largest
 
@@ -80,7 +80,8 @@ class OneShot:
                 model = daqp.Model()
                 model.setup(H, np.zeros(n + p), A, hi, lo, sense)
                 prox = 0.0 if lam >= MU else MU  # (the Hessian's largest entry is 1)
-                model.settings = {"primal_tol": self.tolerance, "eps_prox": prox, "eta_prox": PROX_ETA}
+                model.settings = {"primal_tol": self.tolerance, "eps_prox": prox, "eta_prox": PROX_ETA,
+                                  "time_limit": time_cap(n + p, m)}
                 self._model = ((k, n, m, lam), model, A)
             x, _, exitflag, info = model.solve()
         except Exception:  # (the cascade solves the step and reports what fails)

@@ -14,9 +14,10 @@ import math
 
 import daqp
 import numpy as np
+import pinocchio as pin
 from scipy.linalg import lapack
 
-from ..qp import DAQP_EQUALITY, QProblem, make_backend
+from ..qp import DAQP_EQUALITY, QProblem, make_backend, time_cap
 from .least_squares import least_squares
 from .numerics import GRAM_RCOND, MU, QP_TOLERANCE, largest, inside
 
@@ -84,7 +85,7 @@ class Projection:
                 sense[n:] = DAQP_EQUALITY
                 model = daqp.Model()
                 model.setup(np.eye(n), np.zeros(n), A, hi_all, lo_all, sense)
-                model.settings = {"primal_tol": QP_TOLERANCE}
+                model.settings = {"primal_tol": QP_TOLERANCE, "time_limit": time_cap(n, m)}
                 self._bounded_model, self._bounded = model, A.shape
             x, _, exitflag, _ = model.solve()
         except Exception:  # (the nested map then)
@@ -213,8 +214,14 @@ class Projection:
                     delta = partial
                 else:
                     break
+            q_before = q_next
             q_next = ik._integrate(q_next, delta if scale is None else delta * scale, 1.0)
             if previous is not None and exact and within and _CHORD_RATE * size * size < PROJECTION_TOL * previous:
                 break  # the chord step just taken leaves ≈ size²/previous: below the tolerance, unevaluated
-            lo, hi = lo - delta, hi - delta
+            # The room shrinks by the motion made, which the position limits may have clipped: by δ, the
+            # corrections of two iterations no longer cancel, and together they left the velocity box
+            moved = pin.difference(robot.model, q_before, q_next)
+            if scale is not None:
+                moved = moved / scale
+            lo, hi = lo - moved, hi - moved
         return q_next
