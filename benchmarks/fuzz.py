@@ -163,7 +163,9 @@ def scenario(rng: np.random.Generator, robots=tuple(ROBOTS), backends=BACKENDS, 
     if collision is None:
         for obstacle in list(rb.obstacles.names):
             rb.remove_obstacle(obstacle)
-    ik = ikt.DifferentialIK(rb, tasks, constraints, backend=backend, hierarchy=hierarchy, damping=damping)
+    with warnings.catch_warnings():  # (the random stacks trip the conventions' warnings, e.g. priorities when weighted)
+        warnings.simplefilter("ignore")
+        ik = ikt.DifferentialIK(rb, tasks, constraints, backend=backend, hierarchy=hierarchy, damping=damping)
     velocity = next((c for c in constraints if isinstance(c, ikt.VelocityLimits)), None)
     label = f"{name} {backend} {hierarchy} dt={dt:.2g} tasks={list(kinds)} constraints={[type(c).__name__ for c in constraints]}"
     return label, ik, q0, dt, velocity, collision
