@@ -3,10 +3,10 @@
 After the QP (or the cascade and its projection) has given v and q_next = q ⊕ v·dt (corrected):
 
 - q_next and v are finite: otherwise v = 0 (q stays), status ``solver_failed``;
-- a fallback step (``infeasible`` / ``solver_failed``) lies within the fallback velocity box
-  (the velocity limits; a floating base its default bounds, ``VelocityLimits.base_limits``):
-  v is scaled down as a whole, which keeps its direction (and with it what it met of the
-  equality rows J v = 0), never clipped coordinate by coordinate;
+- a fallback step (``infeasible`` / ``solver_failed``) is q ⊕ v·dt, uncorrected, within the
+  fallback velocity box (the velocity limits; a floating base its default bounds,
+  ``BASE_VELOCITY_LIMITS``): v is scaled down as a whole, which keeps its direction (and with it
+  what it met of the equality rows J v = 0), never clipped coordinate by coordinate;
 - a corrected step (the strict projection) moves at a rate |q_next ⊖ q|/dt within the bounds of
   v: a correction that breaks them (clipped at the position limits, its parts no longer cancel)
   is undone;
@@ -56,10 +56,11 @@ def secure(ik, q, v, q_next, dt, lower, upper, status, corrected: bool):
             q_next, corrected = ik._integrate(q, v, dt), False
         if not (np.all(np.isfinite(v)) and np.all(np.isfinite(q_next))):
             v, q_next, corrected, status = np.zeros(robot.nv), ik._integrate(q, np.zeros(robot.nv), dt), False, StepStatus.SOLVER_FAILED
-    if status in (StepStatus.INFEASIBLE, StepStatus.SOLVER_FAILED):
+    if status in (StepStatus.INFEASIBLE, StepStatus.SOLVER_FAILED):  # (no correction of a fallback step)
         excess = float(np.max(np.abs(v) / ik._fallback_limits, initial=0.0))
         if excess > 1.0:
             v = v / excess
+        if excess > 1.0 or corrected:
             q_next, corrected = ik._integrate(q, v, dt), False
     if corrected and not _rate_within(robot.model, q, q_next, dt, lower, upper):
         q_next, corrected = ik._integrate(q, v, dt), False
