@@ -31,7 +31,7 @@ from ..result import HierarchicalStepResult, LevelReport, StepStatus
 from ..safeguard import secure
 from .least_squares import LevelLS, closed_forms, least_squares
 from .level_qp import LevelSolver
-from .numerics import QP_TOLERANCE, inside
+from .numerics import HARD_TOL, QP_TOLERANCE, inside
 from .one_shot import OneShot, met
 from .projection import Projection
 from .rows import HardRows
@@ -283,8 +283,9 @@ class TaskHierarchy:
         # The hard constraints hold at the answer, or they cannot be met (a one-shot QP that nothing
         # changed after holds them to DAQP's tolerance)
         if status == StepStatus.OK and not (start and hard is None):
-            if not (inside(v, lower - 1e-6, upper + 1e-6) and (G is None or inside(G @ v, -np.inf, h + 1e-6))
-                    and (A is None or not A.shape[0] or inside(A @ v, b - 1e-6, b + 1e-6))):
+            tol = HARD_TOL
+            if not (inside(v, lower - tol, upper + tol) and (G is None or inside(G @ v, -np.inf, h + tol))
+                    and (A is None or not A.shape[0] or inside(A @ v, b - tol, b + tol))):
                 status = StepStatus.INFEASIBLE
         self._last_moved = methods[-1] not in ("no_freedom", "held", "failed")
         reports = functools.partial(self._reports, v, Jw, ew, ineq, methods, frees, times)

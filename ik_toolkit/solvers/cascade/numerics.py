@@ -17,6 +17,9 @@ MU = 1e-6                # relative proximal weight of the level QPs (their Hess
 PROX_ETA = 1e-12         # DAQP's proximal iterations stop when a step moves x by less than this / ε
 QP_TOLERANCE = 1e-8      # primal tolerance of the level QPs, at the finest
 MOVING = 1e-12           # a row of D = (row) Z below this was fixed above: it constrains nothing
+CROSSED = 1e-6           # violation at which a generic backend's level answer is accepted; the levels below
+                         # widen the bounds it crosses by that much to it
+HARD_TOL = CROSSED + FEASIBILITY_TOL  # the step's hard rows hold to this, or it is infeasible
 
 
 def largest(x) -> float:

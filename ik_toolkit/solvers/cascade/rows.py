@@ -16,10 +16,9 @@ import numpy as np
 from scipy.linalg import lapack
 
 from ..qp import QProblem
-from .numerics import FEASIBILITY_TOL, MOVING, RANK_RCOND, inside
+from .numerics import CROSSED, FEASIBILITY_TOL, MOVING, RANK_RCOND, inside
 
 _NEAR_ACTIVE = 1e-7       # a row this close to its bound at a generic backend's answer is active
-_CROSSED = 1e-6           # bounds v0 crosses by at most this are widened to v0 (a level QP's accepted violation)
 
 
 class HardRows:
@@ -76,9 +75,9 @@ class HardRows:
             D = np.concatenate((D, CZ[rows]))
             ids = np.concatenate((ids, n + np.flatnonzero(rows)))
             lo, hi = np.concatenate((lo, (self.lo - y0)[rows])), np.concatenate((hi, (self.hi - y0)[rows]))
-        # (up to _CROSSED: the violation at which a generic backend's answer of a level above is accepted)
-        lo = lo - np.minimum(np.maximum(lo, 0.0), _CROSSED)
-        hi = hi - np.maximum(np.minimum(hi, 0.0), -_CROSSED)
+        # (up to CROSSED: the violation at which a generic backend's answer of a level above is accepted)
+        lo = lo - np.minimum(np.maximum(lo, 0.0), CROSSED)
+        hi = hi - np.maximum(np.minimum(hi, 0.0), -CROSSED)
         return Rows(D, lo, hi, ids, simple)
 
     def hold(self, v) -> bool:
