@@ -311,7 +311,8 @@ class DaqpBackend(Backend):
             upper, lower = np.concatenate((ub, qp.h, qp.b)), np.concatenate((lb, no_lower, qp.b))
         x, _, exitflag, _ = self._daqp.solve(qp.H, qp.c, A, upper, lower, sense, primal_tol=self.tolerance,
                                              time_limit=time_cap(n, m_in + m_eq), eps_prox=self.proximal)
-        finite = math.isfinite(np.dot(x, x))
+        with np.errstate(over="ignore"):  # (a diverged answer: the check says so, no warning)
+            finite = math.isfinite(np.dot(x, x))
         return QPSolution(x if finite else None, exitflag >= 1 and finite, _daqp_status(exitflag))
 
 
