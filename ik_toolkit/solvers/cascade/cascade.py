@@ -28,9 +28,10 @@ from .. import qp as qp_module
 from ..gain_ratio import GainRatioDamping
 from ..qp import make_backend
 from ..result import HierarchicalStepResult, LevelReport, StepStatus
+from ..safeguard import secure
 from .least_squares import LevelLS, closed_forms, least_squares
 from .level_qp import LevelSolver
-from .numerics import QP_TOLERANCE, inside
+from .numerics import HARD_TOL, QP_TOLERANCE, inside
 from .one_shot import OneShot, met
 from .projection import Projection
 from .rows import HardRows
@@ -178,9 +179,12 @@ class TaskHierarchy:
             status = StepStatus.RELAXED
         v = np.minimum(np.maximum(v, lower), upper)
         eager = {t.name: t.errors(robot, values[t.name]) for t in ik._robot_error_tasks}
-        q_next = ik._integrate(q, v, dt)
+        q_plain = ik._integrate(q, v, dt)
+        q_next = q_plain
         if self.strict and self.projection_iterations > 0:
-            q_next = self.projection.project(q_next, v, dt, lower, upper, values, J, w, r, G)
+            q_next = self.projection.project(q_plain, v, dt, lower, upper, values, J, w, r, G)
+        # (the guarantees: a projection that breaks the velocity box or a collision distance is undone)
+        v, q_next, status = secure(ik, q, v, q_next, dt, lower, upper, status, q_next is not q_plain)
         if control is not None and self._last_moved:  # (a last level with no freedom left took no step of its own)
             control.expect(q_next, r_last, w_last, J[rows], v, dt)
         ik.v_prev = v
@@ -279,10 +283,11 @@ class TaskHierarchy:
         # The hard constraints hold at the answer, or they cannot be met (a one-shot QP that nothing
         # changed after holds them to DAQP's tolerance)
         if status == StepStatus.OK and not (start and hard is None):
-            if not (inside(v, lower - 1e-6, upper + 1e-6) and (G is None or inside(G @ v, -np.inf, h + 1e-6))
-                    and (A is None or not A.shape[0] or inside(A @ v, b - 1e-6, b + 1e-6))):
+            tol = HARD_TOL
+            if not (inside(v, lower - tol, upper + tol) and (G is None or inside(G @ v, -np.inf, h + tol))
+                    and (A is None or not A.shape[0] or inside(A @ v, b - tol, b + tol))):
                 status = StepStatus.INFEASIBLE
-        self._last_moved = methods[-1] not in ("no_freedom", "failed")
+        self._last_moved = methods[-1] not in ("no_freedom", "held", "failed")
         reports = functools.partial(self._reports, v, Jw, ew, ineq, methods, frees, times)
         qp_last, backend_status = levels.qp_info
         return (v if scale is None else v * scale), status, reports, qp_last, backend_status
