@@ -364,9 +364,11 @@ def test_start_in_penetration_is_pushed_apart_without_nan(panda_world):
         distances.append(avoid.last.min_distance)
         q = step.q
     assert distances[0] < -0.01
-    assert np.all(np.diff(distances) > -1e-6), np.diff(distances).min()  # only ever apart (to second order)
-    # pushed out to d_s, or to the hold band just below it (5 % of d_i − d_s)
-    assert ikt.CollisionModel.of(robot).distances(robot, q, pairs="environment").min_distance > 0.01 - 0.05 * 0.04 - 1e-6
+    out = int(np.argmax(np.array(distances) >= 0.01))  # the first step at d_s or beyond
+    assert out > 0 and np.all(np.diff(distances[: out + 1]) > -1e-6)  # only ever apart until then
+    # then never below d_s, on the simplified geometry and on the original meshes
+    assert min(distances[out:]) >= 0.01 - 1e-9
+    assert ikt.CollisionModel.of(robot).distances(robot, q, pairs="environment").min_distance >= 0.01 - 1e-9
 
 
 def test_squeezed_and_deep_penetration_stay_finite_and_get_no_deeper(panda_world):
@@ -398,28 +400,101 @@ def test_squeezed_and_deep_penetration_stay_finite_and_get_no_deeper(panda_world
 
 
 def test_velocity_damper_rows(panda_world):
-    """G = −J_d, h = ξ (d − d_s)/(d_i − d_s) with the rate capped at 1/dt; a lone pair well
-    below d_s is asked to separate at min(rate (d_s − d), ξ) (90 % of it, see avoidance.py),
-    one just below d_s (within 5 % of d_i − d_s) is held: h = 0."""
+    """G = −J_d, h = ξ (d − d_s)/(d_i − d_s) with the rate capped at 1/dt; a lone pair below d_s
+    is asked to separate at min((d_s − d)/dt, ξ) (90 % of it, see avoidance.py), one just below
+    d_s too (no band where it is only held)."""
     robot = panda_world
     q = robot.home
     hand = robot.frame_pose(q, "panda_hand")
     robot.add_obstacle("ball", coal.Sphere(0.04), se3(hand.translation + hand.rotation @ np.array([0.084, 0.0, 0.0])))
     robot.update(q)
-    avoid = ikt.CollisionAvoidance(safety_distance=0.01, influence_distance=0.1, pairs="environment", approach_speed=0.3)
     for dt, rate in ((0.01, 0.3 / 0.09), (0.5, 2.0)):  # 1/dt = 2/s < ξ/(d_i − d_s) caps the rate
-        res = avoid.compute(robot, q, dt, np.zeros(robot.nv))
+        avoid = ikt.CollisionAvoidance(safety_distance=0.01, influence_distance=0.1, pairs="environment", approach_speed=0.3)
+        res = avoid.compute(robot, q, dt, np.zeros(robot.nv))  # (a first call: no margin yet)
         near = avoid.last
         inside = near.distance < 0.01
         assert inside.sum() == 1 and near.distance[inside][0] < 0.01 - 0.05 * 0.09 and (~inside).sum() >= 2
         np.testing.assert_allclose(res.G, -near.jacobian)
         np.testing.assert_allclose(res.h[~inside], rate * (near.distance[~inside] - 0.01))
-        wanted = min(rate * (0.01 - near.distance[inside][0]), 0.3)
+        wanted = min((0.01 - near.distance[inside][0]) / dt, 0.3)
         assert -res.h[inside][0] == pytest.approx(0.9 * wanted, rel=1e-4)
     robot.move_obstacle("ball", se3(hand.translation + hand.rotation @ np.array([0.09, 0.0, 0.0])))
+    avoid = ikt.CollisionAvoidance(safety_distance=0.01, influence_distance=0.1, pairs="environment", approach_speed=0.3)
     res = avoid.compute(robot, q, 0.01, np.zeros(robot.nv))
-    held = (avoid.last.distance < 0.01) & (avoid.last.distance > 0.01 - 0.05 * 0.09)
-    assert held.sum() == 1 and res.h[held][0] == 0.0
+    below = (avoid.last.distance < 0.01) & (avoid.last.distance > 0.01 - 0.05 * 0.09)
+    assert below.sum() == 1
+    assert -res.h[below][0] == pytest.approx(0.9 * (0.01 - avoid.last.distance[below][0]) / 0.01, rel=1e-4)
+
+
+def mesh_distance_check(robot, obstacles=()):
+    """q -> the smallest distance (m) between the ORIGINAL meshes of the SRDF-enabled self pairs,
+    or, with `obstacles` ((name, shape, placement), ...), between the meshes of moving links and
+    those obstacles; on a copy of the geometry and its own Pinocchio data."""
+    meshes = pin.GeometryModel(robot.collision_model)
+    if obstacles:
+        meshes.removeAllCollisionPairs()
+        links = [g for g in range(meshes.ngeoms) if meshes.geometryObjects[g].parentJoint > 0]
+        for name, shape, placement in obstacles:
+            o = meshes.addGeometryObject(pin.GeometryObject(name, 0, 0, placement, shape))
+            for g in links:
+                meshes.addCollisionPair(pin.CollisionPair(g, o))
+    data, geometry_data = robot.model.createData(), meshes.createData()
+
+    def closest(q):
+        pin.computeDistances(robot.model, data, meshes, geometry_data, q)
+        return min(r.min_distance for r in geometry_data.distanceResults)
+
+    return closest
+
+
+def test_ur5_wrist_sweeping_over_a_floor_keeps_the_safety_distance_on_its_meshes(ur5, rng):
+    """The tool is sent 0.6 m down, through a floor, then swept sideways under it with new
+    orientations, at the velocity limits: the links slide along the floor, and the wrist's
+    meshes stay at least d_s = 10 mm above it at every step (the first-order damper alone
+    let them sink to 2.5 mm)."""
+    robot = ur5
+    floor = ("floor", coal.Box(3.0, 3.0, 0.1), se3([0.0, 0.0, -0.05]))
+    robot.add_obstacle(*floor)
+    try:
+        closest = mesh_distance_check(robot, [floor])
+        hand = robot.frame_pose(robot.home, "tool0")
+        lowest = np.inf
+        for trial in range(3):
+            q = robot.home
+            avoid = ikt.CollisionAvoidance(safety_distance=0.01, influence_distance=0.05, pairs="environment")
+            task = ikt.FrameTask("tool0", hand, orientation_weight=0.01)
+            ik = ikt.DifferentialIK(robot, [task, ikt.PostureTask(robot.home, weight=1e-6)],
+                                    [ikt.JointLimits(), ikt.VelocityLimits(), avoid])
+            for goal in ([0.0, 0.0, -0.6], np.r_[rng.uniform(-0.6, 0.6, 2), -0.6]):
+                task.set_target(pin.SE3(pin.exp3(rng.normal(size=3)) @ hand.rotation, hand.translation + goal))
+                for _ in range(120):
+                    q = ik.step(q, 0.01).q
+                    lowest = min(lowest, closest(q))
+        assert 0.01 - 1e-9 <= lowest < 0.012  # the floor was reached, never crossed
+    finally:
+        robot.remove_obstacle("floor")
+
+
+def test_panda_self_avoidance_keeps_the_safety_distance_on_its_meshes(panda, rng):
+    """Hand poses of self-colliding configurations as targets: the SRDF-enabled pairs of the
+    original meshes never come closer than d_s = 10 mm (9.5 mm before the damper kept a margin
+    for what its first-order prediction misses)."""
+    touches = mesh_touch_check(panda)
+    closest = mesh_distance_check(panda)
+    targets = []
+    while len(targets) < 5:
+        q = panda.random_configuration(rng, margin=0.02)
+        if touches(q):
+            targets.append(panda.frame_pose(q, "panda_hand_tcp"))
+    lowest = np.inf
+    for target in targets:
+        q = panda.home
+        ik = ikt.DifferentialIK(panda, [ikt.FrameTask("panda_hand_tcp", target), ikt.PostureTask(panda.home, weight=1e-6)],
+                                [ikt.JointLimits(), ikt.VelocityLimits(), ikt.CollisionAvoidance(pairs="self")])
+        for _ in range(150):
+            q = ik.step(q, 0.01).q
+            lowest = min(lowest, closest(q))
+    assert 0.01 - 1e-9 <= lowest < 0.015
 
 
 def test_penetration_task_is_seed_000_map_with_its_jacobian(panda_world, rng):

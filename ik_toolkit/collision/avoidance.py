@@ -3,18 +3,25 @@
 For every pair closer than the influence distance d_i (Faverjon–Tournassoud 1987,
 Kanoun et al. 2011):
 
-    ḋ = J_d v ≥ −ξ (d − d_s) / (d_i − d_s)     ⇔     −J_d v ≤ ξ (d − d_s) / (d_i − d_s)
+    ḋ = J_d v ≥ −ξ (d − d_s − m) / (d_i − d_s)   ⇔   −J_d v ≤ ξ (d − d_s − m) / (d_i − d_s)
 
-with d_s the safety distance and ξ the approach speed allowed at d_i (m/s). The rate
-ξ/(d_i − d_s) is capped at 1/dt so that, to first order, one step never crosses d_s.
-Pairs beyond d_i add no row.
+with d_s the safety distance, ξ the approach speed allowed at d_i (m/s) and m ≥ 0 the pair's
+margin. The rate ξ/(d_i − d_s) is capped at 1/dt, so that the first-order prediction
+d + J_d v·dt never crosses d_s + m. Pairs beyond d_i add no row.
 
-Below d_s (in contact, in penetration) the pairs must separate, each at
-s_k = min(rate·(d_s − d_k), ξ). Within 5 % of d_i − d_s below d_s, where linearisation
-errors leave pairs that slide along d_s, a pair is only held (ḋ ≥ 0). Separating pairs
-can disagree: an obstacle squeezed between two links asks them to move apart in opposite
-directions, and no v achieves both. The separating pairs P therefore get the rates they
-can reach together: a small QP (the same daqp backend) finds
+The margin covers what that prediction misses: the second-order term of integrating v and,
+on convex hulls, the switch of the closest features (a first-order effect that shows when a
+link slides along an obstacle at speed: the UR5's wrist sank 2.5 mm below d_s = 10 mm over a
+floor without it). Each step m_k becomes the largest of (a) 1.5 times the pair's last shortfall
+below its prediction, measured at the new configuration, (b) 10 % of how far the pair's bodies
+could move on the last step (the motion bound w·|Δq| of :mod:`.motion_bound`), and (c) its
+previous value times 0.97. So the faster a link moves near an obstacle, the more room it keeps.
+
+Pairs within their margin of d_s, or below it (in contact, in penetration), must separate,
+each at s_k = min((d_s + m_k − d_k)/dt, ξ). Separating pairs can disagree: an obstacle squeezed
+between two links asks them to move apart in opposite directions, and no v achieves both.
+The separating pairs P therefore get the rates they can reach together: a small QP (the same
+daqp backend) finds
 
     v* = argmin ‖J_P v − s‖² + μ‖v‖²   s.t.  J_P v ≥ 0 (none deeper), the other pairs' rows,
                                             the velocity limits and the joint-limit box,
@@ -28,6 +35,7 @@ the numbers stay finite.
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
 from ..constraints.base import Constraint, Inequality
 from ..constraints.joint import JointLimits
@@ -35,12 +43,20 @@ from ..errors import InvalidSettingError, check_positive
 from ..solvers.qp import QProblem, make_backend
 from .distance import CollisionModel, PairDistances, check_pairs
 
-_HOLD_BAND = 0.05  # fraction of d_i − d_s below d_s where a pair is held rather than pushed out
+# A pair's margin above d_s (m, see the module doc): the largest of its last shortfall below the
+# first-order prediction times _MARGIN_FACTOR, _MOTION_FRACTION of how far its bodies could move on
+# the last step, and its previous margin times _MARGIN_DECAY (it outlives the motion that made it
+# by about 1 / (1 − _MARGIN_DECAY) steps). Tuned on the UR5 sliding over a floor at its velocity
+# limits, where shortfalls reach 12 % of that motion bound (tests/test_collision.py).
+_MARGIN_FACTOR = 1.5
+_MOTION_FRACTION = 0.1
+_MARGIN_DECAY = 0.97
 _RATE_MARGIN = 0.9  # fraction of the jointly reachable separation rate that is required
 
 
 class CollisionAvoidance(Constraint):
-    """Keep the simplified geometries of ``CollisionModel.of(robot)`` at least d_s apart.
+    """Keep the simplified geometries of ``CollisionModel.of(robot)`` (which enclose the URDF's meshes)
+    at least d_s apart, with a margin for what a first-order step misses (see the module doc).
 
     Args:
         safety_distance: d_s ≥ 0 (m), the closest any pair may come.
@@ -69,6 +85,8 @@ class CollisionAvoidance(Constraint):
         self.last: PairDistances | None = None
         self._separation_qp = make_backend("daqp")
         self._joint_box: JointLimits | None = None  # the widest joint-limit box (gain 1), for separation
+        self._margin = np.zeros(0)  # per pair of CollisionModel.of(robot): the margin kept above d_s (m)
+        self._previous = None  # (q, pair indices, distances, Jacobians) of the last compute
 
     def bind(self, robot) -> "CollisionAvoidance":
         CollisionModel.of(robot)  # build the simplified geometry now rather than in the first step
@@ -77,20 +95,43 @@ class CollisionAvoidance(Constraint):
 
     def compute(self, robot, q, dt, v_prev) -> Inequality | None:
         near = CollisionModel.of(robot).compute(robot, self.pairs, self.influence_distance)
+        margin = self._margins(robot, near, dt)
         self.last = near
         if len(near) == 0:
             return None
         d_s, d_i = self.safety_distance, self.influence_distance
         rate = min(self.approach_speed / (d_i - d_s), 1.0 / dt)  # 1/s
-        h = rate * (near.distance - d_s)
+        gap = near.distance - d_s - margin  # what the first-order step may still close (m)
+        h = rate * gap
         G = -near.jacobian
-        # Just below d_s (linearisation errors leave pairs there), rows only hold: ḋ ≥ 0.
-        inside = near.distance < d_s - _HOLD_BAND * (d_i - d_s)
-        np.maximum(h, 0.0, out=h, where=~inside)
+        inside = gap < 0.0  # within the margin of d_s, or below: pushed back out
         if inside.any():
-            wanted = np.minimum(-h[inside], self.approach_speed)
+            wanted = np.minimum(-gap[inside] / dt, self.approach_speed)
             h[inside] = -self._shared_separation(robot, q, dt, -G[inside], wanted, G[~inside], h[~inside])
         return Inequality(G, h)
+
+    def _margins(self, robot, near, dt: float) -> np.ndarray:
+        """The margins m (m) of the pairs of `near`, updated from the motion since the last call
+        (see the module doc); a motion no step of `dt` could make (a new start) teaches nothing."""
+        collision = CollisionModel.of(robot)
+        n_pairs = len(collision.pair_names)
+        if self._margin.shape[0] != n_pairs:  # (obstacles added or removed: new pair indices)
+            self._margin, self._previous = np.zeros(n_pairs), None
+        self._margin *= _MARGIN_DECAY
+        previous, q = self._previous, robot.q
+        step = None if previous is None else pin.difference(robot.model, previous[0], q)
+        if step is not None and len(near) and not np.any(np.abs(step) > robot.velocity_limit * dt * 1.001 + 1e-12):
+            _, index, distance, jacobian = previous
+            predicted = np.full(n_pairs, np.nan)
+            predicted[index] = distance + jacobian @ step
+            shortfall = predicted[near.pair_index] - near.distance  # > 0: lower than predicted (NaN: a new pair)
+            seen = shortfall > 0.0
+            rows = near.pair_index[seen]
+            self._margin[rows] = np.maximum(self._margin[rows], _MARGIN_FACTOR * shortfall[seen])
+            moved = _MOTION_FRACTION * collision.motion_bound(near.pair_index, step)
+            self._margin[near.pair_index] = np.maximum(self._margin[near.pair_index], moved)
+        self._previous = (q.copy(), near.pair_index, near.distance, near.jacobian)
+        return self._margin[near.pair_index]
 
     def _shared_separation(self, robot, q, dt, J, wanted, G_other, h_other) -> np.ndarray:
         """Rates (m/s) the separating rows J (∂d/∂q) reach together, at most `wanted` (see module doc)."""

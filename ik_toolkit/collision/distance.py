@@ -278,6 +278,11 @@ class CollisionModel:
         self._cache = (key, result)
         return result
 
+    def motion_bound(self, pair_index: np.ndarray, step: np.ndarray) -> np.ndarray:
+        """How far (m), at most, the distance of pairs `pair_index` changes over a tangent step (nv,)
+        (the bound of :mod:`.motion_bound`, w·|step|)."""
+        return self._weights[pair_index] @ np.abs(step)
+
     def _advance_bounds(self, robot) -> None:
         """Lower the distance bounds by the largest change the motion since the last call allows."""
         if self._bound_owner != id(robot.data):
