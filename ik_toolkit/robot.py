@@ -23,6 +23,9 @@ from .errors import (DimensionError, FileFormatError, InvalidSettingError, NonFi
 
 _INFINITE = 1e300  # Pinocchio marks "no limit" with +-DBL_MAX
 _FLOAT = np.dtype(np.float64)
+# Joint types that, as a root joint (parent: the world), make a floating base: they move the whole
+# robot (position and heading) rather than one link of it
+FLOATING_BASE_JOINT_TYPES = ("JointModelFreeFlyer", "JointModelPlanar", "JointModelTranslation")
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
@@ -102,9 +105,11 @@ class Robot:
         self._home_name = home
         self.limits = _joint_limits(model)
         self.velocity_limit = np.where(np.abs(model.velocityLimit) < _INFINITE, model.velocityLimit, np.inf)
+        #: root joints that move the whole robot in the world (free flyer, planar, 3-D translation),
+        #: found by joint type, never by name
         self.floating_base_joints = [
             j for j in range(1, model.njoints)
-            if model.joints[j].shortname() == "JointModelFreeFlyer" and model.parents[j] == 0
+            if model.joints[j].shortname() in FLOATING_BASE_JOINT_TYPES and model.parents[j] == 0
         ]
         self._q: np.ndarray | None = None
         self._q_key: bytes | None = None  # q of the last full update (Jacobians valid)
@@ -221,8 +226,8 @@ class Robot:
 
     @property
     def floating_base_v_index(self) -> np.ndarray:
-        """Velocity indices that belong to free-flyer root joints (found by joint type)."""
-        idx = [np.arange(self.model.idx_vs[j], self.model.idx_vs[j] + 6) for j in self.floating_base_joints]
+        """Velocity indices that belong to the floating-base root joints (found by joint type)."""
+        idx = [np.arange(self.model.idx_vs[j], self.model.idx_vs[j] + self.model.nvs[j]) for j in self.floating_base_joints]
         return np.concatenate(idx) if idx else np.zeros(0, dtype=int)
 
     # ------------------------------------------------------------------ geometry
@@ -277,7 +282,7 @@ class Robot:
 
         Bounded coordinates are drawn in [lower, upper] clipped to +-`clip` and shrunk by
         the fraction `margin` of their range; unbounded revolute/continuous joints in
-        [-clip, clip]; free-flyer positions in [-1, 1] m with a uniform rotation.
+        [-clip, clip]; free-flyer and planar positions in [-1, 1] m with a uniform rotation.
         """
         if not isinstance(rng, np.random.Generator):
             rng = np.random.default_rng(check_rng(rng))
@@ -293,6 +298,9 @@ class Robot:
                 q[iq:iq + 3] = rng.uniform(-1, 1, 3)
                 quat = rng.normal(size=4)
                 q[iq + 3:iq + 7] = quat / np.linalg.norm(quat)
+            elif jm.shortname() == "JointModelPlanar":  # x, y, cos θ, sin θ
+                a = rng.uniform(-np.pi, np.pi)
+                q[iq:iq + 4] = *rng.uniform(-1, 1, 2), np.cos(a), np.sin(a)
             elif nq == 2 and jm.nv == 1:  # continuous
                 a = rng.uniform(-clip, clip)
                 q[iq:iq + 2] = np.cos(a), np.sin(a)

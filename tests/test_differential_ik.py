@@ -168,3 +168,51 @@ def test_talos_free_flyer_step(talos):
         q = step.q
     assert abs(np.linalg.norm(q[3:7]) - 1.0) < 1e-12  # the base quaternion stays on the manifold
     assert step.errors[hand.name]["position"] < 2e-3
+
+
+PLANAR_BASE_URDF = """<?xml version="1.0"?>
+<robot name="planar_base_arm">
+  <link name="world"/>
+  <link name="base"><inertial><mass value="5"/><inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="upper"><inertial><mass value="1"/><origin xyz="0 0 0.2"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="fore"><inertial><mass value="1"/><origin xyz="0 0 0.15"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="tool"/>
+  <joint name="mobile" type="planar"><parent link="world"/><child link="base"/><axis xyz="0 0 1"/></joint>
+  <joint name="shoulder" type="revolute"><parent link="base"/><child link="upper"/><origin xyz="0.1 0 0.3"/><axis xyz="0 1 0"/>
+    <limit lower="-2" upper="2" effort="10" velocity="2"/></joint>
+  <joint name="elbow" type="revolute"><parent link="upper"/><child link="fore"/><origin xyz="0 0 0.4"/><axis xyz="0 1 0"/>
+    <limit lower="-2.5" upper="2.5" effort="10" velocity="2"/></joint>
+  <joint name="tool_joint" type="fixed"><parent link="fore"/><child link="tool"/><origin xyz="0 0 0.3"/></joint>
+</robot>
+"""
+
+
+def test_planar_root_joint_is_a_floating_base(tmp_path, rng):
+    """A URDF whose root joint is planar (x, y, heading; a mobile base): the base is found by its
+    joint type, PostureTask leaves it free, and a target 1.5 m away is reached by driving there
+    with the arm at its posture (the posture pulled the base back: the weighted step left the tool
+    0.65 m short, the strict one bent the arm)."""
+    urdf = tmp_path / "planar_base.urdf"
+    urdf.write_text(PLANAR_BASE_URDF)
+    robot = ikt.Robot.from_urdf(urdf)
+    assert (robot.nq, robot.nv) == (6, 5) and robot.has_floating_base
+    assert robot.floating_base_joints == [robot.joint_id("mobile")]
+    assert list(robot.floating_base_v_index) == [0, 1, 2]
+    q = robot.random_configuration(rng)
+    assert np.linalg.norm(q[2:4]) == pytest.approx(1.0) and robot.within_limits(q)
+    posture = ikt.PostureTask(robot.neutral(), weight=1.0)
+    start = robot.frame_pose(robot.neutral(), "tool")
+    goal = start.translation + [1.5, 0.5, 0.0]  # out of the arm's reach: the base must move
+    task = ikt.PositionTask("tool", goal)
+    for hierarchy in ("weighted", "strict"):
+        posture.priority = 0 if hierarchy == "weighted" else 1
+        ik = ikt.DifferentialIK(robot, [task, posture], [ikt.JointLimits(), ikt.VelocityLimits()], hierarchy=hierarchy)
+        assert posture.dim == 2 and not posture.jacobian(robot.update(robot.neutral()))[:, :3].any()
+        q = robot.neutral()
+        for _ in range(300):
+            q = ik.step(q, 0.01).q
+        assert np.linalg.norm(robot.frame_pose(q, "tool").translation - goal) < 1e-6, hierarchy
+        assert np.abs(q[4:]).max() < 1e-6  # the arm at its posture: the base drove there
+    # the metric's "floating_base" group is the planar joint's three coordinates
+    M = ikt.joint_metric(robot, {"floating_base": 4.0})
+    assert list(M) == [4.0, 4.0, 4.0, 1.0, 1.0]

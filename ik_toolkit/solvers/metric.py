@@ -25,7 +25,8 @@ def joint_metric(robot, weights: Mapping[str, float] | None = None, default: flo
 
     Args:
         weights: joint name -> weight (> 0) on its velocity coordinates; the key
-            ``"floating_base"`` selects every free-flyer root joint (found by joint type).
+            ``"floating_base"`` selects the floating-base root joints (free flyer, planar, …;
+            found by joint type: ``Robot.floating_base_joints``).
         default: weight of the joints not named.
     """
     model = robot.model
@@ -50,7 +51,7 @@ def joint_metric(robot, weights: Mapping[str, float] | None = None, default: flo
 def base_arm_metric(robot, beta: float, base_joints: list[str] | None = None) -> np.ndarray:
     """Chiaverini et al., eq. 75: M = W with W⁻¹ = diag((1 − β) I_base, β I_rest), β in (0, 1).
 
-    base_joints: joint names forming the base; default the free-flyer root (by joint type).
+    base_joints: joint names forming the base; default the floating-base root joints (by joint type).
     """
     beta = check_positive(beta, "beta")
     if not 0.0 < beta < 1.0:

@@ -37,8 +37,8 @@ class PostureTask(Task):
 
     Args:
         target: configuration q_t (size nq); None takes the robot's home at bind time.
-        joints: joint names to include; default all joints except free-flyer roots
-            (found by joint type, not name).
+        joints: joint names to include; default all joints except the floating base (root
+            free-flyer, planar or translation joints, found by type, not name: Robot.floating_base_joints).
         weight: scalar or per selected dof, 1/rad² · s².
     """
 
