@@ -87,6 +87,61 @@ def test_backends_agree_with_active_bounds(ur5, rng):
         assert np.allclose(v, vs[0], atol=1e-5)
 
 
+def talos_balance_stack(talos):
+    """Soles (1e4), a CoM 3 cm off (100) and the posture (1e-4): weights over eight decades and the
+    legs at their velocity limits for the first steps (H's condition number is 1e9)."""
+    q0 = talos.home
+    talos.update(q0)
+    com = talos.com() + [0.02, 0.01, -0.02]
+    tasks = [ikt.FrameTask(f, talos.frame_pose(q0, f), weight=1e4, name=f) for f in ("left_sole_link", "right_sole_link")]
+    return tasks + [ikt.CoMTask(com, weight=100.0), ikt.PostureTask(talos.home, weight=1e-4)]
+
+
+@pytest.mark.parametrize("backend", ["proxsuite", "osqp", "qpsolvers:osqp", "qpsolvers:proxqp", "qpsolvers:clarabel"])
+def test_every_backend_settles_as_fast_as_daqp(talos, backend):
+    """Steps to rest (|v| < 1e-6) from the same start: each backend takes DAQP's count and DAQP's v
+    at every step (ProxQP took 27 steps and drifted at 1e-5 rad/s, stopping 1e-2 rad/s short
+    at its iteration limit; qpsolvers' OSQP, given no tolerance, never came to rest)."""
+    def run(name):
+        ik = ikt.DifferentialIK(talos, talos_balance_stack(talos), [ikt.JointLimits(), ikt.VelocityLimits()], backend=name)
+        q, vs = talos.home, []
+        for i in range(60):
+            step = ik.step(q, 0.01)
+            assert step.status == ikt.StepStatus.OK, (name, i, step.backend_status)
+            q = step.q
+            vs.append(step.v)
+            if np.abs(step.v).max() < 1e-6:
+                return i + 1, vs
+        return None, vs
+
+    settled, reference = run("daqp")
+    assert settled is not None and settled > 5  # not at rest at once: the comparison means something
+    steps, vs = run(backend)
+    assert steps == settled
+    assert max(np.abs(v - r).max() for v, r in zip(vs, reference)) < 1e-6
+
+
+def test_polish_gives_the_kkt_point_of_a_backend_answer(rng):
+    """Random strictly convex QPs with bounds, inequalities and equalities: from OSQP's answer at a
+    loose 1e-3, the polish lands on DAQP's optimum (an independent active-set solver)."""
+    from ik_toolkit.solvers.polish import polish
+    from ik_toolkit.solvers.qp import DaqpBackend, OsqpBackend, QProblem
+
+    loose = OsqpBackend(tolerance=1e-3)
+    loose.exact = True  # (its raw answer)
+    for _ in range(20):
+        n = 12
+        M = rng.normal(size=(n, n))
+        qp = QProblem(M @ M.T * 10.0 ** rng.uniform(-3, 3) + 1e-6 * np.eye(n), rng.normal(size=n) * 10,
+                      -rng.uniform(0.1, 1, n), rng.uniform(0.1, 1, n), rng.normal(size=(4, n)), rng.uniform(0, 1, 4),
+                      rng.normal(size=(2, n)), rng.normal(scale=0.1, size=2))
+        exact = DaqpBackend(tolerance=1e-12).solve(qp).x
+        rough = loose.solve(qp).x
+        x = polish(qp, rough)
+        assert x is not None and qp.violation(x) < 1e-9
+        assert np.abs(x - exact).max() < 1e-7 * (1.0 + np.abs(exact).max())
+
+
 def test_unreachable_target_converges_to_closest_reachable_point(ur5, rng):
     base = ur5.frame_pose(ur5.home, "base_link").translation
     goal = base + np.array([3.0, 1.0, 1.5])  # far beyond the ~0.95 m reach

@@ -14,11 +14,13 @@ solver is reachable as ``"qpsolvers:<name>"``.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import InvalidSettingError
+from .polish import polish
 
 _BIG = 1e20  # what "no bound" becomes for solvers that dislike inf
 
@@ -68,7 +70,15 @@ class QPSolution:
 
 
 class Backend:
-    """Base class; `solve` never raises: a backend failure becomes an unsuccessful QPSolution."""
+    """Base class; `solve` never raises: a backend failure becomes an unsuccessful QPSolution.
+
+    The answers of backends that stop at a residual tolerance (``exact`` False) are polished to
+    the exact optimum (``solvers/polish.py``); a polished answer is a success whatever the
+    backend's own status (e.g. its iteration limit), and its status text says so.
+    """
+
+    #: the backend's answer is exact (an active-set solver): no polish
+    exact = False
 
     def __init__(self, name: str, tolerance: float = 1e-9):
         self.name = name
@@ -80,9 +90,13 @@ class Backend:
 
     def solve(self, qp: QProblem, warm_start: np.ndarray | None = None) -> QPSolution:
         try:
-            return self._solve(qp, warm_start)
+            sol = self._solve(qp, warm_start)
         except Exception as exc:  # a backend error is a status, never a crash of the step
             return QPSolution(None, False, f"{self.name} raised {type(exc).__name__}: {exc}")
+        if self.exact or sol.x is None:
+            return sol
+        x = polish(qp, sol.x)
+        return sol if x is None else QPSolution(x, True, f"{sol.status}, polished", sol.iterations)
 
     def _solve(self, qp: QProblem, warm_start) -> QPSolution:
         raise NotImplementedError
@@ -102,7 +116,16 @@ class ProxsuiteBackend(Backend):
     previous solution seeds the next one. Infeasibility detection uses a loose
     ``eps_primal_inf`` so that tiny bound crossings (1e-6 rad, as in Pink's use) are not
     declared infeasible; our joint-limit bounds always contain v = 0 anyway.
+
+    ProxQP needs thousands of iterations to reach an absolute 1e-9 on the steps where velocity
+    bounds become active (Talos, condition number 1e9), and stops short of the optimum by
+    1e-2 rad/s at its iteration limit; the polish (``solvers/polish.py``) makes the answer exact
+    from the active set it has found long before. So its iterations are capped at
+    ``max_iterations``.
     """
+
+    #: ProxQP iterations per solve, at most: enough to find the active set the polish completes
+    max_iterations = 100
 
     def __init__(self, tolerance: float = 1e-9):
         super().__init__(name="proxsuite", tolerance=tolerance)
@@ -130,7 +153,7 @@ class ProxsuiteBackend(Backend):
             s.eps_rel = 0.0
             s.eps_primal_inf = 1e-5
             s.eps_dual_inf = 1e-5
-            s.max_iter = 1000
+            s.max_iter = self.max_iterations
             s.verbose = False
             s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
             solver.init(qp.H, qp.c, A, b, C, l, u, lb, ub)
@@ -153,6 +176,9 @@ class OsqpBackend(Backend):
     The OSQP object is kept while the problem's shape is unchanged and updated in place
     (P and A values, q, l, u); its previous solution warm-starts the next solve.
     """
+
+    #: ADMM iterations per solve, at most (the polish makes the answer exact, see ProxsuiteBackend)
+    max_iterations = 1000
 
     def __init__(self, tolerance: float = 1e-9):
         super().__init__(name="osqp", tolerance=tolerance)
@@ -187,7 +213,7 @@ class OsqpBackend(Backend):
         if entry is None:
             solver = self._osqp.OSQP()
             solver.setup(P_csc, qp.c, A_csc, l, u, verbose=False, eps_abs=self.tolerance, eps_rel=self.tolerance,
-                         polishing=False, max_iter=20000, warm_starting=True)
+                         polishing=False, max_iter=self.max_iterations, warm_starting=True)
             self._cache[key] = solver
         else:
             solver = entry
@@ -242,6 +268,8 @@ def _daqp_status(exitflag: int) -> str:
 class DaqpBackend(Backend):
     """DAQP dual active-set solver; v's bounds are passed as its simple bounds."""
 
+    exact = True
+
     def __init__(self, tolerance: float = 1e-9):
         super().__init__(name="daqp", tolerance=tolerance)
         import daqp
@@ -275,8 +303,27 @@ class DaqpBackend(Backend):
         return QPSolution(x if finite else None, exitflag >= 1 and finite, _daqp_status(exitflag))
 
 
+# The settings through which qpsolvers' solvers take the backend's tolerance (their own names);
+# solvers missing here run on their defaults, and the polish makes their answers exact.
+_QPSOLVERS_TOLERANCE = {
+    "clarabel": ("tol_feas", "tol_gap_abs", "tol_gap_rel"),
+    "cvxopt": ("abstol", "reltol", "feastol"),
+    "daqp": ("primal_tol",),
+    "ecos": ("abstol", "reltol", "feastol"),
+    "osqp": ("eps_abs", "eps_rel"),
+    "piqp": ("eps_abs", "eps_rel"),
+    "proxqp": ("eps_abs",),
+    "qpalm": ("eps_abs", "eps_rel"),
+    "scs": ("eps_abs", "eps_rel"),
+}
+
+
 class QpsolversBackend(Backend):
-    """Any solver that qpsolvers knows, by name (``"qpsolvers:quadprog"``, ``"qpsolvers:clarabel"`` ...)."""
+    """Any solver that qpsolvers knows, by name (``"qpsolvers:quadprog"``, ``"qpsolvers:clarabel"`` ...).
+
+    The tolerance reaches the solver through its own settings (``_QPSOLVERS_TOLERANCE``), the
+    previous answer is its initial guess, and its answer is polished (see Backend).
+    """
 
     def __init__(self, solver: str, tolerance: float = 1e-9):
         super().__init__(name=f"qpsolvers:{solver}", tolerance=tolerance)
@@ -287,16 +334,25 @@ class QpsolversBackend(Backend):
                 f"qpsolvers solver '{solver}' is not installed; available: {', '.join(sorted(qpsolvers.available_solvers))}"
             )
         self._qpsolvers, self.solver = qpsolvers, solver
+        self.exact = solver in ("daqp", "quadprog")  # active-set solvers
+        self._settings = {key: tolerance for key in _QPSOLVERS_TOLERANCE.get(solver, ())}
+        native = {"osqp": OsqpBackend, "proxqp": ProxsuiteBackend}.get(solver)
+        if native is not None:  # the same iteration cap as the native backend (the polish completes it)
+            self._settings["max_iter"] = native.max_iterations
 
     def _solve(self, qp, warm_start):
         G = qp.G if qp.G is not None and qp.G.shape[0] else None
         A = qp.A if qp.A is not None and qp.A.shape[0] else None
         lb, ub = (None, None) if qp.lower is None else _finite_bounds(qp)
-        x = self._qpsolvers.solve_qp(qp.H, qp.c, G, None if G is None else qp.h, A, None if A is None else qp.b,
-                                     lb, ub, solver=self.solver, initvals=warm_start)
-        if x is None or not np.all(np.isfinite(x)):
+        problem = self._qpsolvers.Problem(qp.H, qp.c, G, None if G is None else qp.h, A, None if A is None else qp.b, lb, ub)
+        with warnings.catch_warnings():  # (its status is ours to report: no warning per step)
+            warnings.simplefilter("ignore")
+            solution = self._qpsolvers.solve_problem(problem, self.solver, initvals=warm_start, **self._settings)
+        x = solution.x
+        if x is None or np.shape(x) != (qp.n,) or not np.all(np.isfinite(x)):
             return QPSolution(None, False, "no solution found")
-        return QPSolution(np.asarray(x), True, "solved")
+        # (an answer short of the tolerance is kept for the polish, which may make it exact)
+        return QPSolution(np.asarray(x, dtype=float), bool(solution.found), "solved" if solution.found else "not solved")
 
 
 BACKENDS = ("daqp", "proxsuite", "osqp")
