@@ -14,6 +14,9 @@ dt = 0.01 s, up to 400 steps, success = hand position error < 1 mm.
   is without the Newton-chord projection that brings the soles back after integration. It
   shows what the cascade itself costs, and that the feet drift as far as Pink's when the
   first-order step is integrated as it is: that drift is integration error, not weighting.
+- ik_toolkit strict, FrameContact soles: the soles as hard contacts (``FrameContact``, the level
+  above priority 0) instead of priority-0 tasks, the rest as above: the same steps, at the same
+  cost (the contacts are the equalities of the one-shot QP and what the projection corrects).
 - ik_toolkit weighted: Pink's costs squared (our weights are on the squared error).
 
 Libraries run interleaved target by target, so that load on the machine hits them alike.
@@ -63,17 +66,22 @@ def foot_drift(robot, q, feet) -> float:
 
 
 class Ours:
-    def __init__(self, robot, feet, com, strict: bool, backend: str, projection_iterations: int = 4):
+    def __init__(self, robot, feet, com, strict: bool, backend: str, projection_iterations: int = 4, contacts: bool = False):
         self.robot = robot
+        constraints = [ikt.JointLimits(), ikt.VelocityLimits()]
         if strict:
             self.hand = ikt.FrameTask(HAND, position_weight=1.0, orientation_weight=0.01, priority=2)
-            tasks = [ikt.FrameTask(f, feet[f], priority=0, name=f) for f in FEET]
+            if contacts:  # the soles as hard contacts (the level above priority 0)
+                tasks = []
+                constraints += [ikt.FrameContact(f, feet[f]) for f in FEET]
+            else:
+                tasks = [ikt.FrameTask(f, feet[f], priority=0, name=f) for f in FEET]
             tasks += [ikt.CoMTask(com, priority=1), self.hand, ikt.PostureTask(robot.home, priority=3)]
         else:
             self.hand = ikt.FrameTask(HAND, position_weight=1.0, orientation_weight=0.01)
             tasks = [ikt.FrameTask(f, feet[f], weight=1e4, name=f) for f in FEET]
             tasks += [ikt.CoMTask(com, weight=100.0), self.hand, ikt.PostureTask(robot.home, weight=1e-4)]
-        self.ik = ikt.DifferentialIK(robot, tasks, [ikt.JointLimits(), ikt.VelocityLimits()], backend=backend,
+        self.ik = ikt.DifferentialIK(robot, tasks, constraints, backend=backend,
                                      hierarchy="strict" if strict else "weighted",
                                      projection_iterations=projection_iterations)
         self.levels = defaultdict(list)
@@ -194,6 +202,7 @@ def main() -> None:
         print("pin-pink is not installed (pip install pin-pink): Pink column omitted")
     libraries["ik_toolkit strict + daqp"] = Ours(robot, feet, com, True, "daqp")
     libraries["ik_toolkit strict + daqp, no projection"] = Ours(robot, feet, com, True, "daqp", projection_iterations=0)
+    libraries["ik_toolkit strict + daqp, FrameContact soles"] = Ours(robot, feet, com, True, "daqp", contacts=True)
     libraries["ik_toolkit weighted + daqp"] = Ours(robot, feet, com, False, "daqp")
     if args.all_backends:
         libraries["ik_toolkit strict + proxsuite"] = Ours(robot, feet, com, True, "proxsuite")
@@ -226,7 +235,7 @@ def main() -> None:
     if args.repeats > 1 and ratios:
         print(f"\nratio to Pink over {args.repeats} runs (median [min, max]):")
         for name, r in ratios.items():
-            print(f"  {name:<32} {np.median(r):.2f} [{min(r):.2f}, {max(r):.2f}]")
+            print(f"  {name:<44} {np.median(r):.2f} [{min(r):.2f}, {max(r):.2f}]")
     for name, lib in libraries.items():
         if not getattr(lib, "levels", None):
             continue

@@ -30,10 +30,11 @@ def hard_bounds(robot, constraints, q):
 
 
 def level_data(tasks, values):
-    """Per priority: (J, ẋ*, W) of the equality tasks and (C, lo, hi, W) of the inequality ones."""
+    """Per priority, its inequality tasks (bounds, met first) as one level, (C, lo, hi, W), then its
+    equality tasks as the next, (J, ẋ*, W)."""
     levels = {}
     for t in tasks:
-        lv = levels.setdefault(t.priority, {"eq": [], "ineq": []})
+        lv = levels.setdefault((t.priority, not isinstance(t, ikt.InequalityTask)), {"eq": [], "ineq": []})
         val = values[t.name]
         if isinstance(t, ikt.InequalityTask):
             lo, hi = t.rate_bounds(val, DT)
@@ -461,18 +462,39 @@ def test_one_level_is_the_weighted_qp_even_with_active_bounds(panda, rng):
 
 
 def test_weighted_hierarchy_accepts_inequality_tasks(panda, rng):
-    """hierarchy='weighted' with an inequality task: one level, the box held when it can be."""
+    """hierarchy='weighted' with an inequality task: the box is met first, the reach in what it
+    leaves, so the hand stops at the box's top, whatever the weights."""
     q = panda.home
-    panda.update(q)
-    p = panda.frame_placement("panda_hand_tcp").translation
-    box = ikt.PositionRangeTask("panda_hand_tcp", p - [0.05, 0.05, 0.05], p + [0.05, 0.05, 0.0], weight=100.0)
-    reach = ikt.PositionTask("panda_hand_tcp", p + [0.0, 0.0, 0.2])
+    p = panda.frame_pose(q, "panda_hand_tcp").translation  # (a copy: frame_placement's is live)
+    box = ikt.PositionRangeTask("panda_hand_tcp", p - [0.05, 0.05, 0.05], p + [0.05, 0.05, 0.0], weight=1e-3)
+    reach = ikt.PositionTask("panda_hand_tcp", p + [0.0, 0.0, 0.2], weight=100.0)
     ik = ikt.DifferentialIK(panda, [box, reach], [ikt.JointLimits(), ikt.VelocityLimits()])
     for _ in range(100):
         q = ik.step(q, DT).q
-    z = panda.frame_pose(q, "panda_hand_tcp").translation[2]
-    # The weighted compromise between the box (weight 100) and the reach (1) stays near the top.
-    assert p[2] - 1e-6 <= z < p[2] + 0.2 * 1.0 / (1.0 + 100.0) + 1e-3
+    assert panda.frame_pose(q, "panda_hand_tcp").translation[2] == pytest.approx(p[2], abs=1e-6)
+
+
+@pytest.mark.parametrize("hierarchy,reach_priority", [("weighted", 0), ("strict", 0), ("strict", 1)])
+def test_position_range_is_a_bound_in_every_mode(ur5, hierarchy, reach_priority):
+    """UR5 tool sent to y = 0.71 with the range y ≤ 0.6 (Pink's barrier holds 0.6000): the bound
+    holds at every step, weighted or strict, the reach at the range's priority or below, and the
+    tool ends on it (it went to 0.6546 when the range was one more weighted cost)."""
+    q = ur5.home
+    p = ur5.frame_pose(q, "tool0").translation
+    box = ikt.PositionRangeTask("tool0", upper=[np.inf, 0.6, np.inf], priority=0)
+    reach = ikt.PositionTask("tool0", p + [0.0, 0.6, 0.0], priority=reach_priority)
+    posture = ikt.PostureTask(ur5.home, weight=1e-6, priority=2)
+    ik = ikt.DifferentialIK(ur5, [box, reach, posture], [ikt.JointLimits(), ikt.VelocityLimits()], hierarchy=hierarchy)
+    ys = []
+    for _ in range(200):
+        step = ik.step(q, DT)
+        assert step.status == ikt.StepStatus.OK
+        q = step.q
+        ys.append(ur5.frame_pose(q, "tool0").translation[1])
+    assert max(ys) <= 0.6 + 1e-6  # (the second-order error of a step is below this here)
+    assert ys[-1] == pytest.approx(0.6, abs=1e-6)
+    # x and z of the target are still reached in what the bound leaves
+    assert np.abs(ur5.frame_pose(q, "tool0").translation[[0, 2]] - reach.target[[0, 2]]).max() < 1e-4
 
 
 # ---------------------------------------------------------------------------- status and limits
@@ -540,6 +562,44 @@ def test_frame_contacts_hold_the_soles_and_point_contacts_let_them_turn(talos):
         turned = max(turned, np.linalg.norm(pin.log3(right.rotation @ feet["right_sole_link"].rotation.T)))
     assert contacts[0].anchor is not None
     assert turned > 1e-4  # the point contact is free to rotate, and reaching far makes it
+
+
+def test_contacts_are_solved_as_the_equivalent_priority_0_tasks(talos):
+    """Soles as FrameContacts vs as priority-0 FrameTasks (gain 1/dt both), CoM, a moving hand and
+    the posture below: the same steps, by the same methods (the one-shot QP once the hand's level
+    has active bounds, the projection on the soles alone), and the soles held to 0.1 µm. (The
+    contacts took the cascade without its one shot, and a projection onto the soles *and* the CoM
+    that saturated velocities left too few coordinates for: 2.4x the time, soles held to 2 µm.)"""
+    q0 = talos.home
+    feet = ("left_sole_link", "right_sole_link")
+    anchors = {f: talos.frame_pose(q0, f) for f in feet}
+    talos.update(q0)
+    com = talos.com().copy()
+    hand = talos.frame_pose(q0, "gripper_right_base_link")
+    target = pin.SE3(hand.rotation, hand.translation + [0.25, -0.15, 0.2])
+    runs = {}
+    for contacts in (False, True):
+        reach = ikt.FrameTask("gripper_right_base_link", target, position_weight=1.0, orientation_weight=0.01, priority=2)
+        tasks = [ikt.CoMTask(com, priority=1), reach, ikt.PostureTask(talos.home, priority=3)]
+        constraints = [ikt.JointLimits(), ikt.VelocityLimits()]
+        if contacts:
+            constraints += [ikt.FrameContact(f, anchors[f]) for f in feet]
+        else:
+            tasks += [ikt.FrameTask(f, anchors[f], priority=0, name=f) for f in feet]
+        ik = ikt.DifferentialIK(talos, tasks, constraints, hierarchy="strict")
+        q, qs, methods, drift = q0, [], [], 0.0
+        for _ in range(60):
+            step = ik.step(q, DT)
+            assert step.status == ikt.StepStatus.OK
+            q = step.q
+            qs.append(q)
+            methods.append([level.method for level in step.levels][-3:])  # (CoM, hand, posture)
+            drift = max(drift, max(np.linalg.norm(talos.frame_pose(q, f).translation - anchors[f].translation) for f in feet))
+        runs[contacts] = (np.array(qs), methods, drift)
+    assert runs[True][1] == runs[False][1]
+    assert "one_shot" in {m for ms in runs[True][1] for m in ms}  # the bounds did become active
+    assert np.abs(runs[True][0] - runs[False][0]).max() < 1e-8
+    assert runs[True][2] < 1e-7 and runs[False][2] < 1e-7
 
 
 def test_com_stays_in_the_support_polygon_with_its_margin(talos):

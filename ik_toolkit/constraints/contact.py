@@ -31,6 +31,8 @@ class FrameContact(Constraint):
         self.frame = frame
         self.task = self._make_task(frame, gain)
         self._needs_anchor = True
+        #: the contact task's TaskValue (residual, Jacobian) at the last compute, or None
+        self.value = None
         if anchor is not None:
             self.reset(anchor)
 
@@ -61,7 +63,7 @@ class FrameContact(Constraint):
         if self._needs_anchor:
             self.task.set_target(pin.SE3(robot.frame_placement(self.task._fid)))  # a copy: oMf is live
             self._needs_anchor = False
-        value = self.task.compute(robot)
+        value = self.value = self.task.compute(robot)  # (kept: the cascade's projection reads it)
         return Equality(value.jacobian, self.task.desired_rate(value.residual, dt))
 
     def residual(self, robot):

@@ -42,11 +42,13 @@ class DifferentialIK:
         damping: λ ≥ 0 on ‖v‖² (s²/rad²), keeps H positive definite at singularities.
         hierarchy: ``"weighted"`` (one QP; task priorities ignored) or ``"strict"`` (levels by
             task priority, solved lexicographically: see ``solvers/cascade/``). Inequality
-            tasks (e.g. CoMRegionTask) are solved by that cascade, as one level when weighted.
+            tasks (PositionRangeTask, CoMRegionTask) are bounds, solved by that cascade before
+            the tasks of their priority (weighted: before all the weighted tasks).
         metric: diagonal M (nv,) of the joint-space metric; the damping becomes λ vᵀ M v and
             least norm becomes least M-norm (Chiaverini et al., eq. 74; see ``solvers/metric.py``).
         projection_iterations: strict hierarchy only: iterations, at most (a Gauss–Newton step,
-            then chord steps on its Jacobian), that remove the second-order drift of the top level's equality tasks and the contacts (0: off).
+            then chord steps on its Jacobian), that remove the second-order drift of the contacts,
+            else of the top priority's equality tasks (0: off).
         adapt_damping: raise λ above `damping` after a step whose first-order prediction of the
             tasks' residuals failed (Levenberg–Marquardt gain ratio, see ``solvers/gain_ratio.py``),
             and bring it back down when predictions hold again: in the weighted QP, and on the

@@ -110,7 +110,7 @@ class StepResult:
 
 @dataclass(frozen=True)
 class LevelReport:
-    """One priority level of a strict step.
+    """One level of a strict step: a priority's inequality tasks, or its equality tasks.
 
     Attributes:
         priority: the tasks' priority (0 highest).
@@ -137,7 +137,8 @@ class LevelReport:
 
 @dataclass
 class HierarchicalStepResult(StepResult):
-    """A StepResult with one LevelReport per priority level (``levels``, made on first access)."""
+    """A StepResult with one LevelReport per level (``levels``, made on first access): per priority,
+    its inequality tasks' level first, then its equality tasks'."""
 
     _levels: object = field(default=(), repr=False)  # the reports, or the function that makes them
 

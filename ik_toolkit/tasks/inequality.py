@@ -6,8 +6,13 @@ whole margin in one step) and the first-order prediction g(q ⊕ v·dt) ≈ g + 
     ẋ_d + K (lower − g)  ≤  J v  ≤  ẋ_d + K (upper − g)
 
 Inside the region the rows leave v free; a region that holds stays held (for linear g).
-A strict hierarchy minimises the weighted slack of violated rows at the task's level and
-keeps the achieved rows at the levels below (see ``solvers/cascade/``).
+
+An inequality task is a bound, in every mode: at its priority it is met before that priority's
+equality tasks, which then move only in what it leaves (``hierarchy="weighted"``: before all
+the weighted tasks, whatever their weights), and the levels below keep its rows that hold.
+Where the hard constraints and the higher priorities leave it no room, the weighted slack of
+its violated rows is least (see ``solvers/cascade/``); its weight only matters there, and
+between inequality tasks of one priority.
 """
 
 from __future__ import annotations
@@ -92,11 +97,14 @@ def _side(value, dim: int, what: str) -> np.ndarray:
 class PositionRangeTask(InequalityTask):
     """A point of `frame` inside the box ``lower ≤ p ≤ upper`` (m, world axes): 3 rows.
 
+    A bound (see the module doc): it holds whenever the hard constraints and the tasks of
+    higher priority allow, in the weighted mode too.
+
     Args:
         frame: frame name.
         lower, upper: (3,) or scalar bounds in m; None or ±inf leaves a side open.
         offset: point in the frame's axes (m), default the origin.
-        weight: on the squared slack, 1/m² · s².
+        weight: on the squared slack, where the box cannot be met, 1/m² · s².
     """
 
     dim = 3

@@ -1,6 +1,10 @@
 """The strict cascade: task priorities as a cascade of least-squares levels under hard constraints.
 
-Levels are the tasks' priorities (0 is the highest). Level k solves, in v (size nv),
+Levels are the tasks' priorities (0 is the highest); a priority's inequality tasks are bounds,
+a level of their own before its equality tasks (so a range holds whenever the levels above and
+the hard constraints allow, and ``hierarchy="weighted"`` is one level of bounds, then the weighted
+QP). The contacts (hard equalities) are met first, as the same rows at priority 0 would be.
+Level k solves, in v (size nv),
 
     minimise    ‖J_k v − ẋ*_k‖²_W  +  ‖s‖²_W          (equality tasks; slack s of its inequality rows)
     subject to  the hard constraints: bounds, G v ≤ h, A v = b (limits, contacts, support polygon),
@@ -33,7 +37,8 @@ Each level is solved by the first of these that applies (``level_qp.py``):
    exact. Levels with inequality rows go to the backend with their slacks.
 
 On DAQP, once the levels above a level were all met and it had active bounds, the next steps
-solve it and them in one QP (``one_shot.py``): its least squares with their rows as equalities.
+solve it and them in one QP (``one_shot.py``): its least squares with their rows (and the
+contacts') as equalities.
 Where the levels above can be met within the bounds, meeting them is their optimum, so this is
 the same level k, without the closed forms above it; where they cannot, DAQP finds the QP
 infeasible and the cascade solves the step.
@@ -46,8 +51,8 @@ Regularisation: the last level adds ``damping · vᵀ M v`` (M the joint metric,
 default), as the weighted QP does, so that one level *is* the weighted QP. The levels above
 are exact.
 
-After integration, Newton-chord iterations within the limits bring the contacts and the
-top level back to their predicted position-level outcome (``projection.py``).
+After integration, Newton-chord iterations within the limits bring the contacts, else the
+top level, back to their predicted position-level outcome (``projection.py``).
 
 Metric: with M = diag(m), the cascade runs in ṽ = M^{1/2} v (Jacobian columns scaled by
 m^{-1/2}), where least norm is least M-norm (Chiaverini et al., eq. 74).

@@ -63,9 +63,10 @@ class TaskHierarchy:
     Args:
         ik: the DifferentialIK.
         strict: one level per priority (True) or every task in one weighted level (False:
-            the weighted QP, extended by inequality tasks).
+            the weighted QP). Inequality tasks are bounds: a priority's inequality tasks form a
+            level of their own, before its equality tasks (weighted: before all of them).
         projection_iterations: iterations, at most (a Gauss–Newton step, then chord steps),
-            that bring the top level's equality tasks and the contacts back to the
+            that bring the contacts, else the top priority's equality tasks, back to the
             position-level outcome the velocity step predicted for them (their residual
             r + J v·dt), removing the O((v·dt)²) error of
             integrating v that otherwise shows as foot drift; 0 disables. Each iteration stays
@@ -78,7 +79,8 @@ class TaskHierarchy:
             constraint to the backend's QP. (DAQP is warm-started with that active set instead.)
         one_shot: on DAQP, a level whose levels above were all met at the previous step, and which
             then had active bounds, is solved with them in one QP, their rows as equalities
-            (``one_shot.OneShot``; True). Without hard equalities or general rows only.
+            (``one_shot.OneShot``; True), the hard equalities (contacts) as its first rows. Without
+            general rows (G v ≤ h) only.
     """
 
     def __init__(self, ik, strict: bool = True, projection_iterations: int = 4, adapt_damping: bool = True):
@@ -95,7 +97,10 @@ class TaskHierarchy:
             eq = [i for i in idx if not isinstance(ik.tasks[i], InequalityTask)]
             ineq = [i for i in idx if isinstance(ik.tasks[i], InequalityTask)]
             rows = lambda ids: as_slice([r for i in ids for r in range(offsets[i], offsets[i + 1])])
-            self.levels.append(_Level(priority, [ik.tasks[i] for i in eq], [ik.tasks[i] for i in ineq], rows(eq), rows(ineq)))
+            if ineq:  # a priority's inequality tasks are bounds: met first, then its equality tasks in what they leave
+                self.levels.append(_Level(priority, [], [ik.tasks[i] for i in ineq], rows([]), rows(ineq)))
+            if eq or not ineq:
+                self.levels.append(_Level(priority, [ik.tasks[i] for i in eq], [], rows(eq), rows([])))
         if not self.levels:  # no task: still find the least-norm v that meets the constraints
             self.levels.append(_Level(0, [], [], slice(0, 0), slice(0, 0)))
         # Runs of consecutive levels of equality tasks (the last excepted): one QR gives their closed
@@ -118,18 +123,23 @@ class TaskHierarchy:
                 self._upto[k] = as_slice(np.concatenate([all_rows[lvl.eq_rows] for lvl in self.levels[: k + 1]]).tolist())
         self._rows_above = np.cumsum([0] + [all_rows[lvl.eq_rows].size for lvl in self.levels]).tolist()
         self._contacts: list[Constraint] = [c for c in ik.constraints if hasattr(c, "task") and hasattr(c, "residual")]
-        # What the projection corrects: the contacts' tasks, then the top level's equality tasks (split
-        # after the first group: the contacts, else the top level); the rows of the stack (the next
-        # level's) that it must leave unchanged
+        # What the projection corrects: the contacts' tasks, else the top priority's equality tasks (the
+        # contacts are the level above level 0, as the same rows at priority 0 would be); and the rows
+        # of the stack (the level below those) that it must leave unchanged
         # (velocity-level tasks have no position-level error to correct: r ≡ 0)
-        top = [t for t in self.levels[0].equality if not t.velocity_level]
-        groups = [g for g in ([c.task for c in self._contacts], top) if g]
-        below = self.levels[1:2]
-        keep_rows = as_slice([r for lvl in below for r in np.concatenate((all_rows[lvl.eq_rows], all_rows[lvl.ineq_rows])).tolist()])
+        priorities = sorted({lvl.priority for lvl in self.levels})
+        top = [lvl for lvl in self.levels if lvl.priority == priorities[0]]  # (its inequality level first)
+        top_tasks = [t for lvl in top for t in lvl.equality if not t.velocity_level]
         index = {id(t): i for i, t in enumerate(ik.tasks)}
-        top_rows = as_slice([r for t in top for r in range(offsets[index[id(t)]], offsets[index[id(t)] + 1])])
-        self.projection = Projection(ik, [t for group in groups for t in group], sum(t.dim for t in groups[0]) if groups else 0,
-                                     bool(self._contacts), top_rows, keep_rows, self.projection_iterations)
+        top_rows = as_slice([r for t in top_tasks for r in range(offsets[index[id(t)]], offsets[index[id(t)] + 1])])
+        if self._contacts:
+            projected, below = [c.task for c in self._contacts], top
+        else:
+            projected = top_tasks
+            below = [lvl for lvl in self.levels if lvl.priority in priorities[1:2] or (lvl.priority == priorities[0] and lvl.inequality)]
+        keep_rows = as_slice([r for lvl in below for r in np.concatenate((all_rows[lvl.eq_rows], all_rows[lvl.ineq_rows])).tolist()])
+        self.projection = Projection(ik, projected, sum(t.dim for t in projected), self._contacts,
+                                     top_rows, keep_rows, self.projection_iterations)
         # Level QPs stop at a primal tolerance of 1e-8 at the finest: at the degenerate vertex of a
         # saturated level (more active bounds than free dimensions) DAQP reports feasible problems
         # infeasible below that.
@@ -207,10 +217,7 @@ class TaskHierarchy:
         levels.clear_info()
         # v = v + Z z: Z an orthonormal basis of the freedom the rows fixed so far leave (None: all)
         v, Z = np.zeros(n), None
-        if A is not None and A.shape[0]:  # hard equalities (contacts) come first
-            v, Z = least_squares(A, b, need_null=True)
-            if np.abs(A @ v - b).max() > 1e-6:
-                status = StepStatus.INFEASIBLE
+        hard_eq = (A, b) if A is not None and A.shape[0] else (None, None)  # (the contacts)
         hard = None  # the hard rows, made when a level is solved after the one shot
         sw = np.sqrt(w)
         Jw, ew = J * sw[:, None], sw * e  # weighted rows: level k minimises ‖Jw v − ew‖² over its rows
@@ -218,21 +225,29 @@ class TaskHierarchy:
         failed = False
         last_k = len(self.levels) - 1
         solved, broken = {}, None  # from a run of closed forms: level -> (v, Z) after it; the level it stopped at
-        plain = levels.native and Z is None and G is None  # (no contacts, no general rows: the one shot may apply)
+        # No general rows: the one shot may apply, the hard equalities (contacts) as its first rows,
+        # the level above level 0 as the same rows at priority 0 would be
+        plain = levels.native and G is None
         shot, self._shot, start = self._shot, None, 0
         if shot is not None and plain and self.one_shot:
             t0 = time.perf_counter()
             last = shot == last_k
             lam = (ik.damping if damping is None else damping) if last else 0.0
-            out = self.one_shot_qp.solve(shot, Jw, ew, lower, upper, lam, last, levels.active.get(shot))
+            out = self.one_shot_qp.solve(shot, Jw, ew, lower, upper, lam, last, levels.active.get(shot), *hard_eq)
             if out is not None:
                 v, Z, again = out
                 if again:
                     self._shot = shot
                 start = shot + 1
                 methods += ["one_shot"] * shot + ["qp"]
-                frees += [n - used for used in self._rows_above[: shot + 1]]
+                held = 0 if hard_eq[0] is None else hard_eq[0].shape[0]
+                frees += [n - held - used for used in self._rows_above[: shot + 1]]
                 times += [0.0] * shot + [time.perf_counter() - t0]
+        if not start and hard_eq[0] is not None:  # hard equalities (contacts) come first
+            v, Z = least_squares(A, b, need_null=True)
+            if np.abs(A @ v - b).max() > 1e-6:
+                status = StepStatus.INFEASIBLE
+                plain = False  # (the one shot would hold them)
         for k, lvl in enumerate(self.levels):
             if k < start:
                 continue

@@ -5,13 +5,14 @@ the next steps solve levels 0 … k as
 
     minimise ‖s‖² + λ ‖v‖²  s.t.  E v = e,  B v − s = c,  lower ≤ v ≤ upper
 
-(E, e: the weighted rows of the levels above, held as equalities; s: the residual of level k's
+(E, e: the hard equalities (contacts), then the weighted rows of the levels above, held as
+equalities; s: the residual of level k's
 rows B v ≈ c, a variable so that the Hessian is diagonal, which DAQP factors for free, where
 BᵀB would be a dense semi-definite one; its proximal iterations make the answer exact).
 Invariant: where the levels above can be met within the bounds, meeting them *is* their
 optimum, which the cascade keeps fixed below, so this is the cascade's level k — without the
 QR closed forms above it and the QP in the freedom they leave. Where they cannot, DAQP finds
-the QP infeasible and the cascade solves the step. Without hard equalities or general rows only.
+the QP infeasible and the cascade solves the step. Without general rows (G v ≤ h) only.
 """
 
 from __future__ import annotations
@@ -49,15 +50,18 @@ class OneShot:
     def reset(self) -> None:
         self._model: tuple | None = None  # (its level and sizes, the DAQP model of that QP, its constraint matrix)
 
-    def solve(self, k, Jw, ew, lower, upper, lam: float, last: bool, previous=None):
+    def solve(self, k, Jw, ew, lower, upper, lam: float, last: bool, previous=None, A=None, b=None):
         """Levels 0 … k at the weighted rows (Jw, ew), λ = `lam` (the last level's damping, else 0);
-        `previous`: the (ids, sides) of level k's rows active at the previous step, for a cold start.
+        `previous`: the (ids, sides) of level k's rows active at the previous step, for a cold start;
+        A v = b: hard equalities (the contacts, as a level above level 0), or None.
 
         Returns (v, freedom left below: orthonormal columns, or None for the last level, whether a
         bound was active: the one shot is worth trying again next step), or None when DAQP does not
         solve it (the levels above cannot all be met within the bounds)."""
         rows = self.upto[k]  # [E; B] and [e; c]
         EB, ec = Jw[rows], ew[rows]
+        if A is not None:
+            EB, ec = np.concatenate((A, EB)), np.concatenate((b, ec))
         m, n = EB.shape
         p = self.level_dims[k]
         hi, lo = np.concatenate((upper, ec)), np.concatenate((lower, ec))

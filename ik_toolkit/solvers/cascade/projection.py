@@ -1,8 +1,9 @@
-"""The projection after integration: Newton-chord steps that hold the contacts and the top level.
+"""The projection after integration: Newton-chord steps that hold the contacts, else the top level.
 
 Integrating a first-order step leaves an O((v·dt)²) error in every task, which shows as foot
-drift. After ``q_next = q ⊕ v·dt`` these iterations bring the contacts' tasks and the top level's
-equality tasks to the residual the step predicted for them, r + J v·dt: a Gauss–Newton step
+drift. After ``q_next = q ⊕ v·dt`` these iterations bring the contacts' tasks (the level above
+level 0), or without contacts the top level's equality tasks, to the residual the step predicted
+for them, r + J v·dt: a Gauss–Newton step
 with their Jacobians at q_next, then chord steps that reuse them. Each correction δ is the least
 (M-)norm one within the room the limits leave, dt·(lower − v) ≤ δ ≤ dt·(upper − v), that meets
 the corrected rows and leaves the next level's rows (and the hard inequalities) unchanged.
@@ -33,16 +34,17 @@ class Projection:
 
     Args:
         ik: the DifferentialIK (its robot, integration and metric).
-        tasks: what is corrected: the contacts' tasks, then the top level's equality tasks.
-        split: how many of their rows form the first group (the contacts, else the top level).
-        contacts: whether the first group is the contacts (their residuals are evaluated here;
-            the top level's are read off the step's stack, rows `top_rows`).
+        tasks: what is corrected: the contacts' tasks, else the top level's equality tasks.
+        split: how many of their rows form the first group, met first where not all can be.
+        contacts: the FrameContact constraints whose tasks are `tasks` (their values at the step's
+            q are read off them), or empty: then `tasks` is the top level, read off the step's stack
+            (rows `top_rows`).
         top_rows: the top level's rows of the stack.
         keep_rows: rows of the stack (the next level's) that the correction must leave unchanged.
         iterations: at most this many corrections (0: none).
     """
 
-    def __init__(self, ik, tasks: list, split: int, contacts: bool, top_rows, keep_rows, iterations: int) -> None:
+    def __init__(self, ik, tasks: list, split: int, contacts: list, top_rows, keep_rows, iterations: int) -> None:
         self.ik = ik
         self.tasks, self.split, self.contacts = tasks, split, contacts
         self.top_rows, self.keep_rows = top_rows, keep_rows
@@ -100,8 +102,8 @@ class Projection:
         """The Gauss–Newton correction on the rows Jr: (correct, exact), ``correct(err)`` the step
         δ for errors err of those rows, exact when it zeroes them.
 
-        δ is the least (M-)norm correction of the first `split` rows (the contacts), then that
-        of the others (the top level) in what the contacts leave free, then, in what is left,
+        δ is the least (M-)norm correction of the first `split` rows, then that of the others in
+        what the first leave free, then, in what is left,
         the δ that changes least the rows Kr (the next level and the hard inequalities: a CoM
         region must not be pushed out by correcting the feet). When M = [Jr; Kr] has full row
         rank every row is met, so that nesting is the least-norm solution of M δ = [−err; 0]:
@@ -125,7 +127,7 @@ class Projection:
         return P.dot, abs(Jr @ P - minus_eye).max() < _EXACT_MAP
 
     def project(self, q_next, v, dt, lower, upper, values, J, w, r, G=None):
-        """Newton-chord iterations on the contacts and the top level's equality tasks, within the limits.
+        """Newton-chord iterations on the contacts (else the top level's equality tasks), within the limits.
 
         Target: the residual each of them was predicted to reach, r + J v·dt. The first
         iteration is a Gauss–Newton step with their Jacobians at q ⊕ v·dt (the error falls
@@ -146,7 +148,8 @@ class Projection:
             return q_next
         ik, robot = self.ik, self.ik.robot
         if self.contacts:
-            at_q = [values[t.name] if t.name in values else t.compute(robot) for t in tasks]  # robot still at q
+            # (evaluated at q by the step's constraints; the robot is still at q)
+            at_q = [c.value if getattr(c, "value", None) is not None else c.task.compute(robot) for c in self.contacts]
             predicted = np.concatenate([val.residual for val in at_q]) + dt * (np.concatenate([val.jacobian for val in at_q]) @ v)
             weights = np.sqrt(np.concatenate([t.weights for t in tasks]))
         else:  # the top level's rows of the stack
