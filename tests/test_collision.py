@@ -289,15 +289,22 @@ def test_panda_gets_around_a_sphere_without_touching_it_with_its_meshes(panda_wo
     assert np.linalg.norm(robot.frame_placement("panda_hand_tcp").translation - target) < 1e-4
 
 
+def self_colliding_hand_poses(panda, rng, count):
+    """Hand poses of random configurations whose SRDF-enabled mesh pairs touch."""
+    touches = mesh_touch_check(panda)
+    poses = []
+    while len(poses) < count:
+        q = panda.random_configuration(rng, margin=0.02)
+        if touches(q):
+            poses.append(panda.frame_pose(q, "panda_hand_tcp"))
+    return poses
+
+
 def test_random_reaches_never_touch_an_enabled_pair_of_the_meshes(panda, rng):
     """Targets are hand poses of configurations in self-collision: without avoidance the
     arm gets there and touches; with it no SRDF-enabled mesh pair ever touches."""
     touches = mesh_touch_check(panda)
-    targets = []
-    while len(targets) < 4:
-        q = panda.random_configuration(rng, margin=0.02)
-        if touches(q):
-            targets.append(panda.frame_pose(q, "panda_hand_tcp"))
+    targets = self_colliding_hand_poses(panda, rng, 4)
     touched_without = 0
     for target in targets:
         for avoid in (False, True):
@@ -479,13 +486,8 @@ def test_panda_self_avoidance_keeps_the_safety_distance_on_its_meshes(panda, rng
     """Hand poses of self-colliding configurations as targets: the SRDF-enabled pairs of the
     original meshes never come closer than d_s = 10 mm (9.5 mm before the damper kept a margin
     for what its first-order prediction misses)."""
-    touches = mesh_touch_check(panda)
     closest = mesh_distance_check(panda)
-    targets = []
-    while len(targets) < 5:
-        q = panda.random_configuration(rng, margin=0.02)
-        if touches(q):
-            targets.append(panda.frame_pose(q, "panda_hand_tcp"))
+    targets = self_colliding_hand_poses(panda, rng, 5)
     lowest = np.inf
     for target in targets:
         q = panda.home
