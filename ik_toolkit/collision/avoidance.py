@@ -87,6 +87,7 @@ class CollisionAvoidance(Constraint):
         self._joint_box: JointLimits | None = None  # the widest joint-limit box (gain 1), for separation
         self._margin = np.zeros(0)  # per pair of CollisionModel.of(robot): the margin kept above d_s (m)
         self._previous = None  # (q, pair indices, distances, Jacobians) of the last compute
+        self._predicted = np.zeros(0)  # per pair: scratch for the first-order predictions (NaN when unused)
 
     def bind(self, robot) -> "CollisionAvoidance":
         CollisionModel.of(robot)  # build the simplified geometry now rather than in the first step
@@ -114,24 +115,23 @@ class CollisionAvoidance(Constraint):
         """The margins m (m) of the pairs of `near`, updated from the motion since the last call
         (see the module doc); a motion no step of `dt` could make (a new start) teaches nothing."""
         collision = CollisionModel.of(robot)
-        n_pairs = len(collision.pair_names)
-        if self._margin.shape[0] != n_pairs:  # (obstacles added or removed: new pair indices)
-            self._margin, self._previous = np.zeros(n_pairs), None
+        if self._margin.shape[0] != collision.n_pairs:  # (obstacles added or removed: new pair indices)
+            self._margin, self._previous = np.zeros(collision.n_pairs), None
+            self._predicted = np.full(collision.n_pairs, np.nan)
         self._margin *= _MARGIN_DECAY
-        previous, q = self._previous, robot.q
-        step = None if previous is None else pin.difference(robot.model, previous[0], q)
-        if step is not None and len(near) and not np.any(np.abs(step) > robot.velocity_limit * dt * 1.001 + 1e-12):
-            _, index, distance, jacobian = previous
-            predicted = np.full(n_pairs, np.nan)
-            predicted[index] = distance + jacobian @ step
-            shortfall = predicted[near.pair_index] - near.distance  # > 0: lower than predicted (NaN: a new pair)
-            seen = shortfall > 0.0
-            rows = near.pair_index[seen]
-            self._margin[rows] = np.maximum(self._margin[rows], _MARGIN_FACTOR * shortfall[seen])
-            moved = _MOTION_FRACTION * collision.motion_bound(near.pair_index, step)
-            self._margin[near.pair_index] = np.maximum(self._margin[near.pair_index], moved)
-        self._previous = (q.copy(), near.pair_index, near.distance, near.jacobian)
-        return self._margin[near.pair_index]
+        previous, q, index = self._previous, robot.q, near.pair_index
+        if previous is not None and len(near):
+            step = pin.difference(robot.model, previous[0], q)
+            if (np.abs(step) <= robot.velocity_limit * (1.001 * dt) + 1e-12).all():
+                predicted = self._predicted  # (NaN but for the pairs of the last call: a new pair has none)
+                predicted[previous[1]] = previous[2] + np.dot(previous[3], step)
+                shortfall = predicted[index] - near.distance  # > 0: lower than predicted
+                predicted[previous[1]] = np.nan
+                moved = collision.motion_bound(index, step)
+                self._margin[index] = np.fmax(np.maximum(self._margin[index], _MOTION_FRACTION * moved),
+                                              _MARGIN_FACTOR * shortfall)  # (fmax: NaN loses)
+        self._previous = (q.copy(), index, near.distance, near.jacobian)
+        return self._margin[index]
 
     def _shared_separation(self, robot, q, dt, J, wanted, G_other, h_other) -> np.ndarray:
         """Rates (m/s) the separating rows J (∂d/∂q) reach together, at most `wanted` (see module doc)."""

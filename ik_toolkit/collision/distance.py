@@ -254,6 +254,11 @@ class CollisionModel:
         return self._levers
 
     @property
+    def n_pairs(self) -> int:
+        """How many pairs (self pairs, then robot–obstacle pairs): the range of ``pair_index``."""
+        return len(self._first)
+
+    @property
     def pair_names(self) -> list[tuple[str, str]]:
         """(name_a, name_b) of every pair, self pairs first."""
         return [(self._names[a], self._names[b]) for a, b in zip(self._first, self._second)]
