@@ -122,7 +122,7 @@ class CollisionAvoidance(Constraint):
         previous, q, index = self._previous, robot.q, near.pair_index
         if previous is not None and len(near):
             step = pin.difference(robot.model, previous[0], q)
-            if (np.abs(step) <= robot.velocity_limit * (1.001 * dt) + 1e-12).all():
+            if not np.count_nonzero(np.abs(step) > robot.velocity_limit * (1.001 * dt) + 1e-12):  # (cheaper than .all())
                 predicted = self._predicted  # (NaN but for the pairs of the last call: a new pair has none)
                 predicted[previous[1]] = previous[2] + np.dot(previous[3], step)
                 shortfall = predicted[index] - near.distance  # > 0: lower than predicted
