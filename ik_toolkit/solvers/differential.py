@@ -38,7 +38,11 @@ class DifferentialIK:
         tasks: list of Task.
         constraints: list of Constraint (JointLimits, VelocityLimits, ...).
         backend: ``"daqp"`` (default: fastest on these small dense QPs, see benchmarks/),
-            ``"proxsuite"``, ``"osqp"``, ``"qpsolvers:<name>"`` or a Backend instance.
+            ``"proxsuite"``, ``"osqp"``, ``"qpsolvers:<name>"`` or a Backend instance. The answers
+            of the iterative ones (all but daqp and quadprog) are polished to the exact optimum
+            (``solvers/polish.py``), so that every backend takes daqp's steps.
+        tolerance: the backend's own stopping tolerance (daqp's primal tolerance, the eps settings
+            of proxsuite, osqp and of qpsolvers' solvers).
         damping: λ ≥ 0 on ‖v‖² (s²/rad²), keeps H positive definite at singularities.
         hierarchy: ``"weighted"`` (one QP; task priorities ignored) or ``"strict"`` (levels by
             task priority, solved lexicographically: see ``solvers/cascade/``). Inequality
