@@ -13,9 +13,13 @@ The margin covers what that prediction misses: the second-order term of integrat
 on convex hulls, the switch of the closest features (a first-order effect that shows when a
 link slides along an obstacle at speed: the UR5's wrist sank 2.5 mm below d_s = 10 mm over a
 floor without it). Each step m_k becomes the largest of (a) 1.5 times the pair's last shortfall
-below its prediction, measured at the new configuration, (b) 10 % of how far the pair's bodies
-could move on the last step (the motion bound w·|Δq| of :mod:`.motion_bound`), and (c) its
-previous value times 0.97. So the faster a link moves near an obstacle, the more room it keeps.
+below its prediction, measured at the new configuration, (b) how far the material points at its
+last witness points slid along each other (the tangential part of their relative displacement),
+(c) 10 % of how far the pair's bodies could move on the last step (the motion bound w·|Δq| of
+:mod:`.motion_bound`), and (d) its previous value times 0.97. So the faster a link moves near an
+obstacle, the more room it keeps. Self pairs keep at most 5 % of d_i − d_s (2 mm by default):
+some sit at d_s by design (Talos's gripper fingers), and a larger margin would push them apart
+at every step, against the tasks.
 
 Pairs within their margin of d_s, or below it (in contact, in penetration), must separate,
 each at s_k = min((d_s + m_k − d_k)/dt, ξ). Separating pairs can disagree: an obstacle squeezed
@@ -44,12 +48,16 @@ from ..solvers.qp import QProblem, make_backend
 from .distance import CollisionModel, PairDistances, check_pairs
 
 # A pair's margin above d_s (m, see the module doc): the largest of its last shortfall below the
-# first-order prediction times _MARGIN_FACTOR, _MOTION_FRACTION of how far its bodies could move on
-# the last step, and its previous margin times _MARGIN_DECAY (it outlives the motion that made it
-# by about 1 / (1 − _MARGIN_DECAY) steps). Tuned on the UR5 sliding over a floor at its velocity
-# limits, where shortfalls reach 12 % of that motion bound (tests/test_collision.py).
+# first-order prediction times _MARGIN_FACTOR, _SLIDE_FRACTION of how far its witness points slid,
+# _MOTION_FRACTION of how far its bodies could move on the last step, and its previous margin times
+# _MARGIN_DECAY (it outlives the motion that made it by about 1 / (1 − _MARGIN_DECAY) steps); at most
+# _SELF_MARGIN_CAP · (d_i − d_s) for self pairs. Tuned on the UR5 sliding over a floor at its velocity
+# limits (shortfalls up to 12 % of that motion bound), the Panda's self pairs and Talos reaching
+# with its 887 self pairs (tests/test_collision.py, benchmarks/collision.py).
 _MARGIN_FACTOR = 1.5
+_SLIDE_FRACTION = 1.0
 _MOTION_FRACTION = 0.1
+_SELF_MARGIN_CAP = 0.05
 _MARGIN_DECAY = 0.97
 _RATE_MARGIN = 0.9  # fraction of the jointly reachable separation rate that is required
 
@@ -87,7 +95,6 @@ class CollisionAvoidance(Constraint):
         self._joint_box: JointLimits | None = None  # the widest joint-limit box (gain 1), for separation
         self._margin = np.zeros(0)  # per pair of CollisionModel.of(robot): the margin kept above d_s (m)
         self._previous = None  # (q, pair indices, distances, Jacobians) of the last compute
-        self._predicted = np.zeros(0)  # per pair: scratch for the first-order predictions (NaN when unused)
 
     def bind(self, robot) -> "CollisionAvoidance":
         CollisionModel.of(robot)  # build the simplified geometry now rather than in the first step
@@ -102,6 +109,7 @@ class CollisionAvoidance(Constraint):
             return None
         d_s, d_i = self.safety_distance, self.influence_distance
         rate = min(self.approach_speed / (d_i - d_s), 1.0 / dt)  # 1/s
+        margin = np.where(near.environment, margin, np.minimum(margin, _SELF_MARGIN_CAP * (d_i - d_s)))
         gap = near.distance - d_s - margin  # what the first-order step may still close (m)
         h = rate * gap
         G = -near.jacobian
@@ -117,21 +125,34 @@ class CollisionAvoidance(Constraint):
         collision = CollisionModel.of(robot)
         if self._margin.shape[0] != collision.n_pairs:  # (obstacles added or removed: new pair indices)
             self._margin, self._previous = np.zeros(collision.n_pairs), None
-            self._predicted = np.full(collision.n_pairs, np.nan)
         self._margin *= _MARGIN_DECAY
         previous, q, index = self._previous, robot.q, near.pair_index
+        joints = collision.pair_joints(index)
+        placements = {j: robot.data.oMi[j].homogeneous for j in set(joints[0].tolist() + joints[1].tolist())}
         if previous is not None and len(near):
             step = pin.difference(robot.model, previous[0], q)
-            if not np.count_nonzero(np.abs(step) > robot.velocity_limit * (1.001 * dt) + 1e-12):  # (cheaper than .all())
-                predicted = self._predicted  # (NaN but for the pairs of the last call: a new pair has none)
-                predicted[previous[1]] = previous[2] + np.dot(previous[3], step)
-                shortfall = predicted[index] - near.distance  # > 0: lower than predicted
-                predicted[previous[1]] = np.nan
-                moved = collision.motion_bound(index, step)
-                self._margin[index] = np.fmax(np.maximum(self._margin[index], _MOTION_FRACTION * moved),
-                                              _MARGIN_FACTOR * shortfall)  # (fmax: NaN loses)
-        self._previous = (q.copy(), index, near.distance, near.jacobian)
+            common, now, then = np.intersect1d(index, previous[1], assume_unique=True, return_indices=True)
+            if common.size and not np.count_nonzero(np.abs(step) > robot.velocity_limit * (1.001 * dt) + 1e-12):
+                _, _, distance, jacobian, point_a, point_b, normal, placed = previous
+                shortfall = distance[then] + np.dot(jacobian[then], step) - near.distance[now]  # > 0: lower than predicted
+                # How far the material points at the last witness points slid along each other (m)
+                moved = [self._displacement(placed[ja], placements[ja], p) - self._displacement(placed[jb], placements[jb], r)
+                         for ja, jb, p, r in zip(joints[0][now].tolist(), joints[1][now].tolist(), point_a[then], point_b[then])]
+                moved = np.array(moved).reshape(-1, 3)
+                n = normal[then]
+                slide = np.linalg.norm(moved - np.sum(moved * n, axis=1)[:, None] * n, axis=1)
+                bound = _MOTION_FRACTION * collision.motion_bound(common, step)
+                self._margin[common] = np.maximum(np.maximum(self._margin[common], bound),
+                                                  np.maximum(_MARGIN_FACTOR * shortfall, _SLIDE_FRACTION * slide))
+        self._previous = (q.copy(), index, near.distance, near.jacobian, near.point_a, near.point_b, near.normal, placements)
         return self._margin[index]
+
+    @staticmethod
+    def _displacement(before: np.ndarray, after: np.ndarray, point: np.ndarray) -> np.ndarray:
+        """Where the material point at `point` (world) moved (m) as its body went from the homogeneous
+        placement `before` to `after`."""
+        local = before[:3, :3].T @ (point - before[:3, 3])
+        return after[:3, :3] @ local + after[:3, 3] - point
 
     def _shared_separation(self, robot, q, dt, J, wanted, G_other, h_other) -> np.ndarray:
         """Rates (m/s) the separating rows J (∂d/∂q) reach together, at most `wanted` (see module doc)."""

@@ -288,6 +288,10 @@ class CollisionModel:
         (the bound of :mod:`.motion_bound`, w·|step|)."""
         return self._weights[pair_index] @ np.abs(step)
 
+    def pair_joints(self, pair_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The joints that carry the two sides of pairs `pair_index` (0: the world, for obstacles)."""
+        return self._joint[self._first[pair_index]], self._joint[self._second[pair_index]]
+
     def _advance_bounds(self, robot) -> None:
         """Lower the distance bounds by the largest change the motion since the last call allows."""
         if self._bound_owner != id(robot.data):
