@@ -94,7 +94,8 @@ class CollisionAvoidance(Constraint):
         self._separation_qp = make_backend("daqp")
         self._joint_box: JointLimits | None = None  # the widest joint-limit box (gain 1), for separation
         self._margin = np.zeros(0)  # per pair of CollisionModel.of(robot): the margin kept above d_s (m)
-        self._previous = None  # (q, pair indices, distances, Jacobians) of the last compute
+        self._previous = None  # the last compute: q, its pairs (indices, distances, Jacobians, witness points,
+        #                        normals) and the placements of their joints
 
     def bind(self, robot) -> "CollisionAvoidance":
         CollisionModel.of(robot)  # build the simplified geometry now rather than in the first step
