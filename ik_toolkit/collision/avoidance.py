@@ -91,6 +91,7 @@ class CollisionAvoidance(Constraint):
         self.pairs = check_pairs(pairs)
         self.approach_speed = check_positive(approach_speed, "CollisionAvoidance approach_speed (m/s)")
         self.last: PairDistances | None = None
+        self._self_cap = _SELF_MARGIN_CAP * (self.influence_distance - self.safety_distance)  # (m)
         self._separation_qp = make_backend("daqp")
         self._joint_box: JointLimits | None = None  # the widest joint-limit box (gain 1), for separation
         self._margin = np.zeros(0)  # per pair of CollisionModel.of(robot): the margin kept above d_s (m)
@@ -110,7 +111,7 @@ class CollisionAvoidance(Constraint):
             return None
         d_s, d_i = self.safety_distance, self.influence_distance
         rate = min(self.approach_speed / (d_i - d_s), 1.0 / dt)  # 1/s
-        margin = np.where(near.environment, margin, np.minimum(margin, _SELF_MARGIN_CAP * (d_i - d_s)))
+        margin = np.where(near.environment, margin, np.minimum(margin, self._self_cap))
         gap = near.distance - d_s - margin  # what the first-order step may still close (m)
         h = rate * gap
         G = -near.jacobian
@@ -136,24 +137,25 @@ class CollisionAvoidance(Constraint):
             if common.size and not np.count_nonzero(np.abs(step) > robot.velocity_limit * (1.001 * dt) + 1e-12):
                 _, _, distance, jacobian, point_a, point_b, normal, placed = previous
                 shortfall = distance[then] + np.dot(jacobian[then], step) - near.distance[now]  # > 0: lower than predicted
-                # How far the material points at the last witness points slid along each other (m)
-                moved = [self._displacement(placed[ja], placements[ja], p) - self._displacement(placed[jb], placements[jb], r)
-                         for ja, jb, p, r in zip(joints[0][now].tolist(), joints[1][now].tolist(), point_a[then], point_b[then])]
-                moved = np.array(moved).reshape(-1, 3)
-                n = normal[then]
-                slide = np.linalg.norm(moved - np.sum(moved * n, axis=1)[:, None] * n, axis=1)
-                bound = _MOTION_FRACTION * collision.motion_bound(common, step)
-                self._margin[common] = np.maximum(np.maximum(self._margin[common], bound),
-                                                  np.maximum(_MARGIN_FACTOR * shortfall, _SLIDE_FRACTION * slide))
+                motion = self._motion_margin(collision, previous, common, now, then, step, joints, placements)
+                self._margin[common] = np.maximum(self._margin[common], np.maximum(_MARGIN_FACTOR * shortfall, motion))
         self._previous = (q.copy(), index, near.distance, near.jacobian, near.point_a, near.point_b, near.normal, placements)
         return self._margin[index]
 
     @staticmethod
-    def _displacement(before: np.ndarray, after: np.ndarray, point: np.ndarray) -> np.ndarray:
-        """Where the material point at `point` (world) moved (m) as its body went from the homogeneous
-        placement `before` to `after`."""
-        local = before[:3, :3].T @ (point - before[:3, 3])
-        return after[:3, :3] @ local + after[:3, 3] - point
+    def _motion_margin(collision, previous, pairs, now, then, step, joints, placements) -> np.ndarray:
+        """The margin (m) the last motion asks of pairs `pairs` (rows `now` of this call, `then` of the
+        last): the larger of how far the material points at their last witness points slid along
+        each other and _MOTION_FRACTION of how far their bodies could move."""
+        point_a, point_b, normal, placed = previous[4][then], previous[5][then], previous[6][then], previous[7]
+        moved = np.zeros_like(point_a)
+        for side, points, sign in ((joints[0][now], point_a, 1.0), (joints[1][now], point_b, -1.0)):
+            before = np.array([placed[j] for j in side.tolist()])
+            after = np.array([placements[j] for j in side.tolist()])
+            local = np.einsum("kji,kj->ki", before[:, :3, :3], points - before[:, :3, 3])
+            moved += sign * (np.einsum("kij,kj->ki", after[:, :3, :3], local) + after[:, :3, 3] - points)
+        slide = np.linalg.norm(moved - np.sum(moved * normal, axis=1)[:, None] * normal, axis=1)
+        return np.maximum(_SLIDE_FRACTION * slide, _MOTION_FRACTION * collision.motion_bound(pairs, step))
 
     def _shared_separation(self, robot, q, dt, J, wanted, G_other, h_other) -> np.ndarray:
         """Rates (m/s) the separating rows J (∂d/∂q) reach together, at most `wanted` (see module doc)."""
