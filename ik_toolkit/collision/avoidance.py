@@ -3,18 +3,29 @@
 For every pair closer than the influence distance d_i (Faverjon–Tournassoud 1987,
 Kanoun et al. 2011):
 
-    ḋ = J_d v ≥ −ξ (d − d_s) / (d_i − d_s)     ⇔     −J_d v ≤ ξ (d − d_s) / (d_i − d_s)
+    ḋ = J_d v ≥ −ξ (d − d_s − m) / (d_i − d_s)   ⇔   −J_d v ≤ ξ (d − d_s − m) / (d_i − d_s)
 
-with d_s the safety distance and ξ the approach speed allowed at d_i (m/s). The rate
-ξ/(d_i − d_s) is capped at 1/dt so that, to first order, one step never crosses d_s.
-Pairs beyond d_i add no row.
+with d_s the safety distance, ξ the approach speed allowed at d_i (m/s) and m ≥ 0 the pair's
+margin. The rate ξ/(d_i − d_s) is capped at 1/dt, so that the first-order prediction
+d + J_d v·dt never crosses d_s + m. Pairs beyond d_i add no row.
 
-Below d_s (in contact, in penetration) the pairs must separate, each at
-s_k = min(rate·(d_s − d_k), ξ). Within 5 % of d_i − d_s below d_s, where linearisation
-errors leave pairs that slide along d_s, a pair is only held (ḋ ≥ 0). Separating pairs
-can disagree: an obstacle squeezed between two links asks them to move apart in opposite
-directions, and no v achieves both. The separating pairs P therefore get the rates they
-can reach together: a small QP (the same daqp backend) finds
+The margin covers what that prediction misses: the second-order term of integrating v and,
+on convex hulls, the switch of the closest features (a first-order effect that shows when a
+link slides along an obstacle at speed: the UR5's wrist sank 2.5 mm below d_s = 10 mm over a
+floor without it). Each step m_k becomes the largest of (a) 1.5 times the pair's last shortfall
+below its prediction, measured at the new configuration, (b) how far the material points at its
+last witness points slid along each other (the tangential part of their relative displacement),
+(c) 10 % of how far the pair's bodies could move on the last step (the motion bound w·|Δq| of
+:mod:`.motion_bound`), and (d) its previous value times 0.97. So the faster a link moves near an
+obstacle, the more room it keeps. Self pairs keep at most 5 % of d_i − d_s (2 mm by default):
+some sit at d_s by design (Talos's gripper fingers), and a larger margin would push them apart
+at every step, against the tasks.
+
+Pairs within their margin of d_s, or below it (in contact, in penetration), must separate,
+each at s_k = min((d_s + m_k − d_k)/dt, ξ). Separating pairs can disagree: an obstacle squeezed
+between two links asks them to move apart in opposite directions, and no v achieves both.
+The separating pairs P therefore get the rates they can reach together: a small QP (the same
+daqp backend) finds
 
     v* = argmin ‖J_P v − s‖² + μ‖v‖²   s.t.  J_P v ≥ 0 (none deeper), the other pairs' rows,
                                             the velocity limits and the joint-limit box,
@@ -28,6 +39,7 @@ the numbers stay finite.
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
 from ..constraints.base import Constraint, Inequality
 from ..constraints.joint import JointLimits
@@ -35,12 +47,24 @@ from ..errors import InvalidSettingError, check_positive
 from ..solvers.qp import QProblem, make_backend, rescue
 from .distance import CollisionModel, PairDistances, check_pairs
 
-_HOLD_BAND = 0.05  # fraction of d_i − d_s below d_s where a pair is held rather than pushed out
+# A pair's margin above d_s (m, see the module doc): the largest of its last shortfall below the
+# first-order prediction times _MARGIN_FACTOR, _SLIDE_FRACTION of how far its witness points slid,
+# _MOTION_FRACTION of how far its bodies could move on the last step, and its previous margin times
+# _MARGIN_DECAY (it outlives the motion that made it by about 1 / (1 − _MARGIN_DECAY) steps); at most
+# _SELF_MARGIN_CAP · (d_i − d_s) for self pairs. Tuned on the UR5 sliding over a floor at its velocity
+# limits (shortfalls up to 12 % of that motion bound), the Panda's self pairs and Talos reaching
+# with its 887 self pairs (tests/test_collision.py, benchmarks/collision.py).
+_MARGIN_FACTOR = 1.5
+_SLIDE_FRACTION = 1.0
+_MOTION_FRACTION = 0.1
+_SELF_MARGIN_CAP = 0.05
+_MARGIN_DECAY = 0.97
 _RATE_MARGIN = 0.9  # fraction of the jointly reachable separation rate that is required
 
 
 class CollisionAvoidance(Constraint):
-    """Keep the simplified geometries of ``CollisionModel.of(robot)`` at least d_s apart.
+    """Keep the simplified geometries of ``CollisionModel.of(robot)`` (which enclose the URDF's meshes)
+    at least d_s apart, with a margin for what a first-order step misses (see the module doc).
 
     Args:
         safety_distance: d_s ≥ 0 (m), the closest any pair may come.
@@ -67,8 +91,12 @@ class CollisionAvoidance(Constraint):
         self.pairs = check_pairs(pairs)
         self.approach_speed = check_positive(approach_speed, "CollisionAvoidance approach_speed (m/s)")
         self.last: PairDistances | None = None
+        self._self_cap = _SELF_MARGIN_CAP * (self.influence_distance - self.safety_distance)  # (m)
         self._separation_qp = make_backend("daqp")
         self._joint_box: JointLimits | None = None  # the widest joint-limit box (gain 1), for separation
+        self._margin = np.zeros(0)  # per pair of CollisionModel.of(robot): the margin kept above d_s (m)
+        self._previous = None  # the last compute: q, its pairs (indices, distances, Jacobians, witness points,
+        #                        normals) and the placements of their joints
 
     def bind(self, robot) -> "CollisionAvoidance":
         CollisionModel.of(robot)  # build the simplified geometry now rather than in the first step
@@ -77,20 +105,57 @@ class CollisionAvoidance(Constraint):
 
     def compute(self, robot, q, dt, v_prev) -> Inequality | None:
         near = CollisionModel.of(robot).compute(robot, self.pairs, self.influence_distance)
+        margin = self._margins(robot, near, dt)
         self.last = near
         if len(near) == 0:
             return None
         d_s, d_i = self.safety_distance, self.influence_distance
         rate = min(self.approach_speed / (d_i - d_s), 1.0 / dt)  # 1/s
-        h = rate * (near.distance - d_s)
+        margin = np.where(near.environment, margin, np.minimum(margin, self._self_cap))
+        gap = near.distance - d_s - margin  # what the first-order step may still close (m)
+        h = rate * gap
         G = -near.jacobian
-        # Just below d_s (linearisation errors leave pairs there), rows only hold: ḋ ≥ 0.
-        inside = near.distance < d_s - _HOLD_BAND * (d_i - d_s)
-        np.maximum(h, 0.0, out=h, where=~inside)
+        inside = gap < 0.0  # within the margin of d_s, or below: pushed back out
         if inside.any():
-            wanted = np.minimum(-h[inside], self.approach_speed)
+            wanted = np.minimum(-gap[inside] / dt, self.approach_speed)
             h[inside] = -self._shared_separation(robot, q, dt, -G[inside], wanted, G[~inside], h[~inside])
         return Inequality(G, h)
+
+    def _margins(self, robot, near, dt: float) -> np.ndarray:
+        """The margins m (m) of the pairs of `near`, updated from the motion since the last call
+        (see the module doc); a motion no step of `dt` could make (a new start) teaches nothing."""
+        collision = CollisionModel.of(robot)
+        if self._margin.shape[0] != collision.n_pairs:  # (obstacles added or removed: new pair indices)
+            self._margin, self._previous = np.zeros(collision.n_pairs), None
+        self._margin *= _MARGIN_DECAY
+        previous, q, index = self._previous, robot.q, near.pair_index
+        joints = collision.pair_joints(index)
+        placements = {j: robot.data.oMi[j].homogeneous for j in set(joints[0].tolist() + joints[1].tolist())}
+        if previous is not None and len(near):
+            step = pin.difference(robot.model, previous[0], q)
+            common, now, then = np.intersect1d(index, previous[1], assume_unique=True, return_indices=True)
+            if common.size and not np.count_nonzero(np.abs(step) > robot.velocity_limit * (1.001 * dt) + 1e-12):
+                _, _, distance, jacobian, point_a, point_b, normal, placed = previous
+                shortfall = distance[then] + np.dot(jacobian[then], step) - near.distance[now]  # > 0: lower than predicted
+                motion = self._motion_margin(collision, previous, common, now, then, step, joints, placements)
+                self._margin[common] = np.maximum(self._margin[common], np.maximum(_MARGIN_FACTOR * shortfall, motion))
+        self._previous = (q.copy(), index, near.distance, near.jacobian, near.point_a, near.point_b, near.normal, placements)
+        return self._margin[index]
+
+    @staticmethod
+    def _motion_margin(collision, previous, pairs, now, then, step, joints, placements) -> np.ndarray:
+        """The margin (m) the last motion asks of pairs `pairs` (rows `now` of this call, `then` of the
+        last): the larger of how far the material points at their last witness points slid along
+        each other and _MOTION_FRACTION of how far their bodies could move."""
+        point_a, point_b, normal, placed = previous[4][then], previous[5][then], previous[6][then], previous[7]
+        moved = np.zeros_like(point_a)
+        for side, points, sign in ((joints[0][now], point_a, 1.0), (joints[1][now], point_b, -1.0)):
+            before = np.array([placed[j] for j in side.tolist()])
+            after = np.array([placements[j] for j in side.tolist()])
+            local = np.einsum("kji,kj->ki", before[:, :3, :3], points - before[:, :3, 3])
+            moved += sign * (np.einsum("kij,kj->ki", after[:, :3, :3], local) + after[:, :3, 3] - points)
+        slide = np.linalg.norm(moved - np.sum(moved * normal, axis=1)[:, None] * normal, axis=1)
+        return np.maximum(_SLIDE_FRACTION * slide, _MOTION_FRACTION * collision.motion_bound(pairs, step))
 
     def _shared_separation(self, robot, q, dt, J, wanted, G_other, h_other) -> np.ndarray:
         """Rates (m/s) the separating rows J (∂d/∂q) reach together, at most `wanted` (see module doc)."""

@@ -254,6 +254,11 @@ class CollisionModel:
         return self._levers
 
     @property
+    def n_pairs(self) -> int:
+        """How many pairs (self pairs, then robot–obstacle pairs): the range of ``pair_index``."""
+        return len(self._first)
+
+    @property
     def pair_names(self) -> list[tuple[str, str]]:
         """(name_a, name_b) of every pair, self pairs first."""
         return [(self._names[a], self._names[b]) for a, b in zip(self._first, self._second)]
@@ -277,6 +282,15 @@ class CollisionModel:
         result = self._compute(robot, self._pair_rows[pairs], activation_distance)
         self._cache = (key, result)
         return result
+
+    def motion_bound(self, pair_index: np.ndarray, step: np.ndarray) -> np.ndarray:
+        """How far (m), at most, the distance of pairs `pair_index` changes over a tangent step (nv,)
+        (the bound of :mod:`.motion_bound`, w·|step|)."""
+        return self._weights[pair_index] @ np.abs(step)
+
+    def pair_joints(self, pair_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The joints that carry the two sides of pairs `pair_index` (0: the world, for obstacles)."""
+        return self._joint[self._first[pair_index]], self._joint[self._second[pair_index]]
 
     def _advance_bounds(self, robot) -> None:
         """Lower the distance bounds by the largest change the motion since the last call allows."""
