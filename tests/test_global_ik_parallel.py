@@ -152,7 +152,9 @@ def test_a_dead_worker_costs_only_its_own_target(ur5, serial):
     jobs[13] = [DiesInWorkers("tool0", targets[13]["tool0"], os.getpid())]
     out = ikt.solve_many(ur5, jobs, workers=2, chunk_size=5, progress=False)
     assert len(out) == 30 and [i for i, r in enumerate(out) if r.failure] == [13]
-    assert not out[13].success and "target 13" in out[13].failure and "exit code 3" in out[13].failure
+    # (the exit code is in the reason when the pool still held the dead process to read it from)
+    assert not out[13].success and "target 13" in out[13].failure
+    assert "exit code 3" in out[13].failure or out[13].failure.endswith(" died"), out[13].failure
     assert ur5.within_limits(out[13].q)
     # every other target: exactly the result it gets when nothing dies (its own restart stream)
     same_results([r for i, r in enumerate(out) if i != 13], [r for i, r in enumerate(results[:30]) if i != 13])

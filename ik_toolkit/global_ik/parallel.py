@@ -306,7 +306,7 @@ def _one_at_a_time(robot, payload, singles, entropy, options, out, bar) -> None:
 def _death(processes) -> str:
     """How a pool's worker ended: "died with exit code 3", "was killed by signal SIGKILL"."""
     for process in processes:
-        process.join(timeout=1.0)
+        process.join(timeout=5.0)  # (a dead process is reaped at once; a loaded machine may take a while)
         code = process.exitcode
         if code is not None and code < 0:
             return f"was killed by signal {signal.Signals(-code).name}"
