@@ -29,11 +29,13 @@ STAMP = VENV / ".ik_toolkit-installed"
 
 def ensure_env(extras: str) -> None:
     """Create .venv and install the package with `extras` unless already done for them, with
-    this pyproject.toml (a changed one, e.g. a new dependency, installs again)."""
+    this pyproject.toml and these sources of the compiled core (a changed one, e.g. a new
+    dependency or an edited src/core/*.cpp, installs and compiles again)."""
     if not PY.exists():
         print(f"[run.py] creating {VENV}", flush=True)
         venv.EnvBuilder(with_pip=True).create(VENV)
-    project = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()[:16]
+    build_inputs = [ROOT / "pyproject.toml", ROOT / "setup.py", *sorted((ROOT / "src" / "core").glob("*.[ch]pp"))]
+    project = hashlib.sha256(b"".join(p.read_bytes() for p in build_inputs)).hexdigest()[:16]
     stamp = STAMP.read_text().split(";") if STAMP.exists() else []
     done = set(stamp[0].split(",")) if len(stamp) == 2 and stamp[1] == project else set()
     wanted = set(extras.split(","))

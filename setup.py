@@ -24,7 +24,7 @@ from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
 
 ROOT = Path(__file__).resolve().parent
-SOURCES = ["src/core/module.cpp", "src/core/weighted_step.cpp", "src/core/box_qp.cpp"]
+SOURCES = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "src" / "core").glob("*.cpp"))  # every part of the core
 
 # Pinocchio's compile definitions (lib/cmake/pinocchio/pinocchioTargets.cmake: pinocchio_headers and
 # pinocchio_default); PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION takes the algorithms from

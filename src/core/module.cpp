@@ -7,13 +7,10 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
+#define IKT_CORE_MODULE  // this file imports NumPy's C API table (numpy_out.hpp)
 #include "box_qp.hpp"
+#include "numpy_out.hpp"
 #include "weighted_step.hpp"
-
-// Results leave as NumPy arrays made with NumPy's C API: nanobind's own export (through the
-// buffer protocol) costs about 1 µs per array, more than the step's kinematics.
-#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
-#include <numpy/arrayobject.h>
 
 #include <cstring>
 
@@ -33,15 +30,7 @@ const double* data(const Array& a, size_t size) {
 }
 
 
-template <typename Dense>
-nb::object to_numpy(const Dense& a, bool matrix) {
-  // a: a contiguous vector, or a block of whole rows of a row-major matrix (C order, as NumPy's default)
-  npy_intp shape[2] = {static_cast<npy_intp>(a.rows()), static_cast<npy_intp>(a.cols())};
-  PyObject* array = PyArray_SimpleNew(matrix ? 2 : 1, shape, NPY_DOUBLE);
-  if (!array) throw nb::python_error();
-  if (a.size()) std::memcpy(PyArray_DATA(reinterpret_cast<PyArrayObject*>(array)), a.data(), sizeof(double) * a.size());
-  return nb::steal(array);
-}
+using ikt::to_numpy;
 
 // ik_toolkit.tasks.base.TaskValue (a NamedTuple: a tuple subclass), set by solvers/compiled.py
 nb::object task_value_type;
@@ -73,6 +62,9 @@ int import_numpy() {
 }
 
 }  // namespace
+
+// The parts of the core bound in their own files (src/core/bind_<part>.cpp): one declaration here
+// and one call in NB_MODULE each.
 
 NB_MODULE(_core, m) {
   if (import_numpy() < 0) throw nb::python_error();
