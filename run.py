@@ -4,6 +4,7 @@
     python3 run.py demo [NAME] [--record x.html]   a demo (default the headline one, reach)
     python3 run.py test [PYTEST ARGS]              the whole test suite
     python3 run.py bench [SCRIPT ...]              the benchmarks (installs Pink for the side-by-side runs)
+    python3 run.py build                           recompile the compiled core in place, only what changed
     python3 run.py COMMAND ...                     any other `ik-toolkit` command: robots, ik, screenshot, --version
 
 The environment is a virtualenv in ./.venv with the package installed in editable mode (creates it
@@ -55,6 +56,13 @@ def main(argv: list[str]) -> int:
     if cmd == "test":
         ensure_env("test")
         return subprocess.call([str(PY), "-m", "pytest", "-q", *rest], cwd=ROOT)
+    if cmd == "build":  # for developers of src/core: pip's own builds start afresh every time
+        ensure_env("test")
+        import tomllib
+
+        requires = tomllib.loads((ROOT / "pyproject.toml").read_text())["build-system"]["requires"]
+        subprocess.check_call([str(PY), "-m", "pip", "install", "--quiet", *requires])
+        return subprocess.call([str(PY), "setup.py", "-q", "build_ext", "--inplace"], cwd=ROOT)
     if cmd == "bench":
         ensure_env("test,bench")
         return subprocess.call([str(PY), "-m", "ik_toolkit.cli", "bench", *rest])

@@ -96,9 +96,14 @@ class OptionalBuildExt(build_ext):
         started = time.perf_counter()
         _say(f"compiling the compiled core ({len(sources)} C++ files, about a minute) with {' '.join(cxx)}")
 
+        # An object newer than its source and every header of the core is reused: a developer's
+        # `python setup.py build_ext --inplace` recompiles only what changed (pip builds afresh).
+        headers = max((h.stat().st_mtime for h in (ROOT / "src" / "core").glob("*.hpp")), default=0.0)
+
         def compile_one(source: Path) -> Path:
             obj = build / (source.stem + ".o")
-            self.spawn(cxx + flags + ["-c", str(source), "-o", str(obj)])
+            if not obj.exists() or obj.stat().st_mtime < max(source.stat().st_mtime, headers, Path(__file__).stat().st_mtime):
+                self.spawn(cxx + flags + ["-c", str(source), "-o", str(obj)])
             return obj
 
         # Two at a time: a Pinocchio translation unit takes about 1.5 GB and most of a core.
