@@ -17,7 +17,11 @@
 
 namespace ikt {
 
-enum class QPStatus : int { Solved = 0, Infeasible = 1, IterationLimit = 2, NotFinite = 3 };
+/// NotConvex: H (+ εI with the proximal term) is not positive definite (its Cholesky factor failed)
+enum class QPStatus : int { Solved = 0, Infeasible = 1, IterationLimit = 2, NotFinite = 3, NotConvex = 4 };
+
+/// "solved", "infeasible", "iteration limit", "not finite", "not convex"
+const char* status_name(QPStatus status);
 
 class DenseQP {
  public:
@@ -40,6 +44,7 @@ class DenseQP {
   const Eigen::VectorXd& z_box() const;
   int iterations() const;
   void set_proximal(double epsilon);  ///< 0 (default): H must be positive definite
+  double proximal() const;
   void reset();                       ///< forget the working set (the next solve starts cold)
 
  private:
