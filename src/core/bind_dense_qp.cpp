@@ -38,7 +38,8 @@ void bind_dense_qp(nb::module_& m) {
       .def("solve", &solve, "H"_a, "c"_a, "A"_a, "b"_a, "G"_a, "g_lower"_a, "g_upper"_a, "lower"_a, "upper"_a,
            "(x or None, status, iterations, y, z, z_box); KKT: H x + c + Aᵀy + Gᵀz + z_box = 0")
       .def("set_proximal", &ikt::DenseQP::set_proximal, "epsilon"_a)
-      .def("reset", &ikt::DenseQP::reset);
+      .def("reset", &ikt::DenseQP::reset)
+      .def_prop_ro("proximal_iterations", &ikt::DenseQP::proximal_iterations);
   m.def(
       "solve_dense_qp",
       [](const Matrix& H, const Vector& c, const Matrix& A, const Vector& b, const Matrix& G, const Vector& g_lower,

@@ -5,7 +5,8 @@
 //
 // for the normals N of the q constraints held (each as the inequality ñᵀx ≥ β of its active side).
 // Then J Jᵀ = H⁻¹, Nᵀ J₁ = Rᵀ and Nᵀ J₂ = 0: J₂ spans the working set's null space in H's metric,
-// and a constraint joins or leaves it by Givens rotations of J's columns (and R's rows), O(n²).
+// and a constraint joins it by one Householder reflection of J's columns and leaves it by Givens
+// rotations of J's columns and R's rows, O(n²) each.
 //
 // The iterate is always the optimum of the QP with the working set's rows held as equalities,
 // with multipliers u ≥ 0 (dual feasible): H x + c = Σ u_j ñ_j. Each iteration takes the most
@@ -24,6 +25,7 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/Dense>
+#include <Eigen/Jacobi>
 
 #include <algorithm>
 #include <cmath>
@@ -45,12 +47,19 @@ enum Kind : char { kNone = 0, kEquality = 1, kInequality = 2 };
 
 // Givens rotation (c, s) with [c s; −s c] [a; b] = [h; 0]
 inline void givens(double a, double b, double& c, double& s, double& h) {
-  h = std::hypot(a, b);
-  if (h == 0.0) {
-    c = 1.0, s = 0.0;
-  } else {
-    c = a / h, s = b / h;
+  const double big = std::max(std::abs(a), std::abs(b));
+  if (big == 0.0) {
+    c = 1.0, s = 0.0, h = 0.0;
+    return;
   }
+  const double ra = a / big, rb = b / big;
+  h = big * std::sqrt(ra * ra + rb * rb);
+  c = a / h, s = b / h;
+}
+
+// columns (a, b) of M ← (c·a + s·b, −s·a + c·b), vectorised by Eigen
+inline void rotate_columns(Eigen::MatrixXd& M, Eigen::Index a, Eigen::Index b, double c, double s) {
+  M.applyOnTheRight(a, b, Eigen::JacobiRotation<double>(c, -s));
 }
 
 }  // namespace
@@ -94,10 +103,11 @@ struct DenseQP::Impl {
 
   // results
   Eigen::VectorXd y, z, z_box;
-  int iterations = 0;
+  int iterations = 0, outer_iterations = 0;
 
   // scratch
-  Eigen::VectorXd d, r, dx, du, g, h, values, x_prev, c_eff;
+  Eigen::VectorXd d, r, dx, du, g, h, values, x_prev, c_eff, hv, hw;
+  bool diagonal = false;  // H diagonal: L⁻ᵀ is too
   std::vector<int> dependent;
 
   Impl(double tol, int max_it) : tolerance(tol), max_iterations_setting(max_it) {}
@@ -135,17 +145,18 @@ struct DenseQP::Impl {
     const double total = vec.norm();
     const double rest = vec.tail(n - q).norm();
     if (q >= n || !(rest > kDependent * total)) return false;
-    // zero vec[q+1..n) into vec[q], rotating J's columns alike
-    for (int i = n - 1; i > q; --i) {
-      double c, s, hyp;
-      givens(vec[i - 1], vec[i], c, s, hyp);
-      if (s == 0.0) continue;
-      vec[i - 1] = hyp, vec[i] = 0.0;
-      for (int row = 0; row < n; ++row) {
-        const double a = J(row, i - 1), b = J(row, i);
-        J(row, i - 1) = c * a + s * b;
-        J(row, i) = -s * a + c * b;
-      }
+    // zero vec[q+1..n) into vec[q] by one Householder reflection P = I − τ v vᵀ of J's last n − q
+    // columns (J ← J P keeps J Jᵀ = H⁻¹; P maps vec's tail to −sign(vec[q]) ‖tail‖ e₁)
+    const int p = n - q;
+    if (p > 1) {
+      const double alpha = vec[q] > 0.0 ? -rest : rest;
+      hv = vec.tail(p);
+      hv[0] -= alpha;
+      const double tau = 2.0 / hv.squaredNorm();
+      hw.noalias() = J.rightCols(p) * hv;
+      J.rightCols(p).noalias() -= (tau * hw) * hv.transpose();
+      vec.tail(p).setZero();
+      vec[q] = alpha;
     }
     if (vec[q] < 0.0) {  // R's diagonal positive
       vec[q] = -vec[q];
@@ -179,11 +190,7 @@ struct DenseQP::Impl {
         R(j, col) = c * a + s * b;
         R(j + 1, col) = -s * a + c * b;
       }
-      for (int row = 0; row < n; ++row) {
-        const double a = J(row, j), b = J(row, j + 1);
-        J(row, j) = c * a + s * b;
-        J(row, j + 1) = -s * a + c * b;
-      }
+      rotate_columns(J, j, j + 1, c, s);
       if (R(j, j) < 0.0) {
         R.row(j).segment(j, q - j) = -R.row(j).segment(j, q - j);
         J.col(j) = -J.col(j);
@@ -235,12 +242,16 @@ struct DenseQP::Impl {
   }
 
   // the most violated constraint side not held (by distance to its hyperplane), or −1
-  int most_violated(const Eigen::VectorXd& x, int& side) const {
+  int most_violated(const Eigen::VectorXd& x, int& side) {
+    values.resize(m);
+    if (mA) values.head(mA).noalias() = *A * x;
+    if (mG) values.segment(mA, mG).noalias() = *G * x;
+    values.tail(n) = x;
     int best = -1;
     double worst = tolerance;
     for (int k = 0; k < m; ++k) {
       if (kind[k] != kInequality || held[k]) continue;
-      const double v = value(k, x);
+      const double v = values[k];
       const double below = (lo[k] - v) / norm[k], above = (v - up[k]) / norm[k];
       if (below > worst) worst = below, best = k, side = 1;
       if (above > worst) worst = above, best = k, side = -1;
@@ -275,8 +286,12 @@ struct DenseQP::Impl {
 
   // the equalities, then the warm start's inequalities, into the factorisation
   void factorise_warm_start() {
-    J.setIdentity(n, n);
-    llt.matrixU().solveInPlace(J);  // L⁻ᵀ
+    if (diagonal) {
+      J = Hreg.diagonal().cwiseSqrt().cwiseInverse().asDiagonal();
+    } else {
+      J.setIdentity(n, n);
+      llt.matrixU().solveInPlace(J);  // L⁻ᵀ
+    }
     R.setZero(n, n);
     u.setZero(n);
     act_k.assign(n, -1), act_s.assign(n, 0);
@@ -383,6 +398,7 @@ const Eigen::VectorXd& DenseQP::y() const { return impl_->y; }
 const Eigen::VectorXd& DenseQP::z() const { return impl_->z; }
 const Eigen::VectorXd& DenseQP::z_box() const { return impl_->z_box; }
 int DenseQP::iterations() const { return impl_->iterations; }
+int DenseQP::proximal_iterations() const { return impl_->outer_iterations; }
 void DenseQP::set_proximal(double epsilon) {
   if (!(epsilon >= 0.0) || !std::isfinite(epsilon)) throw std::invalid_argument("proximal weight must be finite and ≥ 0");
   impl_->proximal = epsilon;
@@ -409,7 +425,7 @@ QPStatus DenseQP::solve(const Eigen::MatrixXd& H, const Eigen::VectorXd& c, cons
   expect(b.size() == mA, "b must have one entry per row of A");
   expect(g_lower.size() == mG && g_upper.size() == mG, "g_lower and g_upper must have one entry per row of G");
   expect(lower.size() == n && upper.size() == n, "lower and upper must have n entries");
-  p.iterations = 0;
+  p.iterations = 0, p.outer_iterations = 0;
   p.n = n, p.mA = mA, p.mG = mG, p.m = mA + mG + n;
   p.A = &A, p.G = &G;
   p.y.setZero(mA), p.z.setZero(mG), p.z_box.setZero(n);
@@ -448,8 +464,19 @@ QPStatus DenseQP::solve(const Eigen::MatrixXd& H, const Eigen::VectorXd& c, cons
 
   p.Hreg = H;
   if (p.proximal > 0.0) p.Hreg.diagonal().array() += p.proximal;
-  p.llt.compute(p.Hreg);
-  if (p.llt.info() != Eigen::Success) return QPStatus::NotConvex;
+  p.diagonal = true;  // (a diagonal H, as a projection's or a one-shot QP's, needs no factorisation)
+  for (int j = 0; j < n && p.diagonal; ++j)
+    for (int i = 0; i < n; ++i)
+      if (i != j && p.Hreg(i, j) != 0.0) {
+        p.diagonal = false;
+        break;
+      }
+  if (p.diagonal) {
+    if (!(p.Hreg.diagonal().array() > 0.0).all()) return QPStatus::NotConvex;
+  } else {
+    p.llt.compute(p.Hreg);
+    if (p.llt.info() != Eigen::Success) return QPStatus::NotConvex;
+  }
   int budget = p.max_iterations();
 
   QPStatus status;
@@ -463,6 +490,7 @@ QPStatus DenseQP::solve(const Eigen::MatrixXd& H, const Eigen::VectorXd& c, cons
     for (int outer = 0; outer < p.max_iterations(); ++outer) {
       p.c_eff = c - p.proximal * p.x_prev;
       status = p.active_set(p.c_eff, x, budget, outer == 0);
+      p.outer_iterations = outer + 1;
       if (status != QPStatus::Solved) break;
       const double moved = (x - p.x_prev).cwiseAbs().maxCoeff();
       p.x_prev = x;

@@ -42,7 +42,8 @@ class DenseQP {
   const Eigen::VectorXd& y() const;
   const Eigen::VectorXd& z() const;
   const Eigen::VectorXd& z_box() const;
-  int iterations() const;
+  int iterations() const;             ///< working-set changes of the last solve (all proximal iterations)
+  int proximal_iterations() const;    ///< proximal-point iterations of the last solve (0 without)
   void set_proximal(double epsilon);  ///< 0 (default): H must be positive definite
   double proximal() const;
   void reset();                       ///< forget the working set (the next solve starts cold)
