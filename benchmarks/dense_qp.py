@@ -6,7 +6,8 @@ the same QPs: random ones of the package's sizes, cold-started, and a control lo
 
 Each QP is solved by every solver in turn (interleaved), `repeats` times; the table gives the
 median time per QP and its ratio to DAQP's, and the largest difference of the answers from
-DAQP's (relative to max(1, |x|)). Times include each solver's Python call.
+DAQP's (relative to max(1, |x|)) and how many answers differ by more than 1e-6 (ProxQP stops at its
+residual tolerance, not at the exact optimum). Times include each solver's Python call.
 """
 
 from __future__ import annotations
@@ -73,8 +74,15 @@ def proxsuite_solver():
     return solve
 
 
+def gap(x, reference) -> float:
+    """|x − reference|∞ / max(1, |reference|∞); 0 when neither solver found a solution."""
+    if x is None or reference is None:
+        return 0.0 if x is None and reference is None else np.inf
+    return float(np.max(np.abs(x - reference)) / max(1.0, np.max(np.abs(reference))))
+
+
 def run(cases, solvers, repeats):
-    print(f"{'QPs':34s} {'solver':16s} {'median µs':>10s} {'× DAQP':>7s} {'max |x − x_daqp|':>17s}")
+    print(f"{'QPs':34s} {'solver':12s} {'median µs':>10s} {'× DAQP':>7s} {'max gap':>8s} {'gap > 1e-6':>10s}")
     for name, qps in cases:
         times = {s: [] for s in solvers}
         answers = {s: [] for s in solvers}
@@ -87,10 +95,10 @@ def run(cases, solvers, repeats):
                     answers[s] = xs
         reference = np.median(times["daqp"])
         for s in solvers:
-            gap = max((np.max(np.abs(x - y)) / max(1.0, np.max(np.abs(y))) if x is not None and y is not None else np.inf)
-                      for x, y in zip(answers[s], answers["daqp"]))
+            gaps = [gap(x, y) for x, y in zip(answers[s], answers["daqp"])]
             t = np.median(times[s])
-            print(f"{name:34s} {s:16s} {t * 1e6:10.1f} {t / reference:7.2f} {gap:17.1e}")
+            print(f"{name:34s} {s:12s} {t * 1e6:10.1f} {t / reference:7.2f} {max(gaps):8.1e} "
+                  f"{sum(g > 1e-6 for g in gaps):4d} / {len(gaps)}")
 
 
 def main() -> None:
@@ -101,6 +109,13 @@ def main() -> None:
     cases = []
     for n, m_eq, m_in in ((7, 0, 14), (20, 2, 40), (50, 5, 100), (100, 10, 200)):
         cases.append((f"random n={n} eq={m_eq} rows={m_in}", [random_qp(rng, n, m_eq, m_in) for _ in range(20)]))
+    # a projection's shape (the strict cascade's on Talos): H = I, equalities and bounds only
+    projections = []
+    for _ in range(20):
+        qp = random_qp(rng, 38, 15, 0, condition=1.0)
+        qp[0] = np.eye(38)
+        projections.append(qp)
+    cases.append(("H = I, n=38 eq=15, bounds only", projections))
     # a control loop: one QP's data drifting, solved in sequence (the core warm-started)
     loop = [random_qp(rng, 40, 4, 80)]
     for _ in range(49):
