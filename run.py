@@ -28,24 +28,42 @@ PY = VENV / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
 STAMP = VENV / ".ik_toolkit-installed"
 
 
+def _digest(paths: list[Path]) -> str:
+    return hashlib.sha256(b"".join(p.read_bytes() for p in paths)).hexdigest()[:16]
+
+
 def ensure_env(extras: str) -> None:
     """Create .venv and install the package with `extras` unless already done for them, with
-    this pyproject.toml and these sources of the compiled core (a changed one, e.g. a new
-    dependency or an edited src/core/*.cpp, installs and compiles again)."""
+    this pyproject.toml (a changed one, e.g. a new dependency, installs again); where only the
+    compiled core's sources changed (setup.py, src/core/), recompile what changed in place."""
     if not PY.exists():
         print(f"[run.py] creating {VENV}", flush=True)
         venv.EnvBuilder(with_pip=True).create(VENV)
-    build_inputs = [ROOT / "pyproject.toml", ROOT / "setup.py", *sorted((ROOT / "src" / "core").glob("*.[ch]pp"))]
-    project = hashlib.sha256(b"".join(p.read_bytes() for p in build_inputs)).hexdigest()[:16]
+    project = _digest([ROOT / "pyproject.toml"])
+    core = _digest([ROOT / "setup.py", *sorted((ROOT / "src" / "core").glob("*.[ch]pp"))])
     stamp = STAMP.read_text().split(";") if STAMP.exists() else []
-    done = set(stamp[0].split(",")) if len(stamp) == 2 and stamp[1] == project else set()
+    done = set(stamp[0].split(",")) if len(stamp) == 3 and stamp[1] == project else set()
     wanted = set(extras.split(","))
     if wanted <= done:
+        if stamp[2] != core:
+            build_core()
+            STAMP.write_text(";".join([stamp[0], project, core]))
         return
     print(f"[run.py] installing ik_toolkit[{extras}] into {VENV}", flush=True)
     subprocess.check_call([str(PY), "-m", "pip", "install", "--quiet", "--upgrade", "pip"])
     subprocess.check_call([str(PY), "-m", "pip", "install", "--quiet", "-e", f"{ROOT}[{extras}]"])
-    STAMP.write_text(",".join(sorted(done | wanted)) + ";" + project)
+    STAMP.write_text(";".join([",".join(sorted(done | wanted)), project, core]))
+
+
+def build_core() -> int:
+    """Recompile the compiled core in place, only the sources that changed (pip's builds start
+    afresh every time); its build requirements are installed into .venv for it."""
+    import tomllib
+
+    print("[run.py] compiling the changed sources of the compiled core", flush=True)
+    requires = tomllib.loads((ROOT / "pyproject.toml").read_text())["build-system"]["requires"]
+    subprocess.check_call([str(PY), "-m", "pip", "install", "--quiet", *requires])
+    return subprocess.call([str(PY), "setup.py", "-q", "build_ext", "--inplace"], cwd=ROOT)
 
 
 def main(argv: list[str]) -> int:
@@ -56,13 +74,9 @@ def main(argv: list[str]) -> int:
     if cmd == "test":
         ensure_env("test")
         return subprocess.call([str(PY), "-m", "pytest", "-q", *rest], cwd=ROOT)
-    if cmd == "build":  # for developers of src/core: pip's own builds start afresh every time
+    if cmd == "build":  # for developers of src/core
         ensure_env("test")
-        import tomllib
-
-        requires = tomllib.loads((ROOT / "pyproject.toml").read_text())["build-system"]["requires"]
-        subprocess.check_call([str(PY), "-m", "pip", "install", "--quiet", *requires])
-        return subprocess.call([str(PY), "setup.py", "-q", "build_ext", "--inplace"], cwd=ROOT)
+        return build_core()
     if cmd == "bench":
         ensure_env("test,bench")
         return subprocess.call([str(PY), "-m", "ik_toolkit.cli", "bench", *rest])
