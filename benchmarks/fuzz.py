@@ -49,6 +49,9 @@ CLASSES = ("nan", "crash", "position", "velocity", "collision", "unbounded", "fa
 BACKENDS = ("daqp", "proxsuite", "osqp")
 HIERARCHIES = ("weighted", "strict")
 SLOW = 1.0  # s
+# What the compiled step takes (solvers/compiled.py), for the fuzz of its stacks (--core-only)
+CORE_BACKENDS = ("daqp", "proxsuite")
+CORE_TASKS = ["frame", "position", "orientation", "posture", "com"]
 STEP_TIMES: list = []  # wall time of every step checked (s), for the table's slowest steps
 
 # name -> (how to load it, tool frame, contact frames)
@@ -86,12 +89,16 @@ def _far(rng, p):
     return p + d / np.linalg.norm(d) * _log_uniform(rng, 1.0, 50.0)
 
 
-def scenario(rng: np.random.Generator, robots=tuple(ROBOTS), backends=BACKENDS, hierarchies=HIERARCHIES, build=True):
+def scenario(rng: np.random.Generator, robots=tuple(ROBOTS), backends=BACKENDS, hierarchies=HIERARCHIES, build=True,
+             core_only=False):
     """One random episode: (description, DifferentialIK, start q, dt, the checks' data); `build` False
-    only draws it (the same random numbers, nothing built: None)."""
+    only draws it (the same random numbers, nothing built: None). `core_only`: only stacks that the
+    compiled step takes (solvers/compiled.py: weighted, daqp or proxsuite, its tasks and bounds)."""
     name = str(rng.choice(robots))
     rb = robot(name)
     _, tool, feet = ROBOTS[name]
+    if core_only:
+        backends, hierarchies = CORE_BACKENDS, ("weighted",)
     backend, hierarchy = str(rng.choice(backends)), str(rng.choice(hierarchies))
     dt = _log_uniform(rng, 1e-4, 0.1)
     q0 = rb.random_configuration(rng, margin=0.0) if rng.random() < 0.6 else rb.home.copy()
@@ -104,7 +111,7 @@ def scenario(rng: np.random.Generator, robots=tuple(ROBOTS), backends=BACKENDS, 
     weight = lambda: _log_uniform(rng, 1e-12, 1e6) if rng.random() < 0.5 else 1.0
     priority = lambda: int(rng.integers(0, 3))
     tasks = []
-    kinds = rng.choice(["frame", "position", "orientation", "vector", "posture", "com", "range", "range1"],
+    kinds = rng.choice(CORE_TASKS if core_only else ["frame", "position", "orientation", "vector", "posture", "com", "range", "range1"],
                        size=int(rng.integers(1, 4)), replace=False)
     for kind in kinds:
         kw = dict(weight=weight(), priority=priority(), name=str(kind))
@@ -143,7 +150,7 @@ def scenario(rng: np.random.Generator, robots=tuple(ROBOTS), backends=BACKENDS, 
         accel = [a, np.inf, np.where(rng.random(rb.nv) < 0.5, a, np.inf)][int(rng.integers(0, 3))]
         constraints.append(ikt.AccelerationLimits(accel))
     collision = None
-    if rng.random() < (0.1 if name == "talos" else 0.3):
+    if not core_only and rng.random() < (0.1 if name == "talos" else 0.3):
         centre = hand.translation + rng.normal(scale=0.1, size=3)
         radius = float(rng.uniform(0.02, 0.1))
         if build:
@@ -153,7 +160,7 @@ def scenario(rng: np.random.Generator, robots=tuple(ROBOTS), backends=BACKENDS, 
         collision = ikt.CollisionAvoidance(safety_distance=float(rng.uniform(0.0, 0.02)), influence_distance=0.05,
                                            pairs=str(rng.choice(["environment", "both"])))
         constraints.append(collision)
-    if feet and rng.random() < 0.6:
+    if feet and not core_only and rng.random() < 0.6:
         constraints += [ikt.FrameContact(f) if name == "talos" else ikt.PointContact(f) for f in feet]
         if name == "talos" and rng.random() < 0.5:
             constraints.append(ikt.CoMInSupport(list(feet), corners=ikt.sole_rectangle(0.1, 0.1, 0.05, 0.05)))
@@ -232,23 +239,27 @@ def _min_distance(rb, q, collision) -> float:
     return float(near.distance.min(initial=math.inf))
 
 
-def run(steps: int, seed: int = 0, episode: int = 25, robots=tuple(ROBOTS), report=None, covered=None):
+def run(steps: int, seed: int = 0, episode: int = 25, robots=tuple(ROBOTS), report=None, covered=None, core_only=False,
+        paths=None):
     """Fuzz `steps` steps; returns (Counter of classes, Counter per (backend, hierarchy, class), steps done,
     examples: class -> first (where, episode label, detail)). `covered` (a Counter) counts the steps per
-    (robot, backend, hierarchy)."""
+    (robot, backend, hierarchy), `paths` (a Counter) per path ("compiled" / "Python": which one ran the
+    step); `core_only`: the stacks of the compiled step only (see scenario)."""
     rng = np.random.default_rng(seed)
     counts, per = collections.Counter(), collections.Counter()
     examples: dict = {}
     done, k = 0, -1
     while done < steps:
         k += 1
-        label, ik, q, dt, velocity, collision = scenario(rng, robots)
+        label, ik, q, dt, velocity, collision = scenario(rng, robots, core_only=core_only)
         backend, hierarchy = ik.backend.name, ik.hierarchy
         for i in range(min(episode, steps - done)):
             found, step = check_step(ik, q, dt, velocity, collision)
             done += 1
             if covered is not None:
                 covered[label.split()[0], backend, hierarchy] += 1
+            if paths is not None:
+                paths["compiled" if ik.compiled is not None else "Python"] += 1
             for cls in found:
                 counts[cls] += 1
                 per[backend, hierarchy, cls] += 1
@@ -264,12 +275,12 @@ def run(steps: int, seed: int = 0, episode: int = 25, robots=tuple(ROBOTS), repo
     return counts, per, done, examples
 
 
-def replay(seed: int, episode: int, robots=tuple(ROBOTS)):
+def replay(seed: int, episode: int, robots=tuple(ROBOTS), core_only=False):
     """The scenario of episode `episode` of run(seed=seed): (label, ik, q0, dt, velocity, collision)."""
     rng = np.random.default_rng(seed)
     for _ in range(episode):
-        scenario(rng, robots, build=False)
-    return scenario(rng, robots)
+        scenario(rng, robots, build=False, core_only=core_only)
+    return scenario(rng, robots, core_only=core_only)
 
 
 def table(counts, per, done) -> str:
@@ -290,12 +301,15 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=100_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--episode", type=int, default=25)
+    parser.add_argument("--core-only", action="store_true", help="only the stacks the compiled step takes")
     args = parser.parse_args()
     t0 = time.perf_counter()
     progress = lambda done, counts: print(f"[{time.perf_counter() - t0:.0f} s] {done} steps: {dict(counts)}", flush=True)
-    counts, per, done, examples = run(args.steps, args.seed, args.episode, report=progress)
-    print(f"== benchmarks/fuzz.py --steps {args.steps} --seed {args.seed} --episode {args.episode}: "
-          f"{time.perf_counter() - t0:.0f} s")
+    paths = collections.Counter()
+    counts, per, done, examples = run(args.steps, args.seed, args.episode, report=progress, core_only=args.core_only, paths=paths)
+    print(f"== benchmarks/fuzz.py --steps {args.steps} --seed {args.seed} --episode {args.episode}"
+          f"{' --core-only' if args.core_only else ''}: {time.perf_counter() - t0:.0f} s "
+          f"(steps on the compiled path: {paths['compiled']}, on the Python path: {paths['Python']})")
     print(table(counts, per, done))
     for cls, example in examples.items():
         print(f"first {cls}: {example}")

@@ -23,6 +23,12 @@ from .errors import (DimensionError, FileFormatError, InvalidSettingError, NonFi
 
 _INFINITE = 1e300  # Pinocchio marks "no limit" with +-DBL_MAX
 _FLOAT = np.dtype(np.float64)
+# check_q's tolerance on a unit block b is |‖b‖² − 1| ≤ 2e-3; |‖b‖ − 1| < _UNIT_FAST implies it
+# (‖b‖² − 1 = (‖b‖ − 1)(‖b‖ + 1)), so Pinocchio's isNormalized at _UNIT_FAST passes only what it passes
+_UNIT_FAST = 9.99e-4
+# The joints whose unit block (_unit_norm_block) is the one Pinocchio's normalize / isNormalized take
+_PIN_UNIT_JOINTS = {"JointModelFreeFlyer", "JointModelSpherical", "JointModelPlanar", "JointModelRUBX",
+                    "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned"}
 # Joint types that, as a root joint (parent: the world), make a floating base: they move the whole
 # robot (position and heading) rather than one link of it
 FLOATING_BASE_JOINT_TYPES = ("JointModelFreeFlyer", "JointModelPlanar", "JointModelTranslation")
@@ -89,6 +95,8 @@ class Robot:
         for i, n in enumerate(self._frame_names):  # first occurrence wins, as in Pinocchio
             self._frame_ids.setdefault(n, i)
         self._unit_blocks = [(j, b) for j in range(1, model.njoints) if (b := _unit_norm_block(model.joints[j])) is not None]
+        # Pinocchio's own normalisation takes exactly these blocks (check_q's fast path)
+        self._pin_normalizes = all(model.joints[j].shortname() in _PIN_UNIT_JOINTS for j, _ in self._unit_blocks)
         self.postures: dict[str, np.ndarray] = {}
         if self.srdf:
             self.postures.update(_srdf_postures(model, self.srdf))
@@ -255,10 +263,14 @@ class Robot:
         arr = q if type(q) is np.ndarray and q.dtype is _FLOAT else as_array(q, what)  # (`is`: dtypes are singletons)
         if arr.shape != (self.nq,):
             raise DimensionError(f"{what} has shape {arr.shape}, expected ({self.nq},) = nq of robot '{self.name}'")
-        if not math.isfinite(np.dot(arr, arr)):  # (np.dot: see solvers/cascade/numerics.py)
+        if not math.isfinite(arr.dot(arr)):  # (the method: np.dot adds its dispatch, 0.25 µs)
             raise NonFiniteError(f"{what} contains NaN or inf")
         if not self._unit_blocks:
             return arr if arr is not q else arr.copy()
+        if self._pin_normalizes and pin.isNormalized(self.model, arr, _UNIT_FAST):
+            # every block within the tolerance: one C++ call normalises them all, in a copy (b / ‖b‖,
+            # as below; the per-block loop costs 5 µs on three continuous joints)
+            return pin.normalize(self.model, arr)
         arr = arr.copy()
         for j, block in self._unit_blocks:
             b = arr[block]

@@ -101,6 +101,34 @@ def test_unnormalised_quaternion_is_refused(talos):
         talos.check_q(q)
 
 
+@pytest.mark.parametrize("name", ["kinova", "talos"])
+def test_check_q_normalises_unit_blocks_and_refuses_norms_off_by_more_than_1e_3(name, talos):
+    """(cos, sin) pairs of continuous joints (the Kinova's three) and a free flyer's quaternion:
+    accepted where |‖b‖² − 1| ≤ 2e-3, returned as b / ‖b‖ (computed here with numpy) in a copy;
+    refused beyond, naming the joint. The factors straddle both the fast path's threshold (Pinocchio's
+    isNormalized) and the exact one (the per-block loop)."""
+    robot = talos if name == "talos" else ikt.Robot.from_urdf(catalog.example_robot_data_dir() / "kinova_description/robots/kinova.urdf")
+    assert robot._pin_normalizes and robot._unit_blocks
+    rng = np.random.default_rng(1)
+    accepted = [1.0, 1.0 + 1e-12, 1.0 - 5e-4, 1.0 + 9.98e-4, 1.0 + 9.994e-4, 1.0 - 1.0e-3]
+    refused = [1.0 + 9.996e-4, 1.0 - 1.002e-3, 1.01, 0.0]
+    for factor in accepted + refused:
+        q = robot.random_configuration(rng)
+        j, block = robot._unit_blocks[int(rng.integers(len(robot._unit_blocks)))]
+        q[block] *= factor
+        given = q.copy()
+        if factor in refused:
+            with pytest.raises(ikt.NonFiniteError, match=robot.model.names[j]):
+                robot.check_q(q)
+            continue
+        out = robot.check_q(q)
+        expected = q.copy()
+        for _, b in robot._unit_blocks:
+            expected[b] /= np.linalg.norm(expected[b])
+        np.testing.assert_allclose(out, expected, rtol=0, atol=1e-15)
+        assert out is not q and np.array_equal(q, given)  # (the input untouched)
+
+
 def test_euler_error_warns_near_gimbal_lock(ur5):
     R = pin.rpy.rpyToMatrix(0.1, np.pi / 2 - 1e-4, 0.2)
     task = ikt.OrientationTask("tool0", np.eye(3), orientation_error="euler")

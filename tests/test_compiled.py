@@ -176,6 +176,33 @@ def test_a_floating_base_posture_and_com(talos):
         q = step_both(py, co, q).q
 
 
+@needs_core
+def test_the_step_guarantees_hold_alike_on_both_paths():
+    """A case of the fuzz of the compiled stacks (benchmarks/fuzz.py): Talos, acceleration limits
+    alone, a start past the position limits: a box crossed by round-off (the braking bound −1.8e-15
+    below the other, pinned), then an empty one (solver_failed: v = 0 clipped into the box, then
+    scaled into the fallback velocity box, safeguard.py). The same steps on both paths."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("ikt_benchmark_fuzz", ROOT / "benchmarks" / "fuzz.py")
+    fuzz = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fuzz)
+    _, py, q, dt, _, _ = fuzz.replay(0, 1344, core_only=True)
+    _, co, _, _, _, _ = fuzz.replay(0, 1344, core_only=True)
+    py.compiled = None
+    assert co.compiled is not None
+    statuses, crossed = [], False
+    for _ in range(10):
+        a = step_both(py, co, q, dt)
+        statuses.append(a.status)
+        crossed = crossed or bool(np.any((a.qp.lower > a.qp.upper) & (a.qp.lower - a.qp.upper < 1e-12)))
+        if a.status is ikt.StepStatus.SOLVER_FAILED:
+            excess = np.max(np.abs(a.v) / py._fallback_limits)
+            assert 0.99 < excess <= 1.0 + 1e-12  # (scaled down, to the fallback box's edge)
+        q = a.q
+    assert crossed and statuses.count(ikt.StepStatus.SOLVER_FAILED) == 1, statuses
+
+
 class MyTask(ikt.PositionTask):
     """A user's own subclass: its rows are computed in Python."""
 

@@ -33,6 +33,35 @@ def test_seeded_fuzz_keeps_every_guarantee():
     assert not broken, f"{broken}; first cases: { {c: examples[c] for c in broken} }"
 
 
+def test_seeded_fuzz_of_the_compiled_stacks_keeps_every_guarantee_on_both_paths(both_paths):
+    """Only the stacks the compiled step takes (weighted, daqp / proxsuite, its tasks and bounds):
+    every step on the path under test, and every guarantee kept."""
+    paths = collections.Counter()
+    counts, per, done, examples = fuzz.run(600, seed=5, episode=12, core_only=True, paths=paths)
+    assert done == 600
+    assert paths == {"compiled" if both_paths == "compiled" else "Python": 600}
+    broken = {c: counts[c] for c in GUARANTEES if counts[c]}
+    assert not broken, f"{broken}; first cases: { {c: examples[c] for c in broken} }"
+
+
+# Cases the fuzz of the compiled stacks found on the compiled path before its safeguard (seed,
+# episode, step, defect): an empty box (acceleration limits alone past a position limit) whose
+# clipped fallback left the velocity box; the active set failing on an ill-conditioned H (now its
+# proximal rescue), so solver_failed where v = 0 was admissible
+FOUND_CORE = [(0, 1344, 7, "unbounded"), (0, 3183, 0, "false_status")]
+
+
+@pytest.mark.parametrize("seed, episode, at, defect", FOUND_CORE)
+def test_cases_the_fuzz_of_the_compiled_stacks_found(seed, episode, at, defect, both_paths):
+    label, ik, q, dt, velocity, collision = fuzz.replay(seed, episode, core_only=True)
+    assert (ik.compiled is not None) == (both_paths == "compiled")
+    for i in range(at + 2):
+        found, step = fuzz.check_step(ik, q, dt, velocity, collision)
+        broken = [c for c in found if c in GUARANTEES]
+        assert not broken, f"{label}, step {i}: {broken}"
+        q = step.q
+
+
 # Cases the fuzz found before the fixes (seed, episode, the step where the guarantee first broke):
 # a false infeasible / solver_failed (v = 0 admissible: OSQP, ProxQP and DAQP level QPs), an unbounded
 # fallback (the base), collision distances < 0 after the step (the last one after the contacts' projection).

@@ -16,6 +16,12 @@ the core evaluates:
   iterations cost several times the whole rest of the step on these small QPs (the
   ``compiled + proxsuite`` against the ``compiled + daqp`` rows of benchmarks/diff_ik.py).
 
+The step's guarantees (solvers/safeguard.py) hold on this path too, kept in the core: q_next and v
+finite (else v = 0, ``solver_failed``), a fallback step scaled into the fallback velocity box; where
+the active set fails on a feasible box QP (H too ill-conditioned for a Cholesky factor), proximal
+iterations of it solve it, as the Python path's rescue does (the corrections and position-level
+checks of safeguard.py belong to stacks that take the Python path).
+
 Anything else (a user's own Task subclass, a relative task, another orientation error, a
 collision or contact constraint, another backend) and the step takes the pure-Python path whole.
 The two paths give the same v and q (to 1e-9; tests/test_compiled.py). The core keeps its own
@@ -32,7 +38,9 @@ from __future__ import annotations
 
 import os
 import sys
+from functools import partial
 from operator import attrgetter, is_
+from types import SimpleNamespace
 
 import numpy as np
 import pinocchio as pin
@@ -99,6 +107,8 @@ def unsupported(ik) -> str | None:
     for c in ik.constraints:
         if type(c) not in (JointLimits, VelocityLimits, AccelerationLimits):
             return f"constraint {c.name}"
+    if ik._position_checks:  # (safeguard.py checks them after the step; the core keeps the other guarantees)
+        return "constraints checked at the position level after the step"
     return None
 
 
@@ -136,6 +146,7 @@ class CompiledStep:
             else:
                 kind = {PositionTask: _POSITION, OrientationTask: _ORIENTATION, PostureTask: _POSTURE, CoMTask: _COM}[type(t)]
             self.core.add_task(kind, getattr(t, "_fid", -1), t.dim)
+        self.core.set_fallback_limits(ik._fallback_limits)  # (safeguard.py's guarantees, kept in the core)
         for c in ik.constraints:
             if isinstance(c, JointLimits):
                 self.core.add_joint_limits(c.gain)
@@ -149,6 +160,13 @@ class CompiledStep:
         self._getters = [attrgetter(*_PARAMETERS.get(type(t), _PARAMETERS[None])) for t in ik.tasks]
         self._keys = [None] * len(ik.tasks)
         self._held = [()] * len(ik.tasks)  # the arrays the core points into (copies where a task's were not C float64)
+        # Every task's binding and parameters read in one C call (dotted names through a namespace
+        # of the tasks), compared by identity with the last step's: the per-task loop runs only on a change
+        tasks = SimpleNamespace(**{f"t{i}": t for i, t in enumerate(ik.tasks)})
+        names = [f"t{i}.{a}" for i, t in enumerate(ik.tasks) for a in ("_bound_model", *_PARAMETERS.get(type(t), _PARAMETERS[None]))]
+        read_all = attrgetter(*names) if names else (lambda _: ())
+        self._read_all = partial(read_all, tasks)
+        self._last = None
         self._names = [t.name for t in ik.tasks]
         module.set_task_value_type(TaskValue)
 
@@ -181,15 +199,19 @@ class CompiledStep:
         """The step from q (validated) over dt: a StepResult equal to the Python path's."""
         ik = self.ik
         robot = ik.robot
-        model, keys = robot.model, self._keys
         same_targets = True  # every target object is the one of the previous step
-        for i, (t, read) in enumerate(zip(ik.tasks, self._getters)):
-            if t._bound_model is not model:  # (a new posture target binds at the next step)
-                t.bind(robot)
-            key, old = read(t), keys[i]
-            if old is None or not all(map(is_, key, old)):
-                same_targets = same_targets and old is not None and key[0] is old[0]
-                self._push(i, t, key)
+        now, last = self._read_all(), self._last
+        if last is None or not all(map(is_, now, last)):
+            model, keys = robot.model, self._keys
+            for i, (t, read) in enumerate(zip(ik.tasks, self._getters)):
+                if t._bound_model is not model:  # (a new posture target binds at the next step)
+                    t.bind(robot)
+                key, old = read(t), keys[i]
+                if old is None or not all(map(is_, key, old)):
+                    same_targets = same_targets and old is not None and key[0] is old[0]
+                    self._push(i, t, key)
+            now = self._read_all()
+        self._last = now
         q_next, v, status, values, H, c, lower, upper, lam, backend_status = self.core.step(q, float(dt), ik.v_prev, same_targets)
         if ik.damping_control is not None:
             ik.damping_control.value = lam

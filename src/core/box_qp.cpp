@@ -3,13 +3,20 @@
 #include <Eigen/Cholesky>
 #include <proxsuite/proxqp/dense/dense.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
+#include <string>
 
 namespace ikt {
 
 namespace {
 constexpr double kBig = 1e20;  // what "no bound" becomes for ProxQP (as the Python backend)
+// The proximal rescue: ρ relative to H's largest diagonal entry (H + ρI's condition number then at
+// most about 1/ρ, well within a Cholesky factor's reach), its iterations, and their fixed-point test
+constexpr double kProximal = 1e-8;
+constexpr int kProximalIterations = 200;
+constexpr double kFixedPoint = 1e-12;
 }
 
 struct BoxQP::Proxsuite {
@@ -45,8 +52,21 @@ void BoxQP::reset() {
   if (proxsuite_) proxsuite_->initialised = false;
 }
 
-bool BoxQP::solve(const Eigen::MatrixXd& H, const Eigen::VectorXd& c, const Eigen::VectorXd& lower,
+bool BoxQP::solve(const Eigen::MatrixXd& H, const Eigen::VectorXd& c, const Eigen::VectorXd& given_lower,
                   const Eigen::VectorXd& upper, Eigen::VectorXd& x, std::string& status) {
+  // A box crossed within the tolerance (one constraint's two bounds meeting at 0 up to round-off,
+  // e.g. the acceleration limits' braking past a position limit) is pinned at its upper bound:
+  // where the Python path's DAQP (primal tolerance) and its clip min(max(v, lower), upper) end
+  const Eigen::VectorXd* bounded_below = &given_lower;
+  for (int i = 0; i < n_; ++i) {
+    const double crossing = given_lower[i] - upper[i];
+    if (crossing > 0.0 && crossing <= tolerance_ * (1.0 + std::abs(upper[i]))) {
+      if (bounded_below == &given_lower) lower_ = given_lower;
+      lower_[i] = upper[i];
+      bounded_below = &lower_;
+    }
+  }
+  const Eigen::VectorXd& lower = *bounded_below;
   bool prox_ok = false;
   Eigen::VectorXd prox_x;
   if (proxsuite_) {
@@ -84,6 +104,8 @@ bool BoxQP::solve(const Eigen::MatrixXd& H, const Eigen::VectorXd& c, const Eige
   } else if (prox_ok) {
     x = prox_x;
     status = "proxsuite: solved (active-set polish did not converge)";
+  } else if (proximal(H, c, lower, upper, x, status)) {
+    status = (proxsuite_ ? "proxsuite: not solved, " : "active set: did not converge, ") + status;
   } else {
     status = proxsuite_ ? "proxsuite: no solution" : "active set: did not converge";
     has_warm_ = false;
@@ -178,6 +200,42 @@ bool BoxQP::active_set(const Eigen::MatrixXd& H, const Eigen::VectorXd& c, const
     side_[worst] = 0;
   }
   return false;
+}
+
+}  // namespace ikt
+
+namespace ikt {
+
+bool BoxQP::proximal(const Eigen::MatrixXd& H, const Eigen::VectorXd& c, const Eigen::VectorXd& lower,
+                     const Eigen::VectorXd& upper, Eigen::VectorXd& x, std::string& status) {
+  // Where the active set fails (H too ill-conditioned for a Cholesky factor of a free block, or
+  // cycling on round-off), as the Python path's rescue (solvers/qp.py: DAQP with proximal
+  // iterations): x⁺ = argmin ½ xᵀHx + cᵀx + ½ρ‖x − x_k‖² over the box, each an active-set solve
+  // with H + ρI. Their fixed point is the box QP's optimum; each iterate is in the box and lowers
+  // the objective, so the last one is kept where the iterations stop first (the components left
+  // unconverged are those along H's eigenvalues far below ρ: what the damping treats as noise).
+  const int n = n_;
+  if (!(H.allFinite() && c.allFinite())) return false;
+  for (int i = 0; i < n; ++i)
+    if (!(lower[i] <= upper[i])) return false;
+  const double rho = kProximal * std::max(H.diagonal().cwiseAbs().maxCoeff(), 1e-300);
+  Eigen::MatrixXd H_rho = H;
+  H_rho.diagonal().array() += rho;
+  Eigen::VectorXd x_k = Eigen::VectorXd::Zero(n).cwiseMax(lower).cwiseMin(upper);
+  warm_ = x_k;
+  has_warm_ = true;
+  side_.setZero();
+  for (int k = 1; k <= kProximalIterations; ++k) {
+    if (!active_set(H_rho, c - rho * x_k, lower, upper, x)) return false;
+    warm_ = x;
+    if ((x - x_k).cwiseAbs().maxCoeff() <= kFixedPoint * (1.0 + x.cwiseAbs().maxCoeff())) {
+      status = "proximal active set solved (" + std::to_string(k) + " iterations)";
+      return true;
+    }
+    x_k = x;
+  }
+  status = "proximal active set: " + std::to_string(kProximalIterations) + " iterations, kept the last (not at a fixed point)";
+  return true;
 }
 
 }  // namespace ikt

@@ -15,7 +15,8 @@ namespace ikt {
 /// an exact active-set solve (free coordinates from the Cholesky factor of their block of H,
 /// multiplier signs checked), so that the step equals the one of an exact solver (DAQP on the
 /// Python path) to round-off. "active-set": the same active-set iteration alone, seeded with
-/// the previous step's active set.
+/// the previous step's active set. Where both fail, proximal iterations of the active set (the
+/// Python path's rescue).
 class BoxQP {
  public:
   BoxQP(int n, double tolerance, const std::string& solver);
@@ -29,6 +30,8 @@ class BoxQP {
  private:
   bool active_set(const Eigen::MatrixXd& H, const Eigen::VectorXd& c, const Eigen::VectorXd& lower,
                   const Eigen::VectorXd& upper, Eigen::VectorXd& x);
+  bool proximal(const Eigen::MatrixXd& H, const Eigen::VectorXd& c, const Eigen::VectorXd& lower,
+                const Eigen::VectorXd& upper, Eigen::VectorXd& x, std::string& status);
   struct Proxsuite;
   int n_;
   double tolerance_;
@@ -39,6 +42,7 @@ class BoxQP {
   Eigen::VectorXi free_;
   Eigen::MatrixXd H_free_;
   Eigen::VectorXd rhs_, gradient_;
+  Eigen::VectorXd lower_;  // the lower bounds where a box crossed within the tolerance is pinned
 };
 
 }  // namespace ikt

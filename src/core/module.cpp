@@ -117,6 +117,7 @@ NB_MODULE(_core, m) {
              s.set_posture(i, data(q, s.nq()), index, lie, all);
            },
            "task"_a, "q_target"_a.noconvert(), "index"_a, "lie"_a, "all"_a)
+      .def("set_fallback_limits", &ikt::WeightedStep::set_fallback_limits)
       .def("add_joint_limits", &ikt::WeightedStep::add_joint_limits)
       .def("add_velocity_limits", &ikt::WeightedStep::add_velocity_limits)
       .def("add_acceleration_limits", &ikt::WeightedStep::add_acceleration_limits)

@@ -103,6 +103,7 @@ struct WeightedStep::Impl {
   std::unique_ptr<BoxQP> qp_;
   Eigen::Matrix<double, 6, Eigen::Dynamic> J6_;
   Vector e_, w_, scratch_lo_, scratch_up_;
+  Vector fallback_;  // |v| bounds of a fallback step (safeguard.py's fallback_limits); +inf: none
   RowMatrix WJ_;
 };
 
@@ -185,6 +186,7 @@ WeightedStep::Impl::Impl(const pinocchio::Model& model, const std::vector<int>& 
     q_upper_[q_index[k]] = upper[k];
   }
   if (adapt_damping) gain_ratio_ = std::make_unique<GainRatio>(damping);
+  fallback_ = Vector::Constant(model.nv, kInf);
   J6_ = Eigen::Matrix<double, 6, Eigen::Dynamic>::Zero(6, model.nv);
 }
 
@@ -240,6 +242,12 @@ void WeightedStep::set_posture(int i, const double* q_target, const std::vector<
   t.index = index;
   t.lie = lie;
   t.all = all;
+}
+
+void WeightedStep::set_fallback_limits(const Vector& limits) {
+  Impl& s = *impl_;
+  if (limits.size() != s.model_.nv) throw std::invalid_argument("fallback limits must have size nv");
+  s.fallback_ = limits;
 }
 
 void WeightedStep::add_joint_limits(double gain) { impl_->bounds_.push_back({BoundKind::Joint, true, gain, Vector()}); }
@@ -439,12 +447,31 @@ void WeightedStep::step(const Vector& q, double dt, const Vector& v_prev, bool s
   out.v = v.cwiseMax(out.lower).cwiseMin(out.upper);
   // q ⊕ v·dt, bounded coordinates kept inside [min(q_low, q), max(q_high, q)]
   Vector q_next(s.model_.nq);
-  if (dt != 1.0) {
-    pinocchio::integrate(s.model_, q, (out.v * dt).eval(), q_next);
-  } else {
-    pinocchio::integrate(s.model_, q, out.v, q_next);
+  const auto integrate = [&]() {
+    if (dt != 1.0) {
+      pinocchio::integrate(s.model_, q, (out.v * dt).eval(), q_next);
+    } else {
+      pinocchio::integrate(s.model_, q, out.v, q_next);
+    }
+    out.q_next = q_next.cwiseMax(s.q_lower_.cwiseMin(q)).cwiseMin(s.q_upper_.cwiseMax(q));
+  };
+  integrate();
+  // safeguard.py's guarantees (this step has no correction and no position-level checks): q_next
+  // and v finite, else v = 0 (q stays) and solver_failed; a fallback step within the fallback box,
+  // v scaled down as a whole (its direction kept)
+  if (!(out.v.allFinite() && out.q_next.allFinite())) {
+    out.v.setZero();
+    integrate();
+    out.status = Status::SolverFailed;
   }
-  out.q_next = q_next.cwiseMax(s.q_lower_.cwiseMin(q)).cwiseMin(s.q_upper_.cwiseMax(q));
+  if (out.status == Status::Infeasible || out.status == Status::SolverFailed) {
+    double excess = 0.0;
+    for (int i = 0; i < nv; ++i) excess = std::max(excess, std::abs(out.v[i]) / s.fallback_[i]);  // (NaN: 0/0 ignored)
+    if (excess > 1.0) {
+      out.v /= excess;
+      integrate();
+    }
+  }
   if (s.gain_ratio_) s.gain_ratio_->expect(out.q_next, out.residual, s.w_, out.jacobian, out.v, dt);
 }
 

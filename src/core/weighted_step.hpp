@@ -58,6 +58,8 @@ class WeightedStep {
   void set_posture(int task, const double* q_target, const std::vector<int>& index, bool lie, bool all);
   int task_dim(int task) const;
   int nq() const;
+  /// |v| bounds (nv) of a fallback step (infeasible / solver_failed): v is scaled down within them.
+  void set_fallback_limits(const Vector& limits);
   void add_joint_limits(double gain);
   void add_velocity_limits(const Vector& limits);
   void add_acceleration_limits(const Vector& limits);
