@@ -113,7 +113,7 @@ class OptionalBuildExt(build_ext):
         target.parent.mkdir(parents=True, exist_ok=True)
         runtime_lib = _runtime_prefix_lib()
         self.spawn(cxx + ["-shared", "-o", str(target)] + [str(o) for o in objects] +
-                   [f"-L{prefix / 'lib'}", "-lpinocchio_default", f"-lboost_python{sys.version_info[0]}{sys.version_info[1]}",
+                   [f"-L{prefix / 'lib'}", "-lpinocchio_default", "-lpinocchio_collision", "-lcoal", f"-lboost_python{sys.version_info[0]}{sys.version_info[1]}",
                     f"-Wl,-rpath,{runtime_lib}"])
         _say(f"compiled core built in {time.perf_counter() - started:.0f} s: {target.name}")
 

@@ -75,6 +75,9 @@ class CollisionAvoidance(Constraint):
 
     After each ``compute`` the distances it used are in :attr:`last` (a PairDistances:
     names, signed distances, witness points, normals, Jacobians) for inspection.
+
+    Where DifferentialIK runs its step in the compiled core (solvers/compiled.py), the same rows,
+    margins, separation and check after the step run there, in one call (:class:`CompiledRows`).
     """
 
     rank = 3
@@ -90,7 +93,8 @@ class CollisionAvoidance(Constraint):
             )
         self.pairs = check_pairs(pairs)
         self.approach_speed = check_positive(approach_speed, "CollisionAvoidance approach_speed (m/s)")
-        self.last: PairDistances | None = None
+        self._last: PairDistances | None = None
+        self._compiled: CompiledRows | None = None  # where the compiled step computes the rows (its last pairs)
         self._self_cap = _SELF_MARGIN_CAP * (self.influence_distance - self.safety_distance)  # (m)
         self._separation_qp = make_backend("daqp")
         self._joint_box: JointLimits | None = None  # the widest joint-limit box (gain 1), for separation
@@ -103,10 +107,23 @@ class CollisionAvoidance(Constraint):
         self._joint_box = JointLimits().bind(robot)
         return self
 
+    @property
+    def last(self) -> PairDistances | None:
+        """The pairs of the last step's rows (None before the first)."""
+        if self._compiled is not None and self._compiled.fresh:
+            self._last = self._compiled.last()
+        return self._last
+
+    def compiled_rows(self, robot, module) -> "CompiledRows":
+        """These rows in the compiled core `module` (ik_toolkit._core), for a compiled step of `robot`
+        (its margins start afresh); :attr:`last` then reads the core's pairs."""
+        self._compiled = CompiledRows(self, robot, module)
+        return self._compiled
+
     def compute(self, robot, q, dt, v_prev) -> Inequality | None:
         near = CollisionModel.of(robot).compute(robot, self.pairs, self.influence_distance)
         margin = self._margins(robot, near, dt)
-        self.last = near
+        self._last, self._compiled = near, None
         if len(near) == 0:
             return None
         d_s, d_i = self.safety_distance, self.influence_distance
@@ -197,3 +214,48 @@ class CollisionAvoidance(Constraint):
         return (f"CollisionAvoidance(pairs={self.pairs!r}, safety_distance={self.safety_distance}, "
                 f"influence_distance={self.influence_distance}, approach_speed={self.approach_speed})")
 
+
+
+class CompiledRows:
+    """A CollisionAvoidance's rows in the compiled core (src/core/collision_avoidance.hpp), built
+    from ``CollisionModel.of(robot)`` with the robot's obstacles, and kept in step with them: a
+    moved obstacle's pose is passed on before the next step, an added or removed one rebuilds it
+    (the margins start afresh, as on the Python path)."""
+
+    def __init__(self, avoidance: CollisionAvoidance, robot, module):
+        self.avoidance, self.robot, self.module = avoidance, robot, module
+        self.fresh = False  # the core's last pairs are newer than avoidance._last
+        self._build()
+
+    def _build(self) -> None:
+        a, robot, obstacles = self.avoidance, self.robot, self.robot.obstacles
+        self.collision = CollisionModel.of(robot)
+        lim = robot.limits
+        self.core = self.module.CollisionAvoidance(
+            robot.model, **self.collision.core_arrays(obstacles, a.pairs), safety_distance=a.safety_distance,
+            influence_distance=a.influence_distance, approach_speed=a.approach_speed, self_margin_cap=a._self_cap,
+            velocity_limit=robot.velocity_limit, q_index=lim.q_index.tolist(), v_index=lim.v_index.tolist(),
+            lower=lim.lower, upper=lim.upper, tolerance=a._separation_qp.tolerance)
+        self._structure = (id(obstacles), obstacles.structure_version)
+        self._poses = obstacles.pose_version
+
+    def sync(self) -> bool:
+        """Pass on the obstacles' changes since the last call; True when the core object was rebuilt."""
+        obstacles = self.robot.obstacles
+        if (id(obstacles), obstacles.structure_version) != self._structure:
+            self._build()
+            return True
+        if obstacles.pose_version != self._poses:
+            for i, obs in enumerate(obstacles):
+                self.core.move_obstacle(i, obs.placement.rotation, obs.placement.translation)
+            self._poses = obstacles.pose_version
+        return False
+
+    def last(self) -> PairDistances:
+        """The core's pairs of its last rows, as CollisionModel.compute gives them."""
+        self.fresh = False
+        index, distance, point_a, point_b, normal, jacobian = self.core.last()
+        index = index.astype(int)
+        c = self.collision
+        return PairDistances(c._name_first[index], c._name_second[index], c._environment[index], index, distance,
+                             point_a, point_b, normal, jacobian, float(self.avoidance.influence_distance))

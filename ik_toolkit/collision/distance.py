@@ -283,6 +283,18 @@ class CollisionModel:
         self._cache = (key, result)
         return result
 
+    def core_arrays(self, obstacles: ObstacleSet, pairs: str) -> dict:
+        """What the compiled core's CollisionAvoidance (src/core/collision_distance.hpp) reads of this
+        geometry with `obstacles` mirrored in, as keyword arguments: the geometry model, the sphere
+        centres (robot objects in their joint's frame, obstacles in their own), radii, the obstacles'
+        boxes and extents, the pairs' motion-bound weights, and the rows of kind `pairs`."""
+        gm = self.mirror(obstacles)
+        return dict(geometry_model=gm, n_robot_geometries=self.n_robot_geometries, n_self_pairs=self.n_self_pairs,
+                    weights=self._weights, radius=self._radius,
+                    centre=np.concatenate((self._robot_centre, self._obstacle_centre_local)),
+                    box_min=self._obstacle_box_min, box_max=self._obstacle_box_max,
+                    extent=np.array(self._obstacle_extent, dtype=float), rows=self._pair_rows[pairs].tolist())
+
     def motion_bound(self, pair_index: np.ndarray, step: np.ndarray) -> np.ndarray:
         """How far (m), at most, the distance of pairs `pair_index` changes over a tangent step (nv,)
         (the bound of :mod:`.motion_bound`, w·|step|)."""

@@ -6,7 +6,9 @@ the core evaluates:
 - tasks (their own classes, not subclasses): ``FrameTask`` (world-referenced, ``log``
   orientation error, decoupled or se3 pose error), ``PositionTask`` and ``OrientationTask``
   (world-referenced, ``log``), ``PostureTask``, ``CoMTask``;
-- constraints: ``JointLimits``, ``VelocityLimits``, ``AccelerationLimits``;
+- constraints: ``JointLimits``, ``VelocityLimits``, ``AccelerationLimits``, and one
+  ``CollisionAvoidance`` (its rows G v ≤ h, margins and check after the step in the core:
+  collision/avoidance.py's ``CompiledRows``; the QP is then the core's general dense QP);
 - ``hierarchy="weighted"`` with no inequality task (no cascade), backend ``"daqp"`` or
   ``"proxsuite"``, damping > 0. The QP is then a box QP, min ½ vᵀHv + cᵀv over lower ≤ v ≤ upper, with H
   positive definite: for ``"daqp"`` the core solves it by an exact primal active set (the unique
@@ -17,7 +19,7 @@ the core evaluates:
   ``compiled + proxsuite`` against the ``compiled + daqp`` rows of benchmarks/diff_ik.py).
 
 Anything else (a user's own Task subclass, a relative task, another orientation error, a
-collision or contact constraint, another backend) and the step takes the pure-Python path whole.
+contact constraint, another backend) and the step takes the pure-Python path whole.
 The two paths give the same v and q (to 1e-9; tests/test_compiled.py). The core keeps its own
 copy of the model and its own Pinocchio data: after a compiled step, ``robot``'s kinematics are
 not updated to q (the Python path leaves them at q); call ``robot.update(q)`` to read them.
@@ -96,9 +98,13 @@ def unsupported(ik) -> str | None:
             return f"task {t.name}: relative to a frame"
         if getattr(t, "orientation_error_kind", "log") != "log":
             return f"task {t.name}: {t.orientation_error_kind} orientation error"
+    from ..collision.avoidance import CollisionAvoidance  # (collision imports the solvers)
+
     for c in ik.constraints:
-        if type(c) not in (JointLimits, VelocityLimits, AccelerationLimits):
+        if type(c) not in (JointLimits, VelocityLimits, AccelerationLimits, CollisionAvoidance):
             return f"constraint {c.name}"
+    if sum(type(c) is CollisionAvoidance for c in ik.constraints) > 1:
+        return "more than one CollisionAvoidance"
     return None
 
 
@@ -136,13 +142,18 @@ class CompiledStep:
             else:
                 kind = {PositionTask: _POSITION, OrientationTask: _ORIENTATION, PostureTask: _POSTURE, CoMTask: _COM}[type(t)]
             self.core.add_task(kind, getattr(t, "_fid", -1), t.dim)
+        self._collision = None  # the CollisionAvoidance's rows in the core (collision/avoidance.py's CompiledRows)
         for c in ik.constraints:
             if isinstance(c, JointLimits):
                 self.core.add_joint_limits(c.gain)
             elif isinstance(c, VelocityLimits):
                 self.core.add_velocity_limits(c._limits)
-            else:
+            elif isinstance(c, AccelerationLimits):
                 self.core.add_acceleration_limits(c._limits)
+            else:
+                self._collision = c.compiled_rows(robot, module)
+                module.attach_collision(self.core, self._collision.core)
+        self._module = module
         # The core reads each task's arrays where the task holds them (in-place edits count, as on the
         # Python path); a tuple of the objects read, compared by identity, says when to point it anew
         # (the target first: a new target object is a new target, as for the damping).
@@ -190,12 +201,21 @@ class CompiledStep:
             if old is None or not all(map(is_, key, old)):
                 same_targets = same_targets and old is not None and key[0] is old[0]
                 self._push(i, t, key)
+        collision = self._collision
+        if collision is not None and collision.sync():  # (obstacles added or removed: a new core object)
+            self._module.attach_collision(self.core, collision.core)
         q_next, v, status, values, H, c, lower, upper, lam, backend_status = self.core.step(q, float(dt), ik.v_prev, same_targets)
         if ik.damping_control is not None:
             ik.damping_control.value = lam
         ik.v_prev = ik._warm = v
+        qp = QProblem(H, c, lower, upper)
+        if collision is not None:
+            collision.fresh = True
+            G, h = collision.core.last_rows()
+            if len(h):
+                qp.G, qp.h = G, h
         return StepResult(q_next, v, self._statuses[status], ByTask(zip(self._names, values)),
-                          QProblem(H, c, lower, upper), backend_status, ik._task_tuple, {}, robot)
+                          qp, backend_status, ik._task_tuple, {}, robot)
 
     def reset(self) -> None:
         self.core.reset()

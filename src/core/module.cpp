@@ -65,6 +65,7 @@ int import_numpy() {
 
 // The parts of the core bound in their own files (src/core/bind_<part>.cpp): one declaration here
 // and one call in NB_MODULE each.
+void bind_collision(nb::module_& m);
 void bind_dense_qp(nb::module_& m);
 
 NB_MODULE(_core, m) {
@@ -125,4 +126,5 @@ NB_MODULE(_core, m) {
       .def("reset", &ikt::WeightedStep::reset)
       .def_prop_ro("damping", &ikt::WeightedStep::damping)
       .def_prop_ro("rows", &ikt::WeightedStep::rows);
+  bind_collision(m);
 }

@@ -1,6 +1,8 @@
 #include "weighted_step.hpp"
 
 #include "box_qp.hpp"
+#include "collision_avoidance.hpp"
+#include "dense_qp.hpp"
 
 // The pinocchio.Model that Python holds is read through the boost::python converters that the
 // `pin` wheel's bindings registered (this TU links the same libboost_python as they do).
@@ -87,12 +89,16 @@ struct WeightedStep::Impl {
        double tolerance, const std::string& solver);
   void evaluate_tasks(const Vector& q, Vector& r, RowMatrix& J);
   bool evaluate_bounds(const Vector& q, double dt, const Vector& v_prev, Vector& lower, Vector& upper);
+  void integrate(const Vector& q, const Vector& v, double dt, Vector& q_next);
+  bool solve_with_collision(const Eigen::MatrixXd& H, StepOutput& out, Vector& v);
+  void secure_collision(const Vector& q, double dt, StepOutput& out);
 
   pinocchio::Model model_;
   pinocchio::Data data_;
   std::vector<int> q_index_, v_index_;
   Vector lim_lower_, lim_upper_, q_lower_, q_upper_;
   double damping_;
+  double qp_tolerance_;
   Vector damping_unit_;
   std::unique_ptr<GainRatio> gain_ratio_;
   std::vector<Task> tasks_;
@@ -104,6 +110,8 @@ struct WeightedStep::Impl {
   Eigen::Matrix<double, 6, Eigen::Dynamic> J6_;
   Vector e_, w_, scratch_lo_, scratch_up_;
   RowMatrix WJ_;
+  CollisionAvoidanceRows* collision_ = nullptr;  // its rows G v ≤ h join the QP
+  std::unique_ptr<DenseQP> dense_qp_;
 };
 
 // ------------------------------------------------------------------ gain ratio
@@ -170,6 +178,7 @@ WeightedStep::Impl::Impl(const pinocchio::Model& model, const std::vector<int>& 
       lim_lower_(lower),
       lim_upper_(upper),
       damping_(damping),
+      qp_tolerance_(tolerance),
       damping_unit_(damping_unit),
       qp_(std::make_unique<BoxQP>(model.nv, tolerance, solver)) {
   const int n = static_cast<int>(q_index.size());
@@ -430,28 +439,77 @@ void WeightedStep::step(const Vector& q, double dt, const Vector& v_prev, bool s
   const bool relaxed = s.evaluate_bounds(q, dt, v_prev, out.lower, out.upper);
   Eigen::MatrixXd H = out.H;  // column-major copy for the solver
   Vector v;
-  const bool solved = s.qp_->solve(H, out.c, out.lower, out.upper, v, out.backend_status);
   out.status = relaxed ? Status::Relaxed : Status::Ok;
+  if (s.collision_) s.collision_->rows(s.data_, q, dt);
+  const bool solved = s.collision_ && s.collision_->h().size() ? s.solve_with_collision(H, out, v)
+                                                               : s.qp_->solve(H, out.c, out.lower, out.upper, v, out.backend_status);
   if (!solved) {
     v = Vector::Zero(nv);
     out.status = Status::SolverFailed;
   }
   out.v = v.cwiseMax(out.lower).cwiseMin(out.upper);
-  // q ⊕ v·dt, bounded coordinates kept inside [min(q_low, q), max(q_high, q)]
-  Vector q_next(s.model_.nq);
-  if (dt != 1.0) {
-    pinocchio::integrate(s.model_, q, (out.v * dt).eval(), q_next);
-  } else {
-    pinocchio::integrate(s.model_, q, out.v, q_next);
-  }
-  out.q_next = q_next.cwiseMax(s.q_lower_.cwiseMin(q)).cwiseMin(s.q_upper_.cwiseMax(q));
+  s.integrate(q, out.v, dt, out.q_next);
+  if (s.collision_) s.secure_collision(q, dt, out);
   if (s.gain_ratio_) s.gain_ratio_->expect(out.q_next, out.residual, s.w_, out.jacobian, out.v, dt);
+}
+
+void WeightedStep::Impl::integrate(const Vector& q, const Vector& v, double dt, Vector& q_next) {
+  // q ⊕ v·dt, bounded coordinates kept inside [min(q_low, q), max(q_high, q)]
+  Vector moved(model_.nq);
+  if (dt != 1.0) {
+    pinocchio::integrate(model_, q, (v * dt).eval(), moved);
+  } else {
+    pinocchio::integrate(model_, q, v, moved);
+  }
+  q_next = moved.cwiseMax(q_lower_.cwiseMin(q)).cwiseMin(q_upper_.cwiseMax(q));
+}
+
+bool WeightedStep::Impl::solve_with_collision(const Eigen::MatrixXd& H, StepOutput& out, Vector& v) {
+  // the QP with the collision rows: the general dense QP (DAQP with G v ≤ h on the Python path);
+  // an infeasible one (a joint-limit gain below 1 at a limit) keeps its best-effort answer
+  const int nv = model_.nv;
+  const Eigen::MatrixXd G = collision_->G();
+  const Vector g_lower = Vector::Constant(G.rows(), -kInf);
+  const QPStatus status = dense_qp_->solve(H, out.c, Eigen::MatrixXd(0, nv), Vector(0), G, g_lower, collision_->h(),
+                                           out.lower, out.upper, v);
+  out.backend_status = status_name(status);
+  if (status == QPStatus::Solved) return true;
+  if (status == QPStatus::Infeasible && v.size() == nv && v.allFinite()) {
+    out.status = Status::Infeasible;
+    return true;
+  }
+  return false;
+}
+
+void WeightedStep::Impl::secure_collision(const Vector& q, double dt, StepOutput& out) {
+  // safeguard.py: the distances at q_next hold (no pair below 0, or no deeper than it was),
+  // otherwise v is halved until they do (v = 0 at worst, where q stays)
+  constexpr int kHalvings = 8;
+  for (int halving = 0; halving < kHalvings + 2; ++halving) {
+    pinocchio::forwardKinematics(model_, data_, out.q_next);
+    if (collision_->holds(data_, out.q_next)) break;
+    if (halving < kHalvings) {
+      out.v *= 0.5;
+    } else {
+      out.v.setZero();
+    }
+    integrate(q, out.v, dt, out.q_next);
+  }
+}
+
+void WeightedStep::set_collision(CollisionAvoidanceRows* collision) {
+  Impl& s = *impl_;
+  if (collision && collision->distances().nv() != s.model_.nv) throw std::invalid_argument("the collision rows are of another model");
+  s.collision_ = collision;
+  s.needs_jacobians_ = s.needs_jacobians_ || collision;  // its rows read oMi and the joint Jacobians
+  if (collision && !s.dense_qp_) s.dense_qp_ = std::make_unique<DenseQP>(s.qp_tolerance_);
 }
 
 void WeightedStep::reset() {
   Impl& s = *impl_;
   if (s.gain_ratio_) s.gain_ratio_->reset();
   s.qp_->reset();
+  if (s.dense_qp_) s.dense_qp_->reset();
 }
 
 // ------------------------------------------------------------------ the public class

@@ -13,6 +13,8 @@
 
 namespace ikt {
 
+class CollisionAvoidanceRows;
+
 using Vector = Eigen::VectorXd;
 using RowMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
@@ -61,6 +63,9 @@ class WeightedStep {
   void add_joint_limits(double gain);
   void add_velocity_limits(const Vector& limits);
   void add_acceleration_limits(const Vector& limits);
+  /// The collision constraint's rows join the QP (then the general dense QP), and the step is checked
+  /// at q_next (collision_avoidance.hpp); the caller keeps `collision` alive. Null: none.
+  void set_collision(CollisionAvoidanceRows* collision);
 
   /// One step from q over dt; v_prev is the previous velocity (acceleration limits).
   void step(const Vector& q, double dt, const Vector& v_prev, bool same_targets, StepOutput& out);
