@@ -13,7 +13,6 @@ namespace ikt {
 
 namespace {
 // distance.py's constants
-constexpr int kSphereTestMinRows = 24;  // fewer rows left by the motion bound go straight to coal
 constexpr double kGjkTolerance = 1e-10;
 constexpr double kInf = std::numeric_limits<double>::infinity();
 }  // namespace
@@ -41,6 +40,9 @@ CollisionDistances::CollisionDistances(const pinocchio::Model& model, CollisionG
       if (g.weights(k, i) != 0.0) sparse_weights_[k].emplace_back(i, g.weights(k, i));
   for (int o = 0; o < O; ++o) obstacle_pose_.push_back(g.model.geometryObjects[g.n_robot_geometries + o].placement);
   lower_ = Eigen::VectorXd::Constant(P, -kInf);
+  exact_ = Eigen::VectorXd::Constant(P, -kInf);
+  exact_pose_.assign(P, pinocchio::SE3::Identity());
+  object_extent_ = g.centre.rowwise().norm() + g.radius;
   world_centre_ = g.centre;
   for (int o = 0; o < O; ++o)
     world_centre_.row(g.n_robot_geometries + o) = obstacle_pose_[o].act(Eigen::Vector3d(g.centre.row(g.n_robot_geometries + o))).transpose();
@@ -92,6 +94,11 @@ void CollisionDistances::update_centres(const pinocchio::Data& data) {
   }
 }
 
+const pinocchio::SE3& CollisionDistances::frame(const pinocchio::Data& data, int object) const {
+  const int o = object - geometry_.n_robot_geometries;
+  return o >= 0 ? obstacle_pose_[o] : data.oMi[joint(object)];
+}
+
 void CollisionDistances::candidates(const pinocchio::Data& data, std::vector<int>& out) {
   out.clear();
   if (!std::isfinite(activation_)) {
@@ -100,15 +107,24 @@ void CollisionDistances::candidates(const pinocchio::Data& data, std::vector<int
   }
   for (int k : rows_)
     if (lower_[k] < activation_) out.push_back(k);
-  if (static_cast<int>(out.size()) < kSphereTestMinRows) return;
-  // the gap between bounding spheres |c_a − c_b| − r_a − r_b; for an obstacle, also the gap
-  // between the robot sphere and the obstacle's own box (a table's sphere is useless)
+  // Where the motion bound leaves a pair, two more lower bounds (distance.py takes the first from
+  // 24 rows on, where it costs less than coal; here it always does): the gap between bounding
+  // spheres |c_a − c_b| − r_a − r_b (for an obstacle, also the gap between the robot sphere and
+  // the obstacle's own box: a table's sphere is useless); and the distance at the pair's last coal
+  // call minus how far b's points can have moved relative to a since, |Δt| + 2 sin(θ/2) e_b with
+  // (θ, Δt) the change of b's pose in a's frame (motion_bound.placement_displacement).
   update_centres(data);
   const CollisionGeometry& g = geometry_;
   int kept = 0;
   for (int k : out) {
     const int a = static_cast<int>(g.model.collisionPairs[k].first), b = static_cast<int>(g.model.collisionPairs[k].second);
     double gap = (world_centre_.row(a) - world_centre_.row(b)).norm() - (g.radius[a] + g.radius[b]);
+    if (exact_[k] > -kInf) {
+      const pinocchio::SE3 now = frame(data, a).actInv(frame(data, b));
+      const pinocchio::SE3& then = exact_pose_[k];
+      const double chord = std::sqrt(std::max(3.0 - (now.rotation() * then.rotation().transpose()).trace(), 0.0));
+      gap = std::max(gap, exact_[k] - ((now.translation() - then.translation()).norm() + chord * object_extent_[b]));
+    }
     if (k >= g.n_self_pairs) {
       const int o = b - g.n_robot_geometries;
       const pinocchio::SE3& pose = obstacle_pose_[o];
@@ -152,6 +168,9 @@ const NearPairs& CollisionDistances::compute(const pinocchio::Data& data, const 
     const coal::DistanceResult& res = pinocchio::computeDistance(g.model, data_, k);
     const double d = res.min_distance;
     lower_[k] = d;
+    exact_[k] = d == d ? d : -kInf;
+    exact_pose_[k] = frame(data, static_cast<int>(g.model.collisionPairs[k].first))
+                         .actInv(frame(data, static_cast<int>(g.model.collisionPairs[k].second)));
     if (d < activation_ || d != d) {  // NaN is kept, for repair
       const int row = near.size();
       const Eigen::Vector3d n = res.normal, p = res.nearest_points[0];
@@ -171,6 +190,7 @@ const NearPairs& CollisionDistances::compute(const pinocchio::Data& data, const 
     update_centres(data);
     for (int row : bad) repair(row, near.index[row]);
     for (int row = 0; row < K; ++row) lower_[near.index[row]] = near.distance[row];
+    for (int row : bad) exact_[near.index[row]] = near.distance[row];  // (a lower bound there)
   }
   near.point_b = near.point_a;
   for (int row = 0; row < K; ++row) near.point_b.row(row) += near.distance[row] * near.normal.row(row);

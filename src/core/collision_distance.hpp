@@ -87,6 +87,8 @@ class CollisionDistances {
   void advance_bounds(const Eigen::VectorXd& q);
   void candidates(const pinocchio::Data& data, std::vector<int>& out);
   void update_centres(const pinocchio::Data& data);
+  /// The pose of object g's frame (its parent joint's, an obstacle's own) in the world
+  const pinocchio::SE3& frame(const pinocchio::Data& data, int object) const;
   void repair(int row, int pair);
 
   pinocchio::Model model_;
@@ -98,6 +100,11 @@ class CollisionDistances {
   std::vector<std::vector<std::pair<int, double>>> sparse_weights_;
   std::vector<pinocchio::SE3> obstacle_pose_;
   Eigen::VectorXd lower_;  // per pair: a lower bound of its distance at bound_q_
+  // per pair: its distance at its last coal call and the pose of b's frame in a's frame then
+  // (a lower bound now: that distance minus how far b's points moved relative to a since)
+  Eigen::VectorXd exact_;
+  std::vector<pinocchio::SE3> exact_pose_;
+  Eigen::VectorXd object_extent_;  // per object: |centre| + radius, in its frame (m)
   Eigen::VectorXd bound_q_;
   bool bounded_ = false;
   RowMatrixXd world_centre_;  // per object: its sphere centre in the world

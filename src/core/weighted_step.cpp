@@ -465,9 +465,14 @@ void WeightedStep::Impl::integrate(const Vector& q, const Vector& v, double dt, 
 }
 
 bool WeightedStep::Impl::solve_with_collision(const Eigen::MatrixXd& H, StepOutput& out, Vector& v) {
-  // the QP with the collision rows: the general dense QP (DAQP with G v ≤ h on the Python path);
-  // an infeasible one (a joint-limit gain below 1 at a limit) keeps its best-effort answer
+  // the QP with the collision rows (DAQP with G v ≤ h on the Python path): the box QP's optimum where
+  // it meets every row (rows inactive at the optimum change nothing; most steps near contact), else
+  // the general dense QP; an infeasible one (a joint-limit gain below 1 at a limit) keeps its
+  // best-effort answer
   const int nv = model_.nv;
+  if (qp_->solve(H, out.c, out.lower, out.upper, v, out.backend_status) &&
+      (collision_->G() * v - collision_->h()).maxCoeff() <= 0.0)
+    return true;
   const Eigen::MatrixXd G = collision_->G();
   const Vector g_lower = Vector::Constant(G.rows(), -kInf);
   const QPStatus status = dense_qp_->solve(H, out.c, Eigen::MatrixXd(0, nv), Vector(0), G, g_lower, collision_->h(),
