@@ -11,12 +11,14 @@ Talos: the whole body of §2 (soles and CoM fixed, right gripper to start + U([-
 
 Libraries and variants run interleaved target by target so that machine load hits all alike:
 ik_toolkit without / with CollisionAvoidance (convex hulls, bounding-sphere and motion-bound
-filters) and, on the Panda, with one never-binding inequality row (what any G v ≤ h block
-costs DifferentialIK and daqp, the share of the collision step that is not collision), Pink without / with SelfCollisionBarrier (d_min = 1 cm, the 40 closest pairs) on the
+filters), each on the compiled path (the default: the rows, margins and the check after the step
+in the core, the QP on its dense solver) and on the pure-Python path (the reference), and, on the
+Panda, with one never-binding inequality row on the Python path (what any G v ≤ h block costs
+DifferentialIK and daqp there), Pink without / with SelfCollisionBarrier (d_min = 1 cm, the 40 closest pairs) on the
 same hull scene and on the raw meshes (those only on the first --mesh-targets targets, at
 most --mesh-steps steps: a Talos step costs Pink a quarter of a second there).
 A step is QP build + solve + integration, including the distances for the next one.
-Prints median step times, the ratio to the same library without collision and to
+Prints median step times, the ratio to the same library (and path) without collision and to
 ik_toolkit with collision, targets reached, median active collision rows, and the smallest
 distance of the original meshes over every step of the Panda variants that avoid collisions
 (on Talos that check would cost 0.2 s per step; tests/test_collision.py covers it).
@@ -39,6 +41,7 @@ from diff_ik import pose_errors, targets_for
 from talos_wholebody import FEET, HAND as TALOS_HAND, scenario as talos_scenario
 
 DT, D_S, D_I, PINK_PAIRS = 0.01, 0.01, 0.05, 40
+PY = "Python path: "  # the prefix of the variants on the pure-Python path
 PANDA_HAND = "panda_hand_tcp"
 
 
@@ -70,14 +73,17 @@ class InactiveRow(ikt.Constraint):
 
 
 class Ours:
-    """ik_toolkit's weighted stack, with CollisionAvoidance (`pairs`), one inactive row ("row") or neither."""
+    """ik_toolkit's weighted stack, with CollisionAvoidance (`pairs`), one inactive row ("row") or
+    neither; on the compiled path where the stack is the core's, unless `python` (ik.compiled = None)."""
 
-    def __init__(self, robot, tasks, hand_task, pairs: str | None):
+    def __init__(self, robot, tasks, hand_task, pairs: str | None, python: bool = False):
         self.hand = hand_task
         self.avoid = ikt.CollisionAvoidance(D_S, D_I, pairs=pairs) if pairs not in (None, "row") else None
         extra = [self.avoid] if self.avoid else [InactiveRow()] if pairs == "row" else []
         constraints = [ikt.JointLimits(), ikt.VelocityLimits()] + extra
         self.ik = ikt.DifferentialIK(robot, tasks, constraints)
+        if python:
+            self.ik.compiled = None
         self.rows: list[int] = []
 
     def start(self, target: pin.SE3) -> None:
@@ -85,10 +91,12 @@ class Ours:
         self.ik.reset()
 
     def step(self, q: np.ndarray) -> np.ndarray:
-        q = self.ik.step(q, DT).q
+        return self.ik.step(q, DT).q
+
+    def record(self) -> None:
+        """After the timing: how many collision rows the step had."""
         if self.avoid is not None:
             self.rows.append(len(self.avoid.last))
-        return q
 
 
 class Pink:
@@ -123,9 +131,9 @@ class Pink:
 def panda_variants(robot, meshes_too: bool) -> dict:
     from pink.tasks import FrameTask, PostureTask
 
-    def ours(pairs):
+    def ours(pairs, python=False):
         hand = ikt.FrameTask(PANDA_HAND, pin.SE3.Identity(), position_weight=1.0, orientation_weight=1.0)
-        return Ours(robot, [hand, ikt.PostureTask(robot.home, weight=1e-6)], hand, pairs)
+        return Ours(robot, [hand, ikt.PostureTask(robot.home, weight=1e-6)], hand, pairs, python)
 
     def pink(geometry):
         hand = FrameTask(PANDA_HAND, position_cost=1.0, orientation_cost=1.0)
@@ -133,8 +141,10 @@ def panda_variants(robot, meshes_too: bool) -> dict:
         posture.set_target(robot.home)
         return Pink(robot, [hand, posture], hand, geometry)
 
-    variants = {"ik_toolkit": ours(None), "ik_toolkit + 1 inactive row": ours("row"),
-                "ik_toolkit + CollisionAvoidance": ours("both"), "Pink": pink(None), "Pink + barrier, hulls": pink(scene_geometry(robot, ikt.CollisionModel.of(robot).robot_geometry))}
+    variants = {"ik_toolkit": ours(None), "ik_toolkit + CollisionAvoidance": ours("both"),
+                PY + "ik_toolkit": ours(None, True), PY + "ik_toolkit + 1 inactive row": ours("row", True),
+                PY + "ik_toolkit + CollisionAvoidance": ours("both", True),
+                "Pink": pink(None), "Pink + barrier, hulls": pink(scene_geometry(robot, ikt.CollisionModel.of(robot).robot_geometry))}
     if meshes_too:
         variants["Pink + barrier, raw meshes"] = pink(scene_geometry(robot, robot.collision_model))
     return variants
@@ -143,11 +153,11 @@ def panda_variants(robot, meshes_too: bool) -> dict:
 def talos_variants(robot, feet, com, meshes_too: bool) -> dict:
     from pink.tasks import ComTask, FrameTask, PostureTask
 
-    def ours(pairs):
+    def ours(pairs, python=False):
         hand = ikt.FrameTask(TALOS_HAND, position_weight=1.0, orientation_weight=0.01)
         tasks = [ikt.FrameTask(f, feet[f], weight=1e4, name=f) for f in FEET]
         tasks += [ikt.CoMTask(com, weight=100.0), hand, ikt.PostureTask(robot.home, weight=1e-4)]
-        return Ours(robot, tasks, hand, pairs)
+        return Ours(robot, tasks, hand, pairs, python)
 
     def pink(geometry):
         tasks = []
@@ -162,6 +172,7 @@ def talos_variants(robot, feet, com, meshes_too: bool) -> dict:
         return Pink(robot, [*tasks, hand, posture], hand, geometry)
 
     variants = {"ik_toolkit": ours(None), "ik_toolkit + CollisionAvoidance": ours("self"),
+                PY + "ik_toolkit": ours(None, True), PY + "ik_toolkit + CollisionAvoidance": ours("self", True),
                 "Pink": pink(None), "Pink + barrier, hulls": pink(ikt.CollisionModel.of(robot).robot_geometry)}
     if meshes_too:
         variants["Pink + barrier, raw meshes"] = pink(robot.collision_model)
@@ -191,7 +202,9 @@ def run(variants: dict, q0, targets, reached, steps: int, mesh_targets: int, mes
             s["tried"] += 1
             variant.start(target)
 
-            def done(i, q, s=s, target=target):
+            def done(i, q, s=s, target=target, variant=variant):
+                if isinstance(variant, Ours):
+                    variant.record()
                 s["path"].append(q)
                 hit = bool(reached(q, target))
                 s["reached"] += hit
@@ -213,7 +226,7 @@ def report(title: str, variants: dict, stats: dict) -> None:
           "| reached | median collision rows | min mesh distance [m] | solver failures |")
     print("|---|---|---|---|---|---|---|---|")
     for name, s in stats.items():
-        base = med["Pink"] if name.startswith("Pink") else med["ik_toolkit"]
+        base = med["Pink"] if name.startswith("Pink") else med[PY + "ik_toolkit"] if name.startswith(PY) else med["ik_toolkit"]
         rows = variants[name].rows
         print(f"| {name} | {med[name] * 1e6:.0f} | {med[name] / base:.2f} | {med[name] / ours:.2f} | "
               f"{s['reached']}/{s['tried']} | {np.median(rows) if rows else '–'} | "

@@ -1,5 +1,6 @@
 """Collision avoidance: coal conventions, simplified geometry, distance Jacobians, the
-velocity damper on Panda and Talos (checked on the ORIGINAL meshes), the penetration task,
+velocity damper on Panda and Talos (checked on the ORIGINAL meshes; the runs that must never
+penetrate on both paths: the compiled core's rows and the Python reference), the penetration task,
 obstacles and bad input."""
 
 import coal
@@ -260,7 +261,7 @@ def _panda_reach(robot, target_xyz, avoid: bool, steps=400):
         yield q, step
 
 
-def test_panda_gets_around_a_sphere_without_touching_it_with_its_meshes(panda_world):
+def test_panda_gets_around_a_sphere_without_touching_it_with_its_meshes(panda_world, both_paths):
     robot = panda_world
     start = robot.frame_pose(robot.home, "panda_hand_tcp").translation
     target = start + np.array([0.1, 0.4, -0.1])
@@ -325,7 +326,7 @@ def test_random_reaches_never_touch_an_enabled_pair_of_the_meshes(panda, rng):
     assert touched_without >= 2
 
 
-def test_talos_arms_never_pass_through_its_torso(talos):
+def test_talos_arms_never_pass_through_its_torso(talos, both_paths):
     """Both hands are sent to points inside the torso (feet and torso held): without
     avoidance the arm meshes enter the torso meshes, with it they never touch."""
     q = talos.home
@@ -357,7 +358,7 @@ def test_talos_arms_never_pass_through_its_torso(talos):
     assert reach(avoid=True) > 0
 
 
-def test_start_in_penetration_is_pushed_apart_without_nan(panda_world):
+def test_start_in_penetration_is_pushed_apart_without_nan(panda_world, both_paths):
     robot = panda_world
     q = robot.home
     hand = robot.frame_pose(q, "panda_hand")
@@ -378,7 +379,7 @@ def test_start_in_penetration_is_pushed_apart_without_nan(panda_world):
     assert ikt.CollisionModel.of(robot).distances(robot, q, pairs="environment").min_distance >= 0.01 - 1e-9
 
 
-def test_squeezed_and_deep_penetration_stay_finite_and_get_no_deeper(panda_world):
+def test_squeezed_and_deep_penetration_stay_finite_and_get_no_deeper(panda_world, both_paths):
     """A sphere between link 6 and the hand (their normals oppose: no v separates both) and
     a box around link 4's origin (coal's EPA worst case): finite numbers, feasible steps,
     and no pair goes deeper."""
@@ -454,7 +455,7 @@ def mesh_distance_check(robot, obstacles=()):
     return closest
 
 
-def test_ur5_wrist_sweeping_over_a_floor_keeps_the_safety_distance_on_its_meshes(ur5, rng):
+def test_ur5_wrist_sweeping_over_a_floor_keeps_the_safety_distance_on_its_meshes(ur5, rng, both_paths):
     """The tool is sent 0.6 m down, through a floor, then swept sideways under it with new
     orientations, at the velocity limits: the links slide along the floor, and the wrist's
     meshes stay at least d_s = 10 mm above it at every step (the first-order damper alone
@@ -482,7 +483,7 @@ def test_ur5_wrist_sweeping_over_a_floor_keeps_the_safety_distance_on_its_meshes
         robot.remove_obstacle("floor")
 
 
-def test_panda_self_avoidance_keeps_the_safety_distance_on_its_meshes(panda, rng):
+def test_panda_self_avoidance_keeps_the_safety_distance_on_its_meshes(panda, rng, both_paths):
     """Hand poses of self-colliding configurations as targets: the SRDF-enabled pairs of the
     original meshes never come closer than d_s = 10 mm (9.5 mm before the damper kept a margin
     for what its first-order prediction misses)."""

@@ -251,6 +251,14 @@ class CompiledRows:
             self._poses = obstacles.pose_version
         return False
 
+    def rows(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(G, h) at q (valid) over dt, from the core's own kinematics (the margins advance as in a
+        step; the compiled step calls the core directly, with its kinematics)."""
+        self.sync()
+        G, h = self.core.rows(q, dt)
+        self.fresh = True
+        return G, h
+
     def last(self) -> PairDistances:
         """The core's pairs of its last rows, as CollisionModel.compute gives them."""
         self.fresh = False

@@ -98,14 +98,18 @@ def unsupported(ik) -> str | None:
             return f"task {t.name}: relative to a frame"
         if getattr(t, "orientation_error_kind", "log") != "log":
             return f"task {t.name}: {t.orientation_error_kind} orientation error"
-    from ..collision.avoidance import CollisionAvoidance  # (collision imports the solvers)
-
     for c in ik.constraints:
-        if type(c) not in (JointLimits, VelocityLimits, AccelerationLimits, CollisionAvoidance):
+        if type(c) not in (JointLimits, VelocityLimits, AccelerationLimits) and not _in_core(c):
             return f"constraint {c.name}"
-    if sum(type(c) is CollisionAvoidance for c in ik.constraints) > 1:
+    if sum(map(_in_core, ik.constraints)) > 1:
         return "more than one CollisionAvoidance"
     return None
+
+
+def _in_core(c) -> bool:
+    """A constraint whose own class puts its rows in the core (``compiled_rows``: CollisionAvoidance,
+    which sits above the solvers); not a subclass, whose rows may differ."""
+    return "compiled_rows" in type(c).__dict__
 
 
 def for_solver(ik) -> "CompiledStep | None":

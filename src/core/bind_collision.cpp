@@ -101,6 +101,8 @@ void bind_collision(nb::module_& m) {
           },
           "q_next"_a, "CollisionAvoidance.holds at q_next, against the last rows().")
       .def("last_rows", [](const Avoidance& a) { return rows_out(a.rows); }, "(G, h) of the last rows()")
+      .def_prop_ro("distance_calls", [](Avoidance& a) { return a.rows.distances().distance_calls(); },
+                   "how many narrow-phase (coal) distance calls it has made")
       .def(
           "last",
           [](const Avoidance& a) {

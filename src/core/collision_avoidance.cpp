@@ -153,7 +153,6 @@ void CollisionAvoidanceRows::separate(const Eigen::VectorXd& q, double dt, const
     }
   const Eigen::VectorXd g_lower = Eigen::VectorXd::Constant(K, -kInf);
   Eigen::VectorXd x;
-  separation_qp_.reset();  // cold, as DAQP on the Python path
   const QPStatus status = separation_qp_.solve(H, c, Eigen::MatrixXd(0, nv), Eigen::VectorXd(0), G_all, g_lower,
                                                 g_upper, lower, upper, x);
   const bool usable = status == QPStatus::Solved && x.size() == nv && x.allFinite();

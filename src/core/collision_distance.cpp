@@ -152,7 +152,7 @@ void CollisionDistances::repair(int row, int pair) {
 }
 
 const NearPairs& CollisionDistances::compute(const pinocchio::Data& data, const Eigen::VectorXd& q) {
-  if (cached_ && q.size() == cached_q_.size() && q == cached_q_) return near_;
+  if (cached_ && q.size() == cached_q_.size() && (q - cached_q_).cwiseAbs().maxCoeff() <= 1e-12) return near_;
   advance_bounds(q);
   candidates(data, scratch_);
   const CollisionGeometry& g = geometry_;
@@ -166,6 +166,7 @@ const NearPairs& CollisionDistances::compute(const pinocchio::Data& data, const 
   std::vector<int> bad;
   for (int k : scratch_) {
     const coal::DistanceResult& res = pinocchio::computeDistance(g.model, data_, k);
+    ++distance_calls_;
     const double d = res.min_distance;
     lower_[k] = d;
     exact_[k] = d == d ? d : -kInf;

@@ -66,8 +66,9 @@ class CollisionDistances {
   /// An obstacle's new pose: its pairs' lower bounds drop by how far any of its points moved.
   void move_obstacle(int obstacle, const pinocchio::SE3& placement);
   /// The pairs nearer than the activation distance at q, whose joint placements are data.oMi:
-  /// distances and witness points (not the Jacobians). A call at the q of the previous one (and
-  /// no obstacle moved) returns the previous result without computing (CollisionModel's cache).
+  /// distances and witness points (not the Jacobians). A call at the q of the previous one (to
+  /// 1e-12 per coordinate: the step's q is the last q_next, its quaternions renormalised by
+  /// Robot.check_q) with no obstacle moved returns the previous result (CollisionModel's cache).
   const NearPairs& compute(const pinocchio::Data& data, const Eigen::VectorXd& q);
   /// near.jacobian from data.J (the WORLD joint Jacobians at near's configuration).
   void jacobian(const pinocchio::Data& data, NearPairs& near) const;
@@ -81,6 +82,8 @@ class CollisionDistances {
   /// w·|step| of a pair (m): how far, at most, its distance changes over the tangent step
   double motion_bound(int pair, const Eigen::VectorXd& abs_step) const;
   int nv() const { return model_.nv; }
+  /// How many narrow-phase (coal) distance calls this object has made
+  long distance_calls() const { return distance_calls_; }
   const pinocchio::Model& model() const { return model_; }
 
  private:
@@ -111,6 +114,7 @@ class CollisionDistances {
   NearPairs near_;
   Eigen::VectorXd cached_q_;
   bool cached_ = false;
+  long distance_calls_ = 0;
   std::vector<int> scratch_;
 };
 

@@ -112,6 +112,7 @@ struct WeightedStep::Impl {
   RowMatrix WJ_;
   CollisionAvoidanceRows* collision_ = nullptr;  // its rows G v ≤ h join the QP
   std::unique_ptr<DenseQP> dense_qp_;
+  bool box_sufficed_ = true;  // no collision row was active at the last step's optimum
 };
 
 // ------------------------------------------------------------------ gain ratio
@@ -440,7 +441,10 @@ void WeightedStep::step(const Vector& q, double dt, const Vector& v_prev, bool s
   Eigen::MatrixXd H = out.H;  // column-major copy for the solver
   Vector v;
   out.status = relaxed ? Status::Relaxed : Status::Ok;
-  if (s.collision_) s.collision_->rows(s.data_, q, dt);
+  if (s.collision_) {
+    s.collision_->rows(s.data_, q, dt);
+    if (!s.collision_->h().size()) s.box_sufficed_ = true;
+  }
   const bool solved = s.collision_ && s.collision_->h().size() ? s.solve_with_collision(H, out, v)
                                                                : s.qp_->solve(H, out.c, out.lower, out.upper, v, out.backend_status);
   if (!solved) {
@@ -466,11 +470,11 @@ void WeightedStep::Impl::integrate(const Vector& q, const Vector& v, double dt, 
 
 bool WeightedStep::Impl::solve_with_collision(const Eigen::MatrixXd& H, StepOutput& out, Vector& v) {
   // the QP with the collision rows (DAQP with G v ≤ h on the Python path): the box QP's optimum where
-  // it meets every row (rows inactive at the optimum change nothing; most steps near contact), else
-  // the general dense QP; an infeasible one (a joint-limit gain below 1 at a limit) keeps its
-  // best-effort answer
+  // it meets every row (rows inactive at the optimum change nothing: most steps near contact; tried
+  // when no row was active at the last step), else the general dense QP; an infeasible one (a
+  // joint-limit gain below 1 at a limit) keeps its best-effort answer
   const int nv = model_.nv;
-  if (qp_->solve(H, out.c, out.lower, out.upper, v, out.backend_status) &&
+  if (box_sufficed_ && qp_->solve(H, out.c, out.lower, out.upper, v, out.backend_status) &&
       (collision_->G() * v - collision_->h()).maxCoeff() <= 0.0)
     return true;
   const Eigen::MatrixXd G = collision_->G();
@@ -478,6 +482,7 @@ bool WeightedStep::Impl::solve_with_collision(const Eigen::MatrixXd& H, StepOutp
   const QPStatus status = dense_qp_->solve(H, out.c, Eigen::MatrixXd(0, nv), Vector(0), G, g_lower, collision_->h(),
                                            out.lower, out.upper, v);
   out.backend_status = status_name(status);
+  box_sufficed_ = status == QPStatus::Solved && (dense_qp_->z().size() == 0 || dense_qp_->z().cwiseAbs().maxCoeff() == 0.0);
   if (status == QPStatus::Solved) return true;
   if (status == QPStatus::Infeasible && v.size() == nv && v.allFinite()) {
     out.status = Status::Infeasible;
@@ -515,6 +520,7 @@ void WeightedStep::reset() {
   if (s.gain_ratio_) s.gain_ratio_->reset();
   s.qp_->reset();
   if (s.dense_qp_) s.dense_qp_->reset();
+  s.box_sufficed_ = true;
 }
 
 // ------------------------------------------------------------------ the public class
