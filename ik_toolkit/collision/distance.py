@@ -24,6 +24,7 @@ from __future__ import annotations
 import weakref
 from dataclasses import dataclass, replace
 
+import coal
 import numpy as np
 import pinocchio as pin
 
@@ -195,9 +196,12 @@ class CollisionModel:
         self.geometry_data = gm.createData()
         for request in self.geometry_data.distanceRequests:
             # coal's default 1e-6 leaves distance noise that swamps finite differences; the
-            # tighter tolerance costs nothing measurable on convex shapes.
+            # tighter tolerance costs nothing measurable on convex shapes. GJK starts from the
+            # pair's last answer (its direction and support vertices): on Talos's hulls of up to
+            # 950 vertices that halves a call.
             request.gjk_tolerance = _GJK_TOLERANCE
             request.epa_tolerance = _GJK_TOLERANCE
+            request.gjk_initial_guess = coal.GJKInitialGuess.CachedGuess
         self._names = [o.name for o in gm.geometryObjects]
         self._first = np.array([p.first for p in gm.collisionPairs], dtype=int)
         self._second = np.array([p.second for p in gm.collisionPairs], dtype=int)
@@ -352,9 +356,10 @@ class CollisionModel:
         if len(candidates):
             pin.updateGeometryPlacements(robot.model, robot.data, gm, gd)
         kept, dist, pa, normal, bad = [], [], [], [], []
-        lower, deepest = self._lower, self._reach_list
+        lower, deepest, requests = self._lower, self._reach_list, gd.distanceRequests
         for k in candidates.tolist():
             res = pin.computeDistance(gm, gd, k)
+            requests[k].updateGuess(res)
             d = res.min_distance
             lower[k] = d
             if d < activation_distance or d != d:  # NaN is kept, for repair

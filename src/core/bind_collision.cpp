@@ -50,27 +50,10 @@ void bind_collision(nb::module_& m) {
               double approach_speed, double self_margin_cap, const Eigen::VectorXd& velocity_limit,
               const std::vector<int>& q_index, const std::vector<int>& v_index, const Eigen::VectorXd& lower,
               const Eigen::VectorXd& upper, double tolerance) {
-             ikt::CollisionGeometry g;
-             g.model = ikt::copy_python_geometry_model(geometry_model.ptr());
-             g.n_robot_geometries = n_robot_geometries;
-             g.n_self_pairs = n_self_pairs;
-             g.weights = weights;
-             g.radius = radius;
-             g.centre = centre;
-             g.box_min = box_min;
-             g.box_max = box_max;
-             g.extent = extent;
-             ikt::AvoidanceSettings s;
-             s.safety_distance = safety_distance;
-             s.influence_distance = influence_distance;
-             s.approach_speed = approach_speed;
-             s.self_margin_cap = self_margin_cap;
-             s.velocity_limit = velocity_limit;
-             s.q_index = q_index;
-             s.v_index = v_index;
-             s.lower = lower;
-             s.upper = upper;
-             s.tolerance = tolerance;
+             ikt::CollisionGeometry g{ikt::copy_python_geometry_model(geometry_model.ptr()), n_robot_geometries,
+                                      n_self_pairs, weights, radius, centre, box_min, box_max, extent};
+             ikt::AvoidanceSettings s{safety_distance, influence_distance, approach_speed, self_margin_cap,
+                                      velocity_limit, q_index, v_index, lower, upper, tolerance};
              new (self) Avoidance(ikt::copy_python_model(model.ptr()), std::move(g), pair_rows, std::move(s));
            },
            "model"_a, "geometry_model"_a, "n_robot_geometries"_a, "n_self_pairs"_a, "weights"_a, "radius"_a,

@@ -30,9 +30,10 @@ CollisionDistances::CollisionDistances(const pinocchio::Model& model, CollisionG
     throw std::invalid_argument("box_min, box_max and extent must have one entry per obstacle");
   for (int k : rows_)
     if (k < 0 || k >= P) throw std::invalid_argument("pair row out of range");
-  for (auto& request : data_.distanceRequests) {  // as distance.py: coal's default 1e-6 leaves noise
-    request.gjk_tolerance = kGjkTolerance;
+  for (auto& request : data_.distanceRequests) {  // as distance.py: coal's default 1e-6 leaves noise,
+    request.gjk_tolerance = kGjkTolerance;        // and GJK starts from the pair's last answer
     request.epa_tolerance = kGjkTolerance;
+    request.gjk_initial_guess = coal::GJKInitialGuess::CachedGuess;
   }
   sparse_weights_.resize(P);
   for (int k = 0; k < P; ++k)
@@ -166,6 +167,7 @@ const NearPairs& CollisionDistances::compute(const pinocchio::Data& data, const 
   std::vector<int> bad;
   for (int k : scratch_) {
     const coal::DistanceResult& res = pinocchio::computeDistance(g.model, data_, k);
+    data_.distanceRequests[k].updateGuess(res);
     ++distance_calls_;
     const double d = res.min_distance;
     lower_[k] = d;
