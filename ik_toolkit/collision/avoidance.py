@@ -215,7 +215,6 @@ class CollisionAvoidance(Constraint):
                 f"influence_distance={self.influence_distance}, approach_speed={self.approach_speed})")
 
 
-
 class CompiledRows:
     """A CollisionAvoidance's rows in the compiled core (src/core/collision_avoidance.hpp), built
     from ``CollisionModel.of(robot)`` with the robot's obstacles, and kept in step with them: a
