@@ -24,6 +24,7 @@ from __future__ import annotations
 import weakref
 from dataclasses import dataclass, replace
 
+import coal
 import numpy as np
 import pinocchio as pin
 
@@ -195,9 +196,12 @@ class CollisionModel:
         self.geometry_data = gm.createData()
         for request in self.geometry_data.distanceRequests:
             # coal's default 1e-6 leaves distance noise that swamps finite differences; the
-            # tighter tolerance costs nothing measurable on convex shapes.
+            # tighter tolerance costs nothing measurable on convex shapes. GJK starts from the
+            # pair's last answer (its direction and support vertices): on Talos's hulls of up to
+            # 950 vertices that halves a call.
             request.gjk_tolerance = _GJK_TOLERANCE
             request.epa_tolerance = _GJK_TOLERANCE
+            request.gjk_initial_guess = coal.GJKInitialGuess.CachedGuess
         self._names = [o.name for o in gm.geometryObjects]
         self._first = np.array([p.first for p in gm.collisionPairs], dtype=int)
         self._second = np.array([p.second for p in gm.collisionPairs], dtype=int)
@@ -283,6 +287,18 @@ class CollisionModel:
         self._cache = (key, result)
         return result
 
+    def core_arrays(self, obstacles: ObstacleSet, pairs: str) -> dict:
+        """What the compiled core's CollisionAvoidance (src/core/collision_distance.hpp) reads of this
+        geometry with `obstacles` mirrored in, as keyword arguments: the geometry model, the sphere
+        centres (robot objects in their joint's frame, obstacles in their own), radii, the obstacles'
+        boxes and extents, the pairs' motion-bound weights, and the rows of kind `pairs`."""
+        gm = self.mirror(obstacles)
+        return dict(geometry_model=gm, n_robot_geometries=self.n_robot_geometries, n_self_pairs=self.n_self_pairs,
+                    weights=self._weights, radius=self._radius,
+                    centre=np.concatenate((self._robot_centre, self._obstacle_centre_local)),
+                    box_min=self._obstacle_box_min, box_max=self._obstacle_box_max,
+                    extent=np.array(self._obstacle_extent, dtype=float), rows=self._pair_rows[pairs].tolist())
+
     def motion_bound(self, pair_index: np.ndarray, step: np.ndarray) -> np.ndarray:
         """How far (m), at most, the distance of pairs `pair_index` changes over a tangent step (nv,)
         (the bound of :mod:`.motion_bound`, w·|step|)."""
@@ -340,9 +356,10 @@ class CollisionModel:
         if len(candidates):
             pin.updateGeometryPlacements(robot.model, robot.data, gm, gd)
         kept, dist, pa, normal, bad = [], [], [], [], []
-        lower, deepest = self._lower, self._reach_list
+        lower, deepest, requests = self._lower, self._reach_list, gd.distanceRequests
         for k in candidates.tolist():
             res = pin.computeDistance(gm, gd, k)
+            requests[k].updateGuess(res)
             d = res.min_distance
             lower[k] = d
             if d < activation_distance or d != d:  # NaN is kept, for repair
