@@ -96,6 +96,11 @@ def unsupported(ik) -> str | None:
         return "velocity-level tasks in the gain ratio's merit"
     if not ik.damping > 0:  # H = JᵀWJ + λ M is then positive definite: one solution, the same on both paths
         return "no damping (the QP may have many solutions)"
+    return unsupported_stack(ik)
+
+
+def unsupported_stack(ik) -> str | None:
+    """Why the core cannot evaluate this DifferentialIK's tasks and constraints (None: it can)."""
     for t in ik.tasks:
         kind = type(t)
         if kind not in (FrameTask, PositionTask, OrientationTask, PostureTask, CoMTask):
@@ -195,8 +200,9 @@ class CompiledStep:
             core.set_posture(i, exact(t.target), t._idx.tolist(), bool(t._lie), bool(t._all))
         self._keys[i], self._held[i] = key, tuple(held)
 
-    def step(self, q: np.ndarray, dt: float):
-        """The step from q (validated) over dt: a StepResult equal to the Python path's."""
+    def sync(self) -> bool:
+        """Point the core at the tasks' current arrays; True when every target object is the one
+        of the previous step (for the gain ratio)."""
         ik = self.ik
         robot = ik.robot
         same_targets = True  # every target object is the one of the previous step
@@ -212,6 +218,13 @@ class CompiledStep:
                     self._push(i, t, key)
             now = self._read_all()
         self._last = now
+        return same_targets
+
+    def step(self, q: np.ndarray, dt: float):
+        """The step from q (validated) over dt: a StepResult equal to the Python path's."""
+        ik = self.ik
+        robot = ik.robot
+        same_targets = self.sync()
         q_next, v, status, values, H, c, lower, upper, lam, backend_status = self.core.step(q, float(dt), ik.v_prev, same_targets)
         if ik.damping_control is not None:
             ik.damping_control.value = lam

@@ -66,6 +66,7 @@ int import_numpy() {
 // The parts of the core bound in their own files (src/core/bind_<part>.cpp): one declaration here
 // and one call in NB_MODULE each.
 void bind_dense_qp(nb::module_& m);
+void bind_cascade(nb::module_& m);
 
 NB_MODULE(_core, m) {
   if (import_numpy() < 0) throw nb::python_error();
@@ -126,4 +127,5 @@ NB_MODULE(_core, m) {
       .def("reset", &ikt::WeightedStep::reset)
       .def_prop_ro("damping", &ikt::WeightedStep::damping)
       .def_prop_ro("rows", &ikt::WeightedStep::rows);
+  bind_cascade(m);
 }

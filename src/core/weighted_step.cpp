@@ -86,6 +86,11 @@ struct WeightedStep::Impl {
        const Vector& lower, const Vector& upper, double damping, const Vector& damping_unit, bool adapt_damping,
        double tolerance, const std::string& solver);
   void evaluate_tasks(const Vector& q, Vector& r, RowMatrix& J);
+  /// One task's rows at the kinematics in data_ (its Jacobian rows too where `jacobian`).
+  void evaluate_task(const Task& t, const Vector& q, Eigen::Ref<Vector> res, Eigen::Ref<RowMatrix> rows, bool jacobian);
+  bool evaluate(const Vector& q, double dt, const Vector& v_prev, Vector& r, RowMatrix& J, Vector& e, Vector& w,
+                Vector& lower, Vector& upper);
+  void integrate(const Vector& q, const Vector& v, double dt, Vector& q_next) const;
   bool evaluate_bounds(const Vector& q, double dt, const Vector& v_prev, Vector& lower, Vector& upper);
 
   pinocchio::Model model_;
@@ -265,46 +270,52 @@ void WeightedStep::add_acceleration_limits(const Vector& limits) {
 }
 
 void WeightedStep::Impl::evaluate_tasks(const Vector& q, Vector& r, RowMatrix& J) {
-  using pinocchio::LOCAL_WORLD_ALIGNED;
   if (needs_jacobians_) pinocchio::computeJointJacobians(model_, data_, q);
   if (needs_com_) pinocchio::jacobianCenterOfMass(model_, data_, q, false);
-  for (const Task& t : tasks_) {
-    auto rows = J.middleRows(t.row, t.dim);
-    auto res = r.segment(t.row, t.dim);
+  for (const Task& t : tasks_) evaluate_task(t, q, r.segment(t.row, t.dim), J.middleRows(t.row, t.dim), true);
+}
+
+void WeightedStep::Impl::evaluate_task(const Task& t, const Vector& q, Eigen::Ref<Vector> res, Eigen::Ref<RowMatrix> rows,
+                                       bool jacobian) {
+  using pinocchio::LOCAL_WORLD_ALIGNED;
+  {
     switch (t.kind) {
       case TaskKind::FramePose:
       case TaskKind::FrameSE3:
       case TaskKind::Position:
       case TaskKind::Orientation: {
         const pinocchio::SE3& oMf = pinocchio::updateFramePlacement(model_, data_, t.frame);
-        J6_.setZero();
-        pinocchio::getFrameJacobian(model_, data_, t.frame, LOCAL_WORLD_ALIGNED, J6_);
+        if (jacobian) {
+          J6_.setZero();
+          pinocchio::getFrameJacobian(model_, data_, t.frame, LOCAL_WORLD_ALIGNED, J6_);
+        }
         if (t.kind == TaskKind::FrameSE3) {  // r = log6(T_t⁻¹ T), J = Jlog6 · J^LOCAL
           const pinocchio::SE3 T_target{Eigen::Matrix3d(RowMap3(t.R_target)), Eigen::Vector3d(Map3(t.p_target))};
           const pinocchio::SE3 tMf = T_target.actInv(oMf);
+          res = pinocchio::log6(tMf).toVector();
+          if (!jacobian) break;
           const Eigen::Matrix3d Rt = oMf.rotation().transpose();
           Eigen::Matrix<double, 6, Eigen::Dynamic> J_local(6, model_.nv);
           J_local.topRows<3>().noalias() = Rt * J6_.topRows<3>();
           J_local.bottomRows<3>().noalias() = Rt * J6_.bottomRows<3>();
-          res = pinocchio::log6(tMf).toVector();
           Eigen::Matrix<double, 6, 6> Jlog;
           pinocchio::Jlog6(tMf, Jlog);
           rows.noalias() = Jlog * J_local;
         } else if (t.kind == TaskKind::Position) {  // r = p + R o − p_t, J = J_lin − S(R o) J_ang
           const Eigen::Vector3d arm = oMf.rotation() * Map3(t.offset);
           res = oMf.translation() + arm - Map3(t.p_target);
+          if (!jacobian) break;
           rows = J6_.topRows<3>();
           rows.noalias() -= pinocchio::skew(arm) * J6_.bottomRows<3>();
         } else {  // log3(R R_tᵀ), ė = Jlog3(R_e)ᵀ ω
           const Eigen::Matrix3d R_e = oMf.rotation() * RowMap3(t.R_target).transpose();
+          const int o = t.kind == TaskKind::FramePose ? 3 : 0;
+          if (o) res.head<3>() = oMf.translation() - Map3(t.p_target);
+          res.segment<3>(o) = pinocchio::log3(R_e);
+          if (!jacobian) break;
           Eigen::Matrix3d Jlog;
           pinocchio::Jlog3(R_e, Jlog);
-          const int o = t.kind == TaskKind::FramePose ? 3 : 0;
-          if (o) {
-            res.head<3>() = oMf.translation() - Map3(t.p_target);
-            rows.topRows<3>() = J6_.topRows<3>();
-          }
-          res.segment<3>(o) = pinocchio::log3(R_e);
+          if (o) rows.topRows<3>() = J6_.topRows<3>();
           rows.middleRows<3>(o).noalias() = Jlog.transpose() * J6_.bottomRows<3>();
         }
         break;
@@ -313,11 +324,11 @@ void WeightedStep::Impl::evaluate_tasks(const Vector& q, Vector& r, RowMatrix& J
         Vector diff(model_.nv);
         const Eigen::Map<const Vector> q_target(t.q_target, model_.nq);
         pinocchio::difference(model_, q_target, q, diff);
-        if (t.lie) {
+        if (jacobian && t.lie) {
           Eigen::MatrixXd D = Eigen::MatrixXd::Zero(model_.nv, model_.nv);
           pinocchio::dDifference(model_, q_target, q, D, pinocchio::ARG1);
           for (int k = 0; k < t.dim; ++k) rows.row(k) = D.row(t.index[k]);
-        } else {
+        } else if (jacobian) {
           rows.setZero();
           for (int k = 0; k < t.dim; ++k) rows(k, t.index[k]) = 1.0;
         }
@@ -330,7 +341,7 @@ void WeightedStep::Impl::evaluate_tasks(const Vector& q, Vector& r, RowMatrix& J
       }
       case TaskKind::CoM:
         res = data_.com[0] - Map3(t.p_target);
-        rows = data_.Jcom;
+        if (jacobian) rows = data_.Jcom;
         break;
     }
   }
@@ -402,12 +413,12 @@ bool WeightedStep::Impl::evaluate_bounds(const Vector& q, double dt, const Vecto
   return relaxed;
 }
 
-void WeightedStep::step(const Vector& q, double dt, const Vector& v_prev, bool same_targets, StepOutput& out) {
-  Impl& s = *impl_;
-  const int nv = s.model_.nv;
-  if (q.size() != s.model_.nq) throw std::invalid_argument("q must have size nq");
+bool WeightedStep::Impl::evaluate(const Vector& q, double dt, const Vector& v_prev, Vector& r, RowMatrix& J, Vector& e,
+                                  Vector& w, Vector& lower, Vector& upper) {
+  const int nv = model_.nv;
+  if (q.size() != model_.nq) throw std::invalid_argument("q must have size nq");
   if (v_prev.size() != nv) throw std::invalid_argument("v_prev must have size nv");
-  for (const Task& t : s.tasks_) {
+  for (const Task& t : tasks_) {
     const bool framed = t.kind != TaskKind::Posture && t.kind != TaskKind::CoM;
     const bool ready = t.weights && (t.kind == TaskKind::Posture ? t.q_target != nullptr
                                      : t.kind == TaskKind::Orientation ? t.R_target != nullptr
@@ -415,18 +426,36 @@ void WeightedStep::step(const Vector& q, double dt, const Vector& v_prev, bool s
                                      : t.p_target && (!framed || t.R_target));
     if (!ready) throw std::logic_error("a task of the compiled step has no target or weights");
   }
-  out.residual.resize(s.rows_);
-  out.jacobian.resize(s.rows_, nv);
-  s.evaluate_tasks(q, out.residual, out.jacobian);
-  // ẋ* = ẋ_d − K r, H = Jᵀ W J + λ·unit, c = −(W J)ᵀ ẋ*
-  s.e_.resize(s.rows_);
-  s.w_.resize(s.rows_);
-  for (const Task& t : s.tasks_) {
+  r.resize(rows_);
+  J.resize(rows_, nv);
+  evaluate_tasks(q, r, J);
+  // ẋ* = ẋ_d − K r
+  e.resize(rows_);
+  w.resize(rows_);
+  for (const Task& t : tasks_) {
     const double rate = t.gain < 0.0 ? -1.0 / dt : -t.gain;
-    s.e_.segment(t.row, t.dim) = out.residual.segment(t.row, t.dim) * rate;
-    if (t.feedforward) s.e_.segment(t.row, t.dim) += Eigen::Map<const Vector>(t.feedforward, t.dim);
-    s.w_.segment(t.row, t.dim) = Eigen::Map<const Vector>(t.weights, t.dim);
+    e.segment(t.row, t.dim) = r.segment(t.row, t.dim) * rate;
+    if (t.feedforward) e.segment(t.row, t.dim) += Eigen::Map<const Vector>(t.feedforward, t.dim);
+    w.segment(t.row, t.dim) = Eigen::Map<const Vector>(t.weights, t.dim);
   }
+  return evaluate_bounds(q, dt, v_prev, lower, upper);
+}
+
+void WeightedStep::Impl::integrate(const Vector& q, const Vector& v, double dt, Vector& q_next) const {
+  q_next.resize(model_.nq);
+  if (dt != 1.0) {
+    pinocchio::integrate(model_, q, (v * dt).eval(), q_next);
+  } else {
+    pinocchio::integrate(model_, q, v, q_next);
+  }
+  q_next = q_next.cwiseMax(q_lower_.cwiseMin(q)).cwiseMin(q_upper_.cwiseMax(q));
+}
+
+void WeightedStep::step(const Vector& q, double dt, const Vector& v_prev, bool same_targets, StepOutput& out) {
+  Impl& s = *impl_;
+  const int nv = s.model_.nv;
+  // H = Jᵀ W J + λ·unit, c = −(W J)ᵀ ẋ*
+  const bool relaxed = s.evaluate(q, dt, v_prev, out.residual, out.jacobian, s.e_, s.w_, out.lower, out.upper);
   s.WJ_ = s.w_.asDiagonal() * out.jacobian;
   out.H.resize(nv, nv);
   out.H.noalias() = out.jacobian.transpose() * s.WJ_;
@@ -435,7 +464,6 @@ void WeightedStep::step(const Vector& q, double dt, const Vector& v_prev, bool s
   out.H.diagonal() += lambda * s.damping_unit_;
   out.damping = lambda;
   out.c.noalias() = -(s.WJ_.transpose() * s.e_);
-  const bool relaxed = s.evaluate_bounds(q, dt, v_prev, out.lower, out.upper);
   Eigen::MatrixXd H = out.H;  // column-major copy for the solver
   Vector v;
   const bool solved = s.qp_->solve(H, out.c, out.lower, out.upper, v, out.backend_status);
@@ -445,16 +473,7 @@ void WeightedStep::step(const Vector& q, double dt, const Vector& v_prev, bool s
     out.status = Status::SolverFailed;
   }
   out.v = v.cwiseMax(out.lower).cwiseMin(out.upper);
-  // q ⊕ v·dt, bounded coordinates kept inside [min(q_low, q), max(q_high, q)]
-  Vector q_next(s.model_.nq);
-  const auto integrate = [&]() {
-    if (dt != 1.0) {
-      pinocchio::integrate(s.model_, q, (out.v * dt).eval(), q_next);
-    } else {
-      pinocchio::integrate(s.model_, q, out.v, q_next);
-    }
-    out.q_next = q_next.cwiseMax(s.q_lower_.cwiseMin(q)).cwiseMin(s.q_upper_.cwiseMax(q));
-  };
+  const auto integrate = [&]() { s.integrate(q, out.v, dt, out.q_next); };  // q ⊕ v·dt within the limits
   integrate();
   // safeguard.py's guarantees (this step has no correction and no position-level checks): q_next
   // and v finite, else v = 0 (q stays) and solver_failed; a fallback step within the fallback box,
@@ -504,6 +523,50 @@ int WeightedStep::task_dim(int task) const { return checked(impl_->tasks_, task)
 int WeightedStep::nq() const { return impl_->model_.nq; }
 double WeightedStep::damping() const { return impl_->gain_ratio_ ? impl_->gain_ratio_->value() : impl_->damping_; }
 int WeightedStep::rows() const { return impl_->rows_; }
+int WeightedStep::nv() const { return impl_->model_.nv; }
+
+bool WeightedStep::evaluate(const Vector& q, double dt, const Vector& v_prev, Vector& r, RowMatrix& J, Vector& e,
+                            Vector& w, Vector& lower, Vector& upper) {
+  return impl_->evaluate(q, dt, v_prev, r, J, e, w, lower, upper);
+}
+
+void WeightedStep::evaluate_tasks(const Vector& q, const std::vector<int>& tasks, Vector& r, RowMatrix* J) {
+  Impl& s = *impl_;
+  if (q.size() != s.model_.nq) throw std::invalid_argument("q must have size nq");
+  bool frames = false, com = false;
+  int dim = 0;
+  for (int i : tasks) {
+    const Task& t = checked(s.tasks_, i);
+    frames = frames || (t.kind != TaskKind::Posture && t.kind != TaskKind::CoM);
+    com = com || t.kind == TaskKind::CoM;
+    dim += t.dim;
+  }
+  if (J) {
+    if (frames) pinocchio::computeJointJacobians(s.model_, s.data_, q);
+    if (com) pinocchio::jacobianCenterOfMass(s.model_, s.data_, q, false);
+  } else {
+    if (frames) pinocchio::forwardKinematics(s.model_, s.data_, q);
+    if (com) pinocchio::centerOfMass(s.model_, s.data_, q, false);
+  }
+  r.resize(dim);
+  RowMatrix none;
+  if (J) J->resize(dim, s.model_.nv);
+  int row = 0;
+  for (int i : tasks) {
+    const Task& t = s.tasks_[i];
+    s.evaluate_task(t, q, r.segment(row, t.dim), J ? J->middleRows(row, t.dim) : none.middleRows(0, 0), J != nullptr);
+    row += t.dim;
+  }
+}
+
+void WeightedStep::integrate(const Vector& q, const Vector& v, double dt, Vector& q_next) const {
+  impl_->integrate(q, v, dt, q_next);
+}
+
+void WeightedStep::difference(const Vector& q0, const Vector& q1, Vector& d) const {
+  d.resize(impl_->model_.nv);
+  pinocchio::difference(impl_->model_, q0, q1, d);
+}
 const std::vector<int>& WeightedStep::task_rows() const { return impl_->task_rows_; }
 
 }  // namespace ikt

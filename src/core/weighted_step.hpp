@@ -72,6 +72,20 @@ class WeightedStep {
   /// First row of each task in the stack, then the number of rows.
   const std::vector<int>& task_rows() const;
 
+  // The parts of a step, for the strict cascade (cascade.hpp), which solves the same stack:
+  /// The stack at q: residuals r and Jacobians J, desired rates e = ẋ_d − K r, row weights w, and
+  /// the bounds of v intersected in rank order; returns whether a conflict relaxed them.
+  bool evaluate(const Vector& q, double dt, const Vector& v_prev, Vector& r, RowMatrix& J, Vector& e, Vector& w,
+                Vector& lower, Vector& upper);
+  /// The residuals of the tasks `tasks` at q, stacked in that order, and their Jacobians when J is
+  /// not null (null: forward kinematics only).
+  void evaluate_tasks(const Vector& q, const std::vector<int>& tasks, Vector& r, RowMatrix* J);
+  /// q ⊕ v·dt, the bounded coordinates kept inside [min(q_low, q), max(q_high, q)].
+  void integrate(const Vector& q, const Vector& v, double dt, Vector& q_next) const;
+  /// q1 ⊖ q0 (size nv).
+  void difference(const Vector& q0, const Vector& q1, Vector& d) const;
+  int nv() const;
+
  private:
   struct Impl;
   std::unique_ptr<Impl> impl_;

@@ -29,6 +29,7 @@ from ..gain_ratio import GainRatioDamping
 from ..qp import make_backend
 from ..result import HierarchicalStepResult, LevelReport, StepStatus
 from ..safeguard import secure
+from .core import for_cascade
 from .least_squares import LevelLS, closed_forms, least_squares
 from .level_qp import LevelSolver
 from .numerics import HARD_TOL, QP_TOLERANCE, inside
@@ -153,7 +154,13 @@ class TaskHierarchy:
         # above stay exact: a level's ratio there also reads the second-order effect of the motion
         # of the levels below it, which its own damping cannot remove.
         self.damping_control = GainRatioDamping(ik.damping, ik._target_tasks) if adapt_damping and self.levels[-1].equality else None
+        #: the stack's evaluation, one-shot QP and projection in ik_toolkit._core (``core.py``), or None:
+        #: the Python path (``ik.cascade.core = None`` puts one instance on it)
+        self.core = None
         self.reset()
+        self.core = for_cascade(self)
+        if self.core is not None:
+            self.one_shot_qp.qp = self.core.one_shot
         self.one_shot = True
 
     @property
@@ -173,17 +180,24 @@ class TaskHierarchy:
         self._shot: int | None = None  # the level to solve in one shot with the levels above at the next step
         if self.damping_control is not None:
             self.damping_control.reset()
+        if self.core is not None:
+            self.core.reset()
 
     def step(self, q: np.ndarray, dt: float) -> HierarchicalStepResult:
-        ik, robot = self.ik, self.ik.robot
-        robot.update(q, copy=False)  # (q: DifferentialIK.step's validated copy)
-        values, J, e, w, r = ik._stack_tasks(dt)
+        ik, robot, core = self.ik, self.ik.robot, self.core
+        if core is None:
+            robot.update(q, copy=False)  # (q: DifferentialIK.step's validated copy)
+            values, J, e, w, r = ik._stack_tasks(dt)
+        else:  # (bounds only: the core's constraints)
+            values, J, e, w, r, lower, upper, relaxed = core.evaluate(q, dt)
+            G = h = A = b = None
         control, damping = self.damping_control, None
         if control is not None:  # the last level's rows
             rows = self.levels[-1].eq_rows
             r_last, w_last = r[rows], ik.merit_weights(w)[rows]
             damping = control.update(q, r_last, w_last)
-        lower, upper, G, h, A, b, relaxed = ik._evaluate_constraints(q, dt)
+        if core is None:
+            lower, upper, G, h, A, b, relaxed = ik._evaluate_constraints(q, dt)
         v, status, reports, qp, backend_status = self.solve(J, e, w, values, dt, lower, upper, G, h, A, b, damping)
         if relaxed and status == StepStatus.OK:
             status = StepStatus.RELAXED
@@ -192,7 +206,10 @@ class TaskHierarchy:
         q_plain = ik._integrate(q, v, dt)
         q_next = q_plain
         if self.strict and self.projection_iterations > 0:
-            q_next = self.projection.project(q_plain, v, dt, lower, upper, values, J, w, r, G)
+            if core is None:
+                q_next = self.projection.project(q_plain, v, dt, lower, upper, values, J, w, r, G)
+            else:
+                q_next = core.project(self.projection, q_plain, v, dt, lower, upper, values, J, w, r)
         # (the guarantees: a projection that breaks the velocity box or a collision distance is undone)
         v, q_next, status = secure(ik, q, v, q_next, dt, lower, upper, status, q_next is not q_plain)
         if control is not None and self._last_moved:  # (a last level with no freedom left took no step of its own)

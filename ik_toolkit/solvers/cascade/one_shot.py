@@ -41,10 +41,16 @@ class OneShot:
         upto: level k -> the rows of the stack of levels 0 … k (those the one shot may solve).
         level_dims: level k -> the number of its (equality) rows.
         tolerance: DAQP's primal tolerance.
+
+    Attributes:
+        qp: None (DAQP), or the compiled core's QP, ``qp(EB, ec, p, lower, upper, λ, proximal)`` ->
+            (v, the bounds' multipliers) or None (``core.CascadeCore.one_shot``), for QPs without
+            hard equalities.
     """
 
     def __init__(self, upto: dict, level_dims: list[int], tolerance: float) -> None:
         self.upto, self.level_dims, self.tolerance = upto, level_dims, tolerance
+        self.qp = None
         self.reset()
 
     def reset(self) -> None:
@@ -64,6 +70,12 @@ class OneShot:
             EB, ec = np.concatenate((A, EB)), np.concatenate((b, ec))
         m, n = EB.shape
         p = self.level_dims[k]
+        prox = 0.0 if lam >= MU else MU  # (the Hessian's largest entry is 1)
+        if self.qp is not None and A is None:
+            out = self.qp(EB, ec, p, lower, upper, lam, prox)
+            if out is None:
+                return None
+            return self._result(EB, out[0], np.abs(out[1]), last)
         hi, lo = np.concatenate((upper, ec)), np.concatenate((lower, ec))
         model = self._model
         try:
@@ -83,7 +95,6 @@ class OneShot:
                     sense[ids[own]] = daqp_active(sides[own])
                 model = daqp.Model()
                 model.setup(H, np.zeros(n + p), A, hi, lo, sense)
-                prox = 0.0 if lam >= MU else MU  # (the Hessian's largest entry is 1)
                 model.settings = {"primal_tol": self.tolerance, "eps_prox": prox, "eta_prox": PROX_ETA,
                                   "time_limit": time_cap(n + p, m)}
                 self._model = ((k, n, m, lam), model, A)
@@ -94,7 +105,12 @@ class OneShot:
         if exitflag < 1 or not math.isfinite(np.dot(x, x)):
             self._model = None
             return None
-        v, size = x[:n], np.abs(info["lam"][:n])  # (the bounds' multipliers)
+        return self._result(EB, x[:n], np.abs(info["lam"][:n]), last)
+
+    @staticmethod
+    def _result(EB, v, size, last: bool):
+        """solve's answer from the QP's v and the sizes of its bounds' multipliers."""
+        n = v.shape[0]
         top = largest(size)
         again = top > 0.0  # (no bound active: the closed forms are exact and cheaper next step)
         if last:

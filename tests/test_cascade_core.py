@@ -1,0 +1,209 @@
+"""The strict cascade's compiled parts (solvers/cascade/core.py) against the pure-Python reference.
+
+Both paths step from the same configurations (the Python path's trajectory) with the same
+history and must agree on v and q to 1e-9, on the task values, the status and the level reports;
+along its own trajectory the compiled path holds the soles to 1e-6 m and the limits.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import ik_toolkit as ikt
+from ik_toolkit.solvers import compiled
+from ik_toolkit.solvers.cascade import one_shot as one_shot_module
+
+DT = 0.01
+TOL = 1e-9
+FEET = ("left_sole_link", "right_sole_link")
+HAND = "gripper_right_base_link"
+
+needs_core = pytest.mark.skipif(compiled.core() is None or compiled.pure_python_forced(),
+                                reason="the compiled core is not built, or IKT_PURE_PYTHON is set")
+
+
+def talos_stack(robot, hand_last: bool = False):
+    """benchmarks/talos_wholebody.py's strict stack: soles 0, CoM 1, hand 2, posture 3 (none with
+    hand_last: the hand is then the last level, with the damping)."""
+    q0 = robot.home
+    robot.update(q0)
+    com = robot.com().copy()
+    tasks = [ikt.FrameTask(f, robot.frame_pose(q0, f), priority=0, name=f) for f in FEET]
+    tasks += [ikt.CoMTask(com, priority=1), ikt.FrameTask(HAND, position_weight=1.0, orientation_weight=0.01, priority=2)]
+    if not hand_last:
+        tasks.append(ikt.PostureTask(q0, priority=3))
+    return tasks, [ikt.JointLimits(), ikt.VelocityLimits()]
+
+
+def twins(robot, make_stack, monkeypatch, **kwargs):
+    """(Python-path ik, compiled-path ik, tasks of each) for the same strict stack."""
+    pair = []
+    for path in ("python", "compiled"):
+        tasks, constraints = make_stack()
+        with monkeypatch.context() as m:
+            if path == "python":
+                m.setenv("IKT_PURE_PYTHON", "1")
+            ik = ikt.DifferentialIK(robot, tasks, constraints, hierarchy="strict", **kwargs)
+        assert (ik.cascade.core is None) == (path == "python")
+        pair.append((ik, tasks))
+    return pair
+
+
+def gap(x, y) -> float:
+    return float(np.max(np.abs(np.asarray(x) - np.asarray(y)), initial=0.0))
+
+
+def assert_same_step(a, b):
+    assert b.status == a.status
+    assert gap(b.v, a.v) <= TOL and gap(b.q, a.q) <= TOL, (gap(b.v, a.v), gap(b.q, a.q))
+    assert b.values.keys() == a.values.keys()
+    for name, value in a.values.items():
+        assert gap(b.values[name].residual, value.residual) <= 1e-12
+        assert gap(b.values[name].jacobian, value.jacobian) <= 1e-12
+    assert len(b.levels) == len(a.levels)
+    for la, lb in zip(a.levels, b.levels):
+        assert (lb.priority, lb.tasks, lb.method, lb.free_dims) == (la.priority, la.tasks, la.method, la.free_dims)
+        assert lb.residual == pytest.approx(la.residual, rel=1e-6, abs=1e-9)
+
+
+def hand_targets(robot, n: int, seed: int):
+    hand = robot.frame_pose(robot.home, HAND)
+    rng = np.random.default_rng(seed)
+    low, high = np.array([-0.1, -0.2, -0.2]), np.array([0.3, 0.2, 0.3])
+    return [pin.SE3(hand.rotation, hand.translation + rng.uniform(low, high)) for _ in range(n)]
+
+
+def foot_drift(robot, q, feet) -> float:
+    robot.update(q)
+    return max(float(np.linalg.norm(robot.frame_placement(f).translation - feet[f].translation)) for f in FEET)
+
+
+@needs_core
+@pytest.mark.parametrize("hand_last", [False, True], ids=["posture last", "hand last"])
+def test_the_talos_stack_gives_the_same_steps_on_both_paths(talos, monkeypatch, hand_last):
+    """The benchmark's stack: the one shot of a level above the last (posture left no freedom) and
+    of the last level (with its damping), the closed forms and level QPs of each target's first
+    steps, the projection; the gain-ratio damping on."""
+    (py, tp), (co, tc) = twins(talos, lambda: talos_stack(talos, hand_last), monkeypatch)
+    methods = set()
+    for target in hand_targets(talos, 3, seed=1):
+        for ik, tasks in ((py, tp), (co, tc)):
+            tasks[3].set_target(target)
+            ik.reset()
+        q = talos.home
+        for _ in range(30):
+            a, b = py.step(q, DT), co.step(q, DT)
+            assert_same_step(a, b)
+            if py.cascade.damping_control is not None:
+                assert co.cascade.damping_control.value == pytest.approx(py.cascade.damping_control.value, rel=1e-12)
+            methods |= {level.method for level in a.levels}
+            q = a.q
+    assert {"one_shot", "qp", "closed_form"} <= methods  # (every path of the common case was compared)
+
+
+@needs_core
+def test_the_compiled_path_holds_the_soles_and_the_limits(talos):
+    """Along its own trajectory: soles within 1e-6 m of their targets at every step, q within the
+    position limits, v within the velocity limits, the hand reached."""
+    tasks, constraints = talos_stack(talos)
+    ik = ikt.DifferentialIK(talos, tasks, constraints, hierarchy="strict")
+    assert ik.cascade.core is not None
+    feet = {f: talos.frame_pose(talos.home, f) for f in FEET}
+    lim = talos.limits
+    vmax = constraints[1].limits if constraints[1].limits is not None else None
+    for target in hand_targets(talos, 2, seed=4):
+        tasks[3].set_target(target)
+        ik.reset()
+        q = talos.home
+        for _ in range(80):
+            step = ik.step(q, DT)
+            q = step.q
+            assert foot_drift(talos, q, feet) <= 1e-6
+            x = q[lim.q_index]
+            assert np.all(x <= lim.upper + 1e-12) and np.all(x >= lim.lower - 1e-12)
+            if vmax is not None:
+                assert np.all(np.abs(step.v) <= vmax + 1e-9)
+        talos.update(q)
+        assert np.linalg.norm(talos.frame_placement(HAND).translation - target.translation) < 1e-3
+
+
+@needs_core
+def test_the_core_one_shot_qp_equals_daqps(talos, monkeypatch):
+    """The core's one-shot QP against DAQP's on the same rows (both unique: λ > 0), and its KKT
+    conditions: E v = e exactly, bounds held, the multipliers' signs."""
+    (py, tp), (co, tc) = twins(talos, lambda: talos_stack(talos, hand_last=True), monkeypatch)
+    rng = np.random.default_rng(2)
+    n = talos.nv
+    q = talos.home.copy()
+    q[7:] += rng.uniform(-0.05, 0.05, talos.nq - 7)
+    tc[3].set_target(hand_targets(talos, 1, seed=3)[0])
+    values, J, e, w, r, lower, upper, _ = co.cascade.core.evaluate(q, DT)
+    sw = np.sqrt(w)
+    Jw, ew = J * sw[:, None], e * sw
+    reference = one_shot_module.OneShot(co.cascade._upto, [lvl.equality_dim for lvl in co.cascade.levels], 1e-8)
+    k = len(co.cascade.levels) - 1
+    for lam in (1e-6, 1e-2):
+        ours = co.cascade.one_shot_qp.solve(k, Jw, ew, lower, upper, lam, True)
+        theirs = reference.solve(k, Jw, ew, lower, upper, lam, True)
+        assert ours is not None and theirs is not None
+        assert gap(ours[0], theirs[0]) <= TOL and ours[2] == theirs[2]
+        rows = co.cascade._upto[k]
+        p = co.cascade.levels[k].equality_dim
+        EB, ec = Jw[rows], ew[rows]
+        v, z = co.cascade.core.one_shot(EB, ec, p, lower, upper, lam, 0.0)
+        assert gap(EB[:-p] @ v, ec[:-p]) <= 1e-9
+        assert np.all(v >= lower - 1e-9) and np.all(v <= upper + 1e-9)
+        assert np.all(z[v < upper - 1e-9] <= 1e-9) and np.all(z[v > lower + 1e-9] >= -1e-9)
+
+
+@needs_core
+def test_a_projection_the_core_cannot_finish_is_the_python_projection(talos, monkeypatch):
+    """Where a correction has no solution in the core, the Python projection runs from the start:
+    the same steps as the Python path (forced here at every step)."""
+    (py, tp), (co, tc) = twins(talos, lambda: talos_stack(talos), monkeypatch)
+
+    class NoCorrection:  # the core, except that its projection finds no correction
+        def __init__(self, core):
+            self.core = core
+
+        def __getattr__(self, name):
+            return getattr(self.core, name)
+
+        def project(self, *args):
+            return None
+
+    co.cascade.core.core = NoCorrection(co.cascade.core.core)
+    target = hand_targets(talos, 1, seed=5)[0]
+    for ik, tasks in ((py, tp), (co, tc)):
+        tasks[3].set_target(target)
+        ik.reset()
+    q = talos.home
+    for _ in range(15):
+        a, b = py.step(q, DT), co.step(q, DT)
+        assert_same_step(a, b)
+        q = a.q
+
+
+class MyTask(ikt.PostureTask):
+    """A user's own subclass: its rows are computed in Python."""
+
+
+@pytest.mark.parametrize("change", ["user task", "contacts", "metric", "pure python"])
+def test_what_the_core_does_not_cover_runs_the_cascade_in_python(talos, monkeypatch, change):
+    tasks, constraints = talos_stack(talos)
+    kwargs = {}
+    if change == "user task":
+        tasks[-1] = MyTask(talos.home, priority=3)
+    elif change == "contacts":
+        tasks = tasks[2:]
+        constraints.append(ikt.FrameContact(FEET[0]))
+    elif change == "metric":
+        kwargs["metric"] = np.full(talos.nv, 2.0)
+    else:
+        monkeypatch.setenv("IKT_PURE_PYTHON", "1")
+    ik = ikt.DifferentialIK(talos, tasks, constraints, hierarchy="strict", **kwargs)
+    assert ik.cascade.core is None and ik.cascade.one_shot_qp.qp is None
+    step = ik.step(talos.home, DT)  # and it steps, on the Python path
+    assert step.q.shape == (talos.nq,) and step.status == ikt.StepStatus.OK
