@@ -18,6 +18,8 @@ dt = 0.01 s, up to 400 steps, success = hand position error < 1 mm.
   above priority 0) instead of priority-0 tasks, the rest as above: the same steps, at the same
   cost (the contacts are the equalities of the one-shot QP and what the projection corrects).
 - ik_toolkit weighted: Pink's costs squared (our weights are on the squared error).
+- "pure Python": the same solver built with IKT_PURE_PYTHON=1 (no compiled core): the strict
+  cascade's evaluation, one-shot QP and projection, and the weighted step, in Python.
 
 Libraries run interleaved target by target, so that load on the machine hits them alike.
 Prints the median step time (build + solve + integration, and for strict the top-level
@@ -33,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import time
 import warnings
 from collections import defaultdict
@@ -66,7 +69,8 @@ def foot_drift(robot, q, feet) -> float:
 
 
 class Ours:
-    def __init__(self, robot, feet, com, strict: bool, backend: str, projection_iterations: int = 4, contacts: bool = False):
+    def __init__(self, robot, feet, com, strict: bool, backend: str, projection_iterations: int = 4, contacts: bool = False,
+                 pure_python: bool = False):
         self.robot = robot
         constraints = [ikt.JointLimits(), ikt.VelocityLimits()]
         if strict:
@@ -81,9 +85,18 @@ class Ours:
             self.hand = ikt.FrameTask(HAND, position_weight=1.0, orientation_weight=0.01)
             tasks = [ikt.FrameTask(f, feet[f], weight=1e4, name=f) for f in FEET]
             tasks += [ikt.CoMTask(com, weight=100.0), self.hand, ikt.PostureTask(robot.home, weight=1e-4)]
-        self.ik = ikt.DifferentialIK(robot, tasks, constraints, backend=backend,
-                                     hierarchy="strict" if strict else "weighted",
-                                     projection_iterations=projection_iterations)
+        previous = os.environ.get("IKT_PURE_PYTHON")
+        if pure_python:  # (read when the DifferentialIK is built)
+            os.environ["IKT_PURE_PYTHON"] = "1"
+        try:
+            self.ik = ikt.DifferentialIK(robot, tasks, constraints, backend=backend,
+                                         hierarchy="strict" if strict else "weighted",
+                                         projection_iterations=projection_iterations)
+        finally:
+            if previous is None:
+                os.environ.pop("IKT_PURE_PYTHON", None)
+            else:
+                os.environ["IKT_PURE_PYTHON"] = previous
         self.levels = defaultdict(list)
         self.sections = defaultdict(float)  # part of the step -> seconds, summed over the steps (--sections)
         self._result = None
@@ -201,9 +214,11 @@ def main() -> None:
     except ImportError:
         print("pin-pink is not installed (pip install pin-pink): Pink column omitted")
     libraries["ik_toolkit strict + daqp"] = Ours(robot, feet, com, True, "daqp")
+    libraries["ik_toolkit strict + daqp, pure Python"] = Ours(robot, feet, com, True, "daqp", pure_python=True)
     libraries["ik_toolkit strict + daqp, no projection"] = Ours(robot, feet, com, True, "daqp", projection_iterations=0)
     libraries["ik_toolkit strict + daqp, FrameContact soles"] = Ours(robot, feet, com, True, "daqp", contacts=True)
     libraries["ik_toolkit weighted + daqp"] = Ours(robot, feet, com, False, "daqp")
+    libraries["ik_toolkit weighted + daqp, pure Python"] = Ours(robot, feet, com, False, "daqp", pure_python=True)
     if args.all_backends:
         libraries["ik_toolkit strict + proxsuite"] = Ours(robot, feet, com, True, "proxsuite")
         libraries["ik_toolkit strict + osqp"] = Ours(robot, feet, com, True, "osqp")

@@ -564,7 +564,7 @@ def test_frame_contacts_hold_the_soles_and_point_contacts_let_them_turn(talos):
     assert turned > 1e-4  # the point contact is free to rotate, and reaching far makes it
 
 
-def test_contacts_are_solved_as_the_equivalent_priority_0_tasks(talos):
+def test_contacts_are_solved_as_the_equivalent_priority_0_tasks(talos, monkeypatch):
     """Soles as FrameContacts vs as priority-0 FrameTasks (gain 1/dt both), CoM, a moving hand and
     the posture below: the same steps, by the same methods (the one-shot QP once the hand's level
     has active bounds, the projection on the soles alone), and the soles held to 0.1 µm. (The
@@ -578,6 +578,9 @@ def test_contacts_are_solved_as_the_equivalent_priority_0_tasks(talos):
     hand = talos.frame_pose(q0, "gripper_right_base_link")
     target = pin.SE3(hand.rotation, hand.translation + [0.25, -0.15, 0.2])
     runs = {}
+    # both on the Python path (the contacts are not the core's): the same solver's choices at weakly
+    # active bounds (tests/test_cascade_core.py compares the two paths)
+    monkeypatch.setenv("IKT_PURE_PYTHON", "1")
     for contacts in (False, True):
         reach = ikt.FrameTask("gripper_right_base_link", target, position_weight=1.0, orientation_weight=0.01, priority=2)
         tasks = [ikt.CoMTask(com, priority=1), reach, ikt.PostureTask(talos.home, priority=3)]
