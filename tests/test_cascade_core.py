@@ -13,7 +13,6 @@ import pytest
 
 import ik_toolkit as ikt
 from ik_toolkit.solvers import compiled
-from ik_toolkit.solvers.cascade import one_shot as one_shot_module
 
 DT = 0.01
 TOL = 1e-9
@@ -60,7 +59,8 @@ def assert_same_step(a, b) -> bool:
     residual. Returns whether the levels were solved the same way (method, freedom): not always
     so, where a bound is weakly active (its multiplier of round-off size, zero or not: whether
     the one shot is tried again at the next step) or the one shot leaves freedom below (its v
-    is then one of many optima, and what is at a bound differs); the step is the same."""
+    is then one of many optima, and what is at a bound differs): the core's evaluation differs
+    from Pinocchio's Python bindings' by round-off, which decides there; the step is the same."""
     assert b.status == a.status
     assert gap(b.v, a.v) <= TOL and gap(b.q, a.q) <= TOL, (gap(b.v, a.v), gap(b.q, a.q))
     assert b.values.keys() == a.values.keys()
@@ -88,9 +88,9 @@ def foot_drift(robot, q, feet) -> float:
 @needs_core
 @pytest.mark.parametrize("hand_last", [False, True], ids=["posture last", "hand last"])
 def test_the_talos_stack_gives_the_same_steps_on_both_paths(talos, monkeypatch, hand_last):
-    """The benchmark's stack: the one shot of a level above the last (posture left no freedom) and
-    of the last level (with its damping), the closed forms and level QPs of each target's first
-    steps, the projection; the gain-ratio damping on."""
+    """The benchmark's stack: the core's evaluation and projection, with the one shot of a level
+    above the last (posture left no freedom) and of the last level (with its damping), the closed
+    forms and level QPs of each target's first steps; the gain-ratio damping on."""
     (py, tp), (co, tc) = twins(talos, lambda: talos_stack(talos, hand_last), monkeypatch)
     methods, alike, steps = set(), 0, 0
     for target in hand_targets(talos, 3, seed=1):
@@ -107,7 +107,7 @@ def test_the_talos_stack_gives_the_same_steps_on_both_paths(talos, monkeypatch, 
             methods |= {level.method for level in a.levels}
             q = a.q
     assert {"one_shot", "qp", "closed_form"} <= methods  # (every path of the common case was compared)
-    assert alike >= 0.6 * steps, (alike, steps)  # (the same levels' methods, but at weakly active bounds)
+    assert alike >= 0.9 * steps, (alike, steps)  # (the same levels' methods, but at weakly active bounds)
 
 
 @needs_core
@@ -134,35 +134,6 @@ def test_the_compiled_path_holds_the_soles_and_the_limits(talos):
                 assert np.all(np.abs(step.v) <= vmax + 1e-9)
         talos.update(q)
         assert np.linalg.norm(talos.frame_placement(HAND).translation - target.translation) < 1e-3
-
-
-@needs_core
-def test_the_core_one_shot_qp_equals_daqps(talos, monkeypatch):
-    """The core's one-shot QP against DAQP's on the same rows (both unique: λ > 0), and its KKT
-    conditions: E v = e exactly, bounds held, the multipliers' signs."""
-    (py, tp), (co, tc) = twins(talos, lambda: talos_stack(talos, hand_last=True), monkeypatch)
-    rng = np.random.default_rng(2)
-    n = talos.nv
-    q = talos.home.copy()
-    q[7:] += rng.uniform(-0.05, 0.05, talos.nq - 7)
-    tc[3].set_target(hand_targets(talos, 1, seed=3)[0])
-    values, J, e, w, r, lower, upper, _ = co.cascade.core.evaluate(q, DT)
-    sw = np.sqrt(w)
-    Jw, ew = J * sw[:, None], e * sw
-    reference = one_shot_module.OneShot(co.cascade._upto, [lvl.equality_dim for lvl in co.cascade.levels], 1e-8)
-    k = len(co.cascade.levels) - 1
-    for lam in (1e-6, 1e-2):
-        ours = co.cascade.one_shot_qp.solve(k, Jw, ew, lower, upper, lam, True)
-        theirs = reference.solve(k, Jw, ew, lower, upper, lam, True)
-        assert ours is not None and theirs is not None
-        assert gap(ours[0], theirs[0]) <= TOL and ours[2] == theirs[2]
-        rows = co.cascade._upto[k]
-        p = co.cascade.levels[k].equality_dim
-        EB, ec = Jw[rows], ew[rows]
-        v, z = co.cascade.core.one_shot(EB, ec, p, lower, upper, lam, 0.0)
-        assert gap(EB[:-p] @ v, ec[:-p]) <= 1e-9
-        assert np.all(v >= lower - 1e-9) and np.all(v <= upper + 1e-9)
-        assert np.all(z[v < upper - 1e-9] <= 1e-9) and np.all(z[v > lower + 1e-9] >= -1e-9)
 
 
 @needs_core
@@ -212,6 +183,6 @@ def test_what_the_core_does_not_cover_runs_the_cascade_in_python(talos, monkeypa
         monkeypatch.setenv("IKT_PURE_PYTHON", "1")
     next(t for t in tasks if getattr(t, "frame", None) == HAND).set_target(hand_targets(talos, 1, seed=6)[0])
     ik = ikt.DifferentialIK(talos, tasks, constraints, hierarchy="strict", **kwargs)
-    assert ik.cascade.core is None and ik.cascade.one_shot_qp.qp is None
+    assert ik.cascade.core is None
     step = ik.step(talos.home, DT)  # and it steps, on the Python path
     assert step.q.shape == (talos.nq,) and step.status == ikt.StepStatus.OK

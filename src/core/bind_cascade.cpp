@@ -11,9 +11,8 @@ using namespace nb::literals;
 
 void bind_cascade(nb::module_& m) {
   using ikt::to_numpy;
-  using ConstRows = nb::DRef<const ikt::RowMatrix>;
   nb::class_<ikt::CascadeStep>(m, "CascadeStep",
-                               "The strict cascade's evaluation, one-shot QP and projection (solvers/cascade/).")
+                               "The strict cascade's evaluation and projection (solvers/cascade/core.py).")
       .def(nb::init<ikt::WeightedStep&, const std::vector<int>&, const std::vector<int>&, const std::vector<int>&, int,
                     double, double, double>(),
            "stack"_a, "projected"_a, "top_rows"_a, "keep_rows"_a, "iterations"_a, "projection_tol"_a, "chord_rate"_a,
@@ -27,16 +26,6 @@ void bind_cascade(nb::module_& m) {
                                   relaxed);
           },
           "q"_a, "dt"_a, "v_prev"_a, "(r, J, e, w, lower, upper, relaxed) of the stack at q")
-      .def(
-          "one_shot",
-          [](ikt::CascadeStep& s, ConstRows EB, const Eigen::VectorXd& ec, int p, const Eigen::VectorXd& lower,
-             const Eigen::VectorXd& upper, double lam, double proximal) -> nb::object {
-            Eigen::VectorXd v, z;
-            if (!s.one_shot(EB, ec, p, lower, upper, lam, proximal, v, z)) return nb::none();
-            return nb::make_tuple(to_numpy(v, false), to_numpy(z, false));
-          },
-          "EB"_a, "ec"_a, "p"_a, "lower"_a, "upper"_a, "lam"_a, "proximal"_a,
-          "(v, the bounds' multipliers) of the one-shot QP, or None")
       .def(
           "project",
           [](ikt::CascadeStep& s, const Eigen::VectorXd& q_plain, const Eigen::VectorXd& v, double dt) -> nb::object {

@@ -1,5 +1,7 @@
 #include "cascade.hpp"
 
+#include <Eigen/Cholesky>
+
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -7,7 +9,7 @@
 namespace ikt {
 
 namespace {
-constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr double kGramRcond = 1e-10;  // Cholesky pivots² of A Aᵀ below this fraction of its largest: the QP instead
 
 bool solved(QPStatus status, const Vector& x) { return status == QPStatus::Solved && std::isfinite(x.squaredNorm()); }
 }  // namespace
@@ -22,7 +24,6 @@ CascadeStep::CascadeStep(WeightedStep& stack, const std::vector<int>& projected,
       iterations_(iterations),
       projection_tol_(projection_tol),
       chord_rate_(chord_rate),
-      shot_qp_(qp_tolerance),
       correction_qp_(qp_tolerance) {
   int dim = 0;
   for (int i : projected) dim += stack.task_dim(i);
@@ -35,41 +36,6 @@ CascadeStep::CascadeStep(WeightedStep& stack, const std::vector<int>& projected,
 
 bool CascadeStep::evaluate(const Vector& q, double dt, const Vector& v_prev) {
   return stack_.evaluate(q, dt, v_prev, r_, J_, e_, w_, lower_, upper_);
-}
-
-bool CascadeStep::one_shot(const Eigen::Ref<const RowMatrix>& EB, const Vector& ec, int p, const Vector& lower,
-                           const Vector& upper, double lam, double proximal, Vector& v, Vector& z_box) {
-  const int m = static_cast<int>(EB.rows()), n = static_cast<int>(EB.cols());
-  if (p < 0 || p > m || ec.size() != m || lower.size() != n || upper.size() != n)
-    throw std::invalid_argument("one_shot: inconsistent sizes");
-  if (!(lam >= 0.0 && proximal >= 0.0 && (lam > 0.0 || proximal > 0.0)))
-    throw std::invalid_argument("one_shot: λ ≥ 0 and a proximal weight > 0 where λ = 0");
-  if (shot_shape_[0] != n || shot_shape_[1] != m || shot_shape_[2] != p) {  // x = (v, s)
-    shot_H_ = Eigen::MatrixXd::Zero(n + p, n + p);
-    shot_H_.diagonal().tail(p).setOnes();
-    shot_A_ = Eigen::MatrixXd::Zero(m, n + p);
-    shot_A_.bottomRightCorner(p, p).diagonal().setConstant(-1.0);
-    shot_c_ = Vector::Zero(n + p);
-    shot_lo_ = Vector::Constant(n + p, -kInf);
-    shot_hi_ = Vector::Constant(n + p, kInf);
-    no_G_.resize(0, n + p);
-    shot_qp_.reset();
-    shot_shape_[0] = n, shot_shape_[1] = m, shot_shape_[2] = p;
-  }
-  shot_H_.diagonal().head(n).setConstant(lam);
-  shot_A_.leftCols(n) = EB;
-  shot_lo_.head(n) = lower;
-  shot_hi_.head(n) = upper;
-  no_G_.resize(0, n + p);
-  shot_qp_.set_proximal(proximal);
-  const QPStatus status = shot_qp_.solve(shot_H_, shot_c_, shot_A_, ec, no_G_, no_g_, no_g_, shot_lo_, shot_hi_, x_);
-  if (!solved(status, x_)) {
-    shot_qp_.reset();
-    return false;
-  }
-  v = x_.head(n);
-  z_box = shot_qp_.z_box().head(n);
-  return true;
 }
 
 int CascadeStep::project(const Vector& q_plain, const Vector& v, double dt, Vector& q_next) {
@@ -98,22 +64,37 @@ int CascadeStep::project(const Vector& q_plain, const Vector& v, double dt, Vect
   Vector lo = dt * (lower_ - v), hi = dt * (upper_ - v);  // the room of δ, shrunk by each correction
   Vector r_now, err, delta, q_before, moved;
   RowMatrix J_now;
+  Eigen::LLT<Eigen::MatrixXd> gram;  // of A Aᵀ, for the least-norm corrections (A is the same for every one)
+  bool least_norm = false;
   bool first = true;
   double size = -1.0, previous = -1.0;
   int corrected = 0;
   for (int it = 0; it < iterations_; ++it) {
     stack_.evaluate_tasks(q_next, projected_, r_now, first ? &J_now : nullptr);  // Jacobians once: chord steps
-    if (first) corr_A_.topRows(k) = weights.asDiagonal() * J_now;
+    if (first) {
+      corr_A_.topRows(k) = weights.asDiagonal() * J_now;
+      gram.compute(corr_A_ * corr_A_.transpose());
+      const auto L = gram.matrixLLT().diagonal();
+      least_norm = gram.info() == Eigen::Success && m > 0 &&
+                   L.cwiseAbs2().minCoeff() > kGramRcond * (corr_A_ * corr_A_.transpose()).diagonal().maxCoeff();
+    }
     err = weights.cwiseProduct(r_now - predicted);
     previous = size;
     size = std::sqrt(err.dot(err));
     if (size < projection_tol_) break;
     corr_b_.head(k) = -err;
-    no_G_.resize(0, n);
-    const QPStatus status = correction_qp_.solve(corr_H_, corr_c_, corr_A_, corr_b_, no_G_, no_g_, no_g_, lo, hi, delta);
-    if (!solved(status, delta)) {
-      correction_qp_.reset();
-      return -1;
+    bool inside = false;
+    if (least_norm) {  // the least-norm δ meets A δ = b: where it lies in the box, it is the QP's optimum
+      delta.noalias() = corr_A_.transpose() * gram.solve(corr_b_);
+      inside = std::isfinite(delta.squaredNorm()) && (delta - lo).minCoeff() >= 0.0 && (hi - delta).minCoeff() >= 0.0;
+    }
+    if (!inside) {
+      no_G_.resize(0, n);
+      const QPStatus status = correction_qp_.solve(corr_H_, corr_c_, corr_A_, corr_b_, no_G_, no_g_, no_g_, lo, hi, delta);
+      if (!solved(status, delta)) {
+        correction_qp_.reset();
+        return -1;
+      }
     }
     first = false;
     delta = delta.cwiseMax(lo).cwiseMin(hi);
@@ -130,9 +111,6 @@ int CascadeStep::project(const Vector& q_plain, const Vector& v, double dt, Vect
   return corrected;
 }
 
-void CascadeStep::reset() {
-  shot_qp_.reset();
-  correction_qp_.reset();
-}
+void CascadeStep::reset() { correction_qp_.reset(); }
 
 }  // namespace ikt

@@ -1,7 +1,7 @@
-// The strict cascade's common path in C++ (ik_toolkit/solvers/cascade/ is the reference):
-// the stack's evaluation (the weighted step's task and bound code), the one-shot QP of the last
-// level, and the Newton-chord projection after integration, each the Python code's operations on
-// the same rows, with the core's dense QP in place of DAQP (their QPs have unique solutions).
+// The strict cascade's common path in C++ (ik_toolkit/solvers/cascade/ is the reference): the
+// stack's evaluation (the weighted step's task and bound code) and the Newton-chord projection
+// after integration, the Python code's operations on the same rows, with the least-norm
+// correction or the core's dense QP in place of DAQP (the corrections are unique).
 #pragma once
 
 #include "dense_qp.hpp"
@@ -31,18 +31,10 @@ class CascadeStep {
   const Vector& lower() const { return lower_; }
   const Vector& upper() const { return upper_; }
 
-  /// The one-shot QP of a level and those above it (solvers/cascade/one_shot.py):
-  ///     minimise ½ (λ ‖v‖² + ‖s‖²)  s.t.  E v = e,  B v − s = c,  lower ≤ v ≤ upper
-  /// with [E; B] = EB (its last p rows are B) and [e; c] = ec, the weighted rows; λ the last
-  /// level's damping, else 0. False when it is not solved (infeasible: the levels above cannot be met within the bounds); else v and
-  /// the bounds' multipliers z_box (nonzero where a bound is active).
-  /// λ = 0 (a level above the last): proximal iterations of weight `proximal` (> 0).
-  bool one_shot(const Eigen::Ref<const RowMatrix>& EB, const Vector& ec, int p, const Vector& lower, const Vector& upper,
-                double lam, double proximal, Vector& v, Vector& z_box);
-
   /// The projection (solvers/cascade/projection.py, its DAQP mode) of q_plain = q ⊕ v·dt: at most
   /// `iterations` Newton-chord corrections δ = argmin ‖δ‖² s.t. [J_top; J_keep] δ = [−err; 0],
-  /// dt (lower − v) ≤ δ ≤ dt (upper − v) (shrunk by the motion made), toward the predicted
+  /// dt (lower − v) ≤ δ ≤ dt (upper − v) (shrunk by the motion made): δ = Aᵀ (A Aᵀ)⁻¹ [−err; 0]
+  /// where that lies in the box (the optimum then), else the dense QP; toward the predicted
   /// residual r + J v·dt of the projected rows (r, J, w: the last evaluate()). False where a
   /// Returns 1 (q_next corrected), 0 (q_plain met them: q_next = q_plain) or −1 where a correction
   /// has no solution (the reference then takes its other modes: the caller runs it).
@@ -54,14 +46,13 @@ class CascadeStep {
   std::vector<int> projected_, top_rows_, keep_rows_;
   int iterations_;
   double projection_tol_, chord_rate_;
-  DenseQP shot_qp_, correction_qp_;
-  int shot_shape_[3] = {-1, -1, -1};
+  DenseQP correction_qp_;
   int correction_shape_[2] = {-1, -1};
   Vector r_, e_, w_, lower_, upper_;
   RowMatrix J_;
-  // scratch of the QPs, sized once per shape
-  Eigen::MatrixXd shot_H_, shot_A_, corr_H_, corr_A_, no_G_;
-  Vector shot_c_, shot_lo_, shot_hi_, corr_c_, corr_b_, no_g_, x_;
+  // scratch of the corrections, sized once per shape
+  Eigen::MatrixXd corr_H_, corr_A_, no_G_;
+  Vector corr_c_, corr_b_, no_g_;
 };
 
 }  // namespace ikt

@@ -159,8 +159,6 @@ class TaskHierarchy:
         self.core = None
         self.reset()
         self.core = for_cascade(self)
-        if self.core is not None:
-            self.one_shot_qp.qp = self.core.one_shot
         self.one_shot = True
 
     @property

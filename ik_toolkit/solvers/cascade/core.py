@@ -6,15 +6,15 @@ Where every task and constraint of the stack is one the compiled weighted step e
 - the evaluation of the stack at q: the tasks' residuals r and Jacobians J, their rates ẋ* and
   weights W, the bounds of v (the weighted step's own code, one call), in place of
   ``robot.update`` + ``_stack_tasks`` + ``_evaluate_constraints``;
-- the one-shot QP (``one_shot.py``), on the core's dense QP in place of DAQP: the QP is strictly
-  convex in (v, s) for the last level (λ > 0) and, for a level above it, solved by the same
-  proximal iterations; where the levels below are left no freedom its v is unique;
 - the projection (``projection.py``): its Newton-chord iterations (kinematics at q_next, the
-  bounded least-norm corrections, the integration) in one call. Where a correction has no
-  solution the Python projection runs from the start (its other modes).
+  bounded least-norm corrections, the integration) in one call. Each correction is the
+  least-norm one, δ = Aᵀ (A Aᵀ)⁻¹ b, where that meets the velocity room (its unique optimum
+  then), else the core's dense QP; where a correction has no solution the Python projection
+  runs from the start (its other modes).
 
-The levels' closed forms and QPs, and the bookkeeping of the cascade, stay in Python (on the
-Talos stack they run at the first step of a target only; the one shot solves the others). Both
+The levels (closed forms, level QPs, the one-shot QP: DAQP, native C, called from Python) and
+the bookkeeping of the cascade stay in Python: on the Talos benchmark the core's dense QP took
+twice DAQP's time on the one-shot QP (76 variables, 59 equalities, proximal iterations). Both
 paths give the same v and q to 1e-9 (tests/test_cascade_core.py). As on the compiled weighted
 step, ``robot``'s kinematics are not updated by a step on this path.
 """
@@ -72,10 +72,6 @@ class CascadeCore:
         o = self._offsets
         values = ByTask(zip(self._names, [TaskValue(r[a:b], J[a:b]) for a, b in zip(o, o[1:])]))
         return values, J, e, w, r, lower, upper, relaxed
-
-    def one_shot(self, EB, ec, p: int, lower, upper, lam: float, proximal: float):
-        """(v, the bounds' multipliers) of the one-shot QP, or None when it is not solved."""
-        return self.core.one_shot(EB, ec, p, lower, upper, lam, proximal)
 
     def project(self, projection, q_plain, v, dt, lower, upper, values, J, w, r):
         """``projection.project`` on the core (the stack's last evaluation); the Python projection

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from ..qp import DAQP_EQUALITY, daqp_active, time_cap
-from .least_squares import LevelLS, least_squares
+from .least_squares import least_squares
 from .numerics import MU, PROX_ETA, RANK_RCOND, largest
 
 
@@ -41,16 +41,10 @@ class OneShot:
         upto: level k -> the rows of the stack of levels 0 … k (those the one shot may solve).
         level_dims: level k -> the number of its (equality) rows.
         tolerance: DAQP's primal tolerance.
-
-    Attributes:
-        qp: None (DAQP), or the compiled core's QP, ``qp(EB, ec, p, lower, upper, λ, proximal)`` ->
-            (v, the bounds' multipliers) or None (``core.CascadeCore.one_shot``), for QPs without
-            hard equalities.
     """
 
     def __init__(self, upto: dict, level_dims: list[int], tolerance: float) -> None:
         self.upto, self.level_dims, self.tolerance = upto, level_dims, tolerance
-        self.qp = None
         self.reset()
 
     def reset(self) -> None:
@@ -70,12 +64,6 @@ class OneShot:
             EB, ec = np.concatenate((A, EB)), np.concatenate((b, ec))
         m, n = EB.shape
         p = self.level_dims[k]
-        prox = 0.0 if lam >= MU else MU  # (the Hessian's largest entry is 1)
-        if self.qp is not None and A is None:
-            out = self.qp(EB, ec, p, lower, upper, lam, prox)
-            if out is None:
-                return None
-            return self._result(EB, ec, p, out[0], np.abs(out[1]), last, lower, upper, lam)
         hi, lo = np.concatenate((upper, ec)), np.concatenate((lower, ec))
         model = self._model
         try:
@@ -95,6 +83,7 @@ class OneShot:
                     sense[ids[own]] = daqp_active(sides[own])
                 model = daqp.Model()
                 model.setup(H, np.zeros(n + p), A, hi, lo, sense)
+                prox = 0.0 if lam >= MU else MU  # (the Hessian's largest entry is 1)
                 model.settings = {"primal_tol": self.tolerance, "eps_prox": prox, "eta_prox": PROX_ETA,
                                   "time_limit": time_cap(n + p, m)}
                 self._model = ((k, n, m, lam), model, A)
@@ -105,33 +94,23 @@ class OneShot:
         if exitflag < 1 or not math.isfinite(np.dot(x, x)):
             self._model = None
             return None
-        return self._result(EB, ec, p, x[:n], np.abs(info["lam"][:n]), last, lower, upper, lam)
-
-    @staticmethod
-    def _result(EB, ec, p: int, v, size, last: bool, lower, upper, lam: float):
-        """solve's answer from the QP's v and the sizes of its bounds' multipliers.
-
-        Where v is the QP's unique optimum (the last level, λ > 0; a level above it that leaves
-        the levels below no freedom) it is made exact on the QP's active bounds (``_on_face``):
-        DAQP holds its rows to its tolerance only, 1e-10 on the Talos benchmark, and its
-        proximal iterations stop at a step of 1e-8 there."""
-        n = v.shape[0]
+        v, size = x[:n], np.abs(info["lam"][:n])  # (the bounds' multipliers)
         top = largest(size)
         again = top > 0.0  # (no bound active: the closed forms are exact and cheaper next step)
         if last:
-            return _on_face(EB, ec, p, v, size, lower, upper, lam), None, again
+            return v, None, again
         # What the levels below may still move: null([E; B; the needed bounds]), the bounds needed those
         # with a multiplier. It is {0} when the rows [E; B] on the other coordinates have full column
         # rank (QR pivots tell); else its basis
         others = size <= 1e-9 * (1.0 + top)
         F = EB[:, others]
         if not F.shape[1]:
-            return _on_face(EB, ec, p, v, size, lower, upper, lam), np.zeros((n, 0)), again
+            return v, np.zeros((n, 0)), again
         if F.shape[0] >= F.shape[1]:
             qr, _, _, info = lapack.dgeqrf(F)
             pivots = np.abs(qr.diagonal())
             if info == 0 and pivots.min() > RANK_RCOND * pivots.max():
-                return _on_face(EB, ec, p, v, size, lower, upper, lam), np.zeros((n, 0)), again
+                return _on_face(EB, ec, self.level_dims[k], v, size, lower, upper), np.zeros((n, 0)), again
         basis = least_squares(F, np.zeros(F.shape[0]), need_null=True, scale=largest(np.abs(F)))[1]
         null = np.zeros((n, basis.shape[1]))
         null[others] = basis
@@ -141,21 +120,27 @@ class OneShot:
 _AT_BOUND = 1e-9  # a coordinate this close to a bound at the QP's answer is held there (m/s, rad/s)
 
 
-def _on_face(EB, ec, p: int, v, size, lower, upper, lam: float):
-    """The one-shot QP's optimum, exactly, on its active face: min λ‖v‖² + ‖B v − c‖² s.t. E v = e
-    with the coordinates at a bound (in the QP's working set: a multiplier; or within _AT_BOUND)
-    held there. v as it is where the rows of E left free are dependent."""
+def _on_face(EB, ec, p: int, v, size, lower, upper):
+    """The unique optimum of a level above the last, exactly, on the QP's active face: DAQP's
+    proximal iterations stop at a tolerance (3e-8 from it on the Talos benchmark). With the
+    coordinates at a bound held there (a multiplier, or within _AT_BOUND), the rest solve
+    min ‖B v − c‖² s.t. E v = e: one KKT system. v as it is where that system is singular."""
     held = (size > 0.0) | (v <= lower + _AT_BOUND) | (v >= upper - _AT_BOUND)
     free = ~held
     exact = v.copy()
     exact[held] = np.where(v[held] >= 0.5 * (lower[held] + upper[held]), upper[held], lower[held])
-    E, B = EB[:-p], EB[-p:]
-    e, c = ec[:-p], ec[-p:]
-    if held.any():
-        e, c = e - np.dot(E[:, held], exact[held]), c - np.dot(B[:, held], exact[held])
-    ls = LevelLS(B[:, free], c, np.zeros(int(np.count_nonzero(free))), None, lam, False)
-    solved = ls.solve(E[:, free], e)
-    if solved is None:
+    A = EB[:, free]
+    rhs = ec - np.dot(EB[:, held], exact[held])
+    E, B = A[:-p], A[-p:]
+    r, m = A.shape[1], E.shape[0]
+    K = np.zeros((r + m, r + m))
+    K[:r, :r] = np.dot(B.T, B)
+    K[:r, r:], K[r:, :r] = E.T, E
+    try:
+        x = np.linalg.solve(K, np.concatenate((np.dot(rhs[-p:], B), rhs[:-p])))
+    except np.linalg.LinAlgError:
         return v
-    exact[free] = solved[0]
+    if not math.isfinite(np.dot(x, x)):
+        return v
+    exact[free] = x[:r]
     return exact
