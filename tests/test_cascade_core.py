@@ -63,14 +63,26 @@ def assert_same_step(a, b) -> bool:
     from Pinocchio's Python bindings' by round-off, which decides there; the step is the same."""
     assert b.status == a.status
     assert gap(b.v, a.v) <= TOL and gap(b.q, a.q) <= TOL, (gap(b.v, a.v), gap(b.q, a.q))
-    assert b.values.keys() == a.values.keys()
-    for name, value in a.values.items():
-        assert gap(b.values[name].residual, value.residual) <= 1e-12
-        assert gap(b.values[name].jacobian, value.jacobian) <= 1e-12
+    assert list(b.values) == list(a.values)
+    assert max(gap(b.values[name].residual, va.residual) for name, va in a.values.items()) <= 1e-12
+    assert max(gap(b.values[name].jacobian, va.jacobian) for name, va in a.values.items()) <= 1e-12
     assert [(lv.priority, lv.tasks) for lv in b.levels] == [(lv.priority, lv.tasks) for lv in a.levels]
     for la, lb in zip(a.levels, b.levels):
         assert lb.residual == pytest.approx(la.residual, rel=1e-6, abs=1e-9)
     return [(lv.method, lv.free_dims) for lv in b.levels] == [(lv.method, lv.free_dims) for lv in a.levels]
+
+
+def reach_both(py, co, target, steps: int):
+    """Both paths from the home posture to a hand target, stepping from the Python path's
+    configurations: yields the two steps of each."""
+    for ik in (py, co):
+        next(t for t in ik.tasks if getattr(t, "frame", None) == HAND).set_target(target)
+        ik.reset()
+    q = py.robot.home
+    for _ in range(steps):
+        a, b = py.step(q, DT), co.step(q, DT)
+        yield a, b
+        q = a.q
 
 
 def hand_targets(robot, n: int, seed: int):
@@ -91,21 +103,15 @@ def test_the_talos_stack_gives_the_same_steps_on_both_paths(talos, monkeypatch, 
     """The benchmark's stack: the core's evaluation and projection, with the one shot of a level
     above the last (posture left no freedom) and of the last level (with its damping), the closed
     forms and level QPs of each target's first steps; the gain-ratio damping on."""
-    (py, tp), (co, tc) = twins(talos, lambda: talos_stack(talos, hand_last), monkeypatch)
+    (py, _), (co, _) = twins(talos, lambda: talos_stack(talos, hand_last), monkeypatch)
     methods, alike, steps = set(), 0, 0
     for target in hand_targets(talos, 3, seed=1):
-        for ik, tasks in ((py, tp), (co, tc)):
-            tasks[3].set_target(target)
-            ik.reset()
-        q = talos.home
-        for _ in range(30):
-            a, b = py.step(q, DT), co.step(q, DT)
+        for a, b in reach_both(py, co, target, 30):
             alike += assert_same_step(a, b)
             steps += 1
             if py.cascade.damping_control is not None:
                 assert co.cascade.damping_control.value == pytest.approx(py.cascade.damping_control.value, rel=1e-12)
             methods |= {level.method for level in a.levels}
-            q = a.q
     assert {"one_shot", "qp", "closed_form"} <= methods  # (every path of the common case was compared)
     assert alike >= 0.9 * steps, (alike, steps)  # (the same levels' methods, but at weakly active bounds)
 
@@ -140,7 +146,7 @@ def test_the_compiled_path_holds_the_soles_and_the_limits(talos):
 def test_a_projection_the_core_cannot_finish_is_the_python_projection(talos, monkeypatch):
     """Where a correction has no solution in the core, the Python projection runs from the start:
     the same steps as the Python path (forced here at every step)."""
-    (py, tp), (co, tc) = twins(talos, lambda: talos_stack(talos), monkeypatch)
+    (py, _), (co, _) = twins(talos, lambda: talos_stack(talos), monkeypatch)
 
     class NoCorrection:  # the core, except that its projection finds no correction
         def __init__(self, core):
@@ -153,15 +159,8 @@ def test_a_projection_the_core_cannot_finish_is_the_python_projection(talos, mon
             return None
 
     co.cascade.core.core = NoCorrection(co.cascade.core.core)
-    target = hand_targets(talos, 1, seed=5)[0]
-    for ik, tasks in ((py, tp), (co, tc)):
-        tasks[3].set_target(target)
-        ik.reset()
-    q = talos.home
-    for _ in range(15):
-        a, b = py.step(q, DT), co.step(q, DT)
+    for a, b in reach_both(py, co, hand_targets(talos, 1, seed=5)[0], 15):
         assert_same_step(a, b)
-        q = a.q
 
 
 class MyTask(ikt.PostureTask):

@@ -3,15 +3,70 @@
 #include <Eigen/Cholesky>
 
 #include <cmath>
+#include <algorithm>
 #include <limits>
 #include <stdexcept>
 
 namespace ikt {
 
 namespace {
-constexpr double kGramRcond = 1e-10;  // Cholesky pivots² of A Aᵀ below this fraction of its largest: the QP instead
+constexpr double kGramRcond = 1e-10;  // Cholesky pivots² of A_F A_Fᵀ below this fraction of the largest: the QP instead
 
 bool solved(QPStatus status, const Vector& x) { return status == QPStatus::Solved && std::isfinite(x.squaredNorm()); }
+
+/// δ = argmin ½‖δ‖² s.t. A δ = b, lo ≤ δ ≤ hi by a primal active set on the bounds, from the
+/// coordinates `side` holds (+1 at hi, −1 at lo, 0 free; updated): the free ones take the
+/// least-norm step δ_F = A_Fᵀ (A_F A_Fᵀ)⁻¹ (b − A_H δ_H); then the most crossed bound is held, or
+/// else the held one of most negative multiplier z (δ + Aᵀλ + z = 0) freed, until neither is
+/// left: the KKT conditions, the unique optimum. False where A_F A_Fᵀ is singular or it does not
+/// settle within its iterations (the dense QP then).
+bool box_least_norm(const Eigen::MatrixXd& A, const Vector& b, const Vector& lo, const Vector& hi,
+                    std::vector<int>& side, Vector& delta) {
+  const int n = static_cast<int>(A.cols());
+  delta.setZero(n);
+  Eigen::MatrixXd AF;
+  Eigen::LLT<Eigen::MatrixXd> gram;
+  Vector y, pull;
+  for (int iteration = 0; iteration <= 3 * n; ++iteration) {
+    AF = A;
+    for (int i = 0; i < n; ++i) {
+      if (side[i]) {
+        delta[i] = side[i] > 0 ? hi[i] : lo[i];
+        AF.col(i).setZero();
+      }
+    }
+    Vector rhs = b;
+    for (int i = 0; i < n; ++i)
+      if (side[i]) rhs.noalias() -= A.col(i) * delta[i];
+    gram.compute(AF * AF.transpose());
+    if (gram.info() != Eigen::Success) return false;
+    const auto L = gram.matrixLLT().diagonal();
+    if (L.cwiseAbs2().minCoeff() <= kGramRcond * L.cwiseAbs2().maxCoeff()) return false;
+    y = gram.solve(rhs);
+    pull.noalias() = A.transpose() * y;  // the least-norm step's coordinates, and −z + δ on the held ones
+    double crossed = 0.0, wrong = 0.0;
+    int add = -1, drop = -1;
+    const double scale = 1e-14 * (1.0 + pull.cwiseAbs().maxCoeff());
+    for (int i = 0; i < n; ++i) {
+      if (!side[i]) {
+        delta[i] = pull[i];
+        const double over = std::max(pull[i] - hi[i], lo[i] - pull[i]);
+        if (over > scale && over > crossed) crossed = over, add = i;
+      } else {
+        const double z = side[i] > 0 ? pull[i] - delta[i] : delta[i] - pull[i];  // ≥ 0 where it holds
+        if (z < -scale && -z > wrong) wrong = -z, drop = i;
+      }
+    }
+    if (add >= 0) {
+      side[add] = pull[add] > hi[add] ? 1 : -1;
+    } else if (drop >= 0) {
+      side[drop] = 0;
+    } else {
+      return std::isfinite(delta.squaredNorm());
+    }
+  }
+  return false;
+}
 }  // namespace
 
 CascadeStep::CascadeStep(WeightedStep& stack, const std::vector<int>& projected, const std::vector<int>& top_rows,
@@ -64,31 +119,20 @@ int CascadeStep::project(const Vector& q_plain, const Vector& v, double dt, Vect
   Vector lo = dt * (lower_ - v), hi = dt * (upper_ - v);  // the room of δ, shrunk by each correction
   Vector r_now, err, delta, q_before, moved;
   RowMatrix J_now;
-  Eigen::LLT<Eigen::MatrixXd> gram;  // of A Aᵀ, for the least-norm corrections (A is the same for every one)
-  bool least_norm = false;
+  std::vector<int> side(n, 0);  // the active set of the corrections, from one to the next (chord steps)
   bool first = true;
   double size = -1.0, previous = -1.0;
   int corrected = 0;
   for (int it = 0; it < iterations_; ++it) {
     stack_.evaluate_tasks(q_next, projected_, r_now, first ? &J_now : nullptr);  // Jacobians once: chord steps
-    if (first) {
-      corr_A_.topRows(k) = weights.asDiagonal() * J_now;
-      gram.compute(corr_A_ * corr_A_.transpose());
-      const auto L = gram.matrixLLT().diagonal();
-      least_norm = gram.info() == Eigen::Success && m > 0 &&
-                   L.cwiseAbs2().minCoeff() > kGramRcond * (corr_A_ * corr_A_.transpose()).diagonal().maxCoeff();
-    }
+    if (first) corr_A_.topRows(k) = weights.asDiagonal() * J_now;
     err = weights.cwiseProduct(r_now - predicted);
     previous = size;
     size = std::sqrt(err.dot(err));
     if (size < projection_tol_) break;
     corr_b_.head(k) = -err;
-    bool inside = false;
-    if (least_norm) {  // the least-norm δ meets A δ = b: where it lies in the box, it is the QP's optimum
-      delta.noalias() = corr_A_.transpose() * gram.solve(corr_b_);
-      inside = std::isfinite(delta.squaredNorm()) && (delta - lo).minCoeff() >= 0.0 && (hi - delta).minCoeff() >= 0.0;
-    }
-    if (!inside) {
+    if (!box_least_norm(corr_A_, corr_b_, lo, hi, side, delta)) {  // (singular or not settled: the dense QP)
+      std::fill(side.begin(), side.end(), 0);
       no_G_.resize(0, n);
       const QPStatus status = correction_qp_.solve(corr_H_, corr_c_, corr_A_, corr_b_, no_G_, no_g_, no_g_, lo, hi, delta);
       if (!solved(status, delta)) {

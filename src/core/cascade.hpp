@@ -33,8 +33,8 @@ class CascadeStep {
 
   /// The projection (solvers/cascade/projection.py, its DAQP mode) of q_plain = q ⊕ v·dt: at most
   /// `iterations` Newton-chord corrections δ = argmin ‖δ‖² s.t. [J_top; J_keep] δ = [−err; 0],
-  /// dt (lower − v) ≤ δ ≤ dt (upper − v) (shrunk by the motion made): δ = Aᵀ (A Aᵀ)⁻¹ [−err; 0]
-  /// where that lies in the box (the optimum then), else the dense QP; toward the predicted
+  /// dt (lower − v) ≤ δ ≤ dt (upper − v) (shrunk by the motion made), by a primal active set of
+  /// least-norm steps (else the dense QP); toward the predicted
   /// residual r + J v·dt of the projected rows (r, J, w: the last evaluate()). False where a
   /// Returns 1 (q_next corrected), 0 (q_plain met them: q_next = q_plain) or −1 where a correction
   /// has no solution (the reference then takes its other modes: the caller runs it).
