@@ -51,7 +51,11 @@ def twins(robot, make_stack, monkeypatch, **kwargs):
 
 
 def gap(x, y) -> float:
-    return float(np.max(np.abs(np.asarray(x) - np.asarray(y)), initial=0.0))
+    """Largest |x − y| (equal infinities: 0)."""
+    x, y = np.asarray(x), np.asarray(y)
+    with np.errstate(invalid="ignore"):
+        d = np.where(x == y, 0.0, np.abs(x - y))
+    return float(np.max(d, initial=0.0)) if not np.isnan(d).any() else np.inf
 
 
 def assert_same_step(a, b) -> bool:
@@ -114,6 +118,30 @@ def test_the_talos_stack_gives_the_same_steps_on_both_paths(talos, monkeypatch, 
             methods |= {level.method for level in a.levels}
     assert {"one_shot", "qp", "closed_form"} <= methods  # (every path of the common case was compared)
     assert alike >= 0.9 * steps, (alike, steps)  # (the same levels' methods, but at weakly active bounds)
+
+
+@needs_core
+def test_the_core_evaluates_the_stack_as_the_python_path_does(talos, monkeypatch):
+    """At random configurations (free-flyer base moved too): r, J, ẋ*, W of every task and the
+    intersected bounds equal _stack_tasks' and _evaluate_constraints' (to round-off)."""
+    (py, _), (co, _) = twins(talos, lambda: talos_stack(talos), monkeypatch)
+    target = hand_targets(talos, 1, seed=7)[0]
+    for ik in (py, co):
+        ik.tasks[3].set_target(target)
+    rng = np.random.default_rng(8)
+    for _ in range(5):
+        q = talos.random_configuration(rng, margin=0.05)
+        py.robot.update(q)
+        values, J, e, w, r = py._stack_tasks(DT)
+        lower, upper, G, _, A, _, relaxed = py._evaluate_constraints(q, DT)
+        assert G is None and A is None
+        got = co.cascade.core.evaluate(q, DT)
+        for x, y in zip(got[:5], (values, J, e, w, r)):
+            if isinstance(x, dict):
+                assert list(x) == list(y) and max(gap(x[n].residual, y[n].residual) for n in y) <= 1e-12
+            else:
+                assert gap(x, y) <= 1e-10 * (1.0 + np.abs(y).max())
+        assert gap(got[5], lower) == 0.0 and gap(got[6], upper) == 0.0 and got[7] == relaxed
 
 
 @needs_core
