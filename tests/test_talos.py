@@ -119,6 +119,9 @@ def test_the_projection_stops_unevaluated_only_where_its_error_bound_holds(talos
     evaluations = []
     residual = ikt.Task.residual
     monkeypatch.setattr(ikt.Task, "residual", lambda task, robot: evaluations.append(task.name) or residual(task, robot))
+    # the Python projection, whose evaluations are counted here (the core's is the same, in C++:
+    # tests/test_cascade_core.py)
+    monkeypatch.setenv("IKT_PURE_PYTHON", "1")
     start = talos.frame_pose(talos.home, HAND)
     worst, stopped, steps = 0.0, 0, 0
     for offset in ([0.25, -0.15, 0.2], [0.3, 0.1, -0.1], [-0.05, -0.2, 0.25]):
