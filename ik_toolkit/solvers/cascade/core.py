@@ -13,8 +13,9 @@ Where every task and constraint of the stack is one the compiled weighted step e
   runs from the start (its other modes).
 
 The levels (closed forms, level QPs, the one-shot QP: DAQP, native C, called from Python) and
-the bookkeeping of the cascade stay in Python: on the Talos benchmark the core's dense QP took
-twice DAQP's time on the one-shot QP (76 variables, 59 equalities, proximal iterations). Both
+the bookkeeping of the cascade stay in Python: on the Talos benchmark the first version of the
+core's dense QP took twice DAQP's time on the one-shot QP (76 variables, 59 equalities, proximal
+iterations). Both
 paths give the same v and q to 1e-9 (tests/test_cascade_core.py). As on the compiled weighted
 step, ``robot``'s kinematics are not updated by a step on this path.
 """
