@@ -67,6 +67,7 @@ int import_numpy() {
 // and one call in NB_MODULE each.
 void bind_collision(nb::module_& m);
 void bind_dense_qp(nb::module_& m);
+void bind_cascade(nb::module_& m);
 
 NB_MODULE(_core, m) {
   if (import_numpy() < 0) throw nb::python_error();
@@ -128,4 +129,5 @@ NB_MODULE(_core, m) {
       .def_prop_ro("damping", &ikt::WeightedStep::damping)
       .def_prop_ro("rows", &ikt::WeightedStep::rows);
   bind_collision(m);
+  bind_cascade(m);
 }

@@ -110,8 +110,37 @@ class OneShot:
             qr, _, _, info = lapack.dgeqrf(F)
             pivots = np.abs(qr.diagonal())
             if info == 0 and pivots.min() > RANK_RCOND * pivots.max():
-                return v, np.zeros((n, 0)), again
+                return _on_face(EB, ec, self.level_dims[k], v, size, lower, upper), np.zeros((n, 0)), again
         basis = least_squares(F, np.zeros(F.shape[0]), need_null=True, scale=largest(np.abs(F)))[1]
         null = np.zeros((n, basis.shape[1]))
         null[others] = basis
         return v, null, again
+
+
+_AT_BOUND = 1e-9  # a coordinate this close to a bound at the QP's answer is held there (m/s, rad/s)
+
+
+def _on_face(EB, ec, p: int, v, size, lower, upper):
+    """The unique optimum of a level above the last, exactly, on the QP's active face: DAQP's
+    proximal iterations stop at a tolerance (3e-8 from it on the Talos benchmark). With the
+    coordinates at a bound held there (a multiplier, or within _AT_BOUND), the rest solve
+    min ‖B v − c‖² s.t. E v = e: one KKT system. v as it is where that system is singular."""
+    held = (size > 0.0) | (v <= lower + _AT_BOUND) | (v >= upper - _AT_BOUND)
+    free = ~held
+    exact = v.copy()
+    exact[held] = np.where(v[held] >= 0.5 * (lower[held] + upper[held]), upper[held], lower[held])
+    A = EB[:, free]
+    rhs = ec - np.dot(EB[:, held], exact[held])
+    E, B = A[:-p], A[-p:]
+    r, m = A.shape[1], E.shape[0]
+    K = np.zeros((r + m, r + m))
+    K[:r, :r] = np.dot(B.T, B)
+    K[:r, r:], K[r:, :r] = E.T, E
+    try:
+        x = np.linalg.solve(K, np.concatenate((np.dot(rhs[-p:], B), rhs[:-p])))
+    except np.linalg.LinAlgError:
+        return v
+    if not math.isfinite(np.dot(x, x)):
+        return v
+    exact[free] = x[:r]
+    return exact
