@@ -3,6 +3,7 @@ and solve_many throughput against the number of workers: the numeric descent
 (``method="numeric"``; the closed forms are in benchmarks/analytic_ik.py).
 
     python benchmarks/global_ik.py [--samples 10000] [--repeats 3] [--robots ur5 panda xarm7] [--throughput 2000]
+                                   [--paths compiled python] [--load]
 
 Protocol: joint configurations uniform within the URDF limits, target = FK pose of the
 end effector; every query from the mid-range configuration, no warm start; success =
@@ -15,12 +16,20 @@ the successful queries.
 roboticstoolbox-python (extra ``bench``) runs ``ETS.ik_LM`` (C++ Levenberg-Marquardt:
 30 iterations x up to 100 restarts, tol 1e-12 on ½eᵀe, joint limits on) on the same
 URDF and the same targets; it is skipped when not installed.
+
+Both paths of the descent run side by side (``--paths``): ``compiled`` (the descents in the
+compiled core, global_ik/compiled.py) and ``python`` (IKT_PURE_PYTHON=1, the reference); the
+ratios of their mean times to ik_LM's are measured in the same run. ``--load`` starts a second,
+CPU-bound process for the protocol runs (the issue's "also under load" condition).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import subprocess
+import sys
 import time
 import warnings
 
@@ -85,7 +94,35 @@ def summary(label: str, ok: list[bool], times: list[float], extra: str = "") -> 
     return row
 
 
-def run_ours(robot, frame, mid, targets, method: str = "numeric") -> dict:
+@contextlib.contextmanager
+def on_path(path: str):
+    """Global IK on the compiled core ("compiled") or on the pure-Python reference ("python")."""
+    before = os.environ.get("IKT_PURE_PYTHON")
+    os.environ["IKT_PURE_PYTHON"] = "1" if path == "python" else "0"
+    try:
+        yield
+    finally:
+        if before is None:
+            del os.environ["IKT_PURE_PYTHON"]
+        else:
+            os.environ["IKT_PURE_PYTHON"] = before
+
+
+@contextlib.contextmanager
+def cpu_load(enabled: bool):
+    """A second process spinning on a core while the block runs (--load)."""
+    if not enabled:
+        yield
+        return
+    spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        yield
+    finally:
+        spinner.kill()
+        spinner.wait()
+
+
+def run_ours(robot, frame, mid, targets, method: str = "numeric", path: str = "compiled") -> dict:
     ok, times, iters, restarts = [], [], [], []
     for i, target in enumerate(targets):
         t0 = time.perf_counter()
@@ -100,7 +137,7 @@ def run_ours(robot, frame, mid, targets, method: str = "numeric") -> dict:
     good = np.array(ok)
     it, rs = np.array(iters), np.array(restarts)
     failed = f", failures ran {it[~good].mean():.0f} iterations" if (~good).any() else ""
-    return summary(f"ik_toolkit solve_ik {method}", ok, times,
+    return summary(f"ik_toolkit {method}, {path}", ok, times,
                    f"iterations mean {it[good].mean():.1f}, restarts mean {rs[good].mean():.2f}{failed}")
 
 
@@ -188,6 +225,32 @@ def _median(rows: list[dict], key: str) -> float:
     return float(np.median([row[key] for row in rows]))
 
 
+def protocol_runs(name, robot, frame, mid, targets, args) -> None:
+    """The protocol on each path and on ik_LM, interleaved (each repeat runs all of them in turn, so
+    they see the same load); medians of the runs and the ratios of mean times to ik_LM's."""
+    print(f"{name} ({frame}, {len(robot.limits.q_index)} bounded joints)")
+    runs = {path: [] for path in args.paths}
+    runs["rtb"] = []
+    for _ in range(args.repeats):
+        for path in args.paths:
+            with on_path(path):
+                runs[path].append(run_ours(robot, frame, mid, targets, path=path))
+        theirs = run_rtb(name, robot, frame, mid, targets)
+        if theirs is not None:
+            runs["rtb"].append(theirs)
+    for key in [*args.paths, "rtb"]:
+        if runs[key]:
+            label = "roboticstoolbox ik_LM" if key == "rtb" else f"ik_toolkit {key}"
+            print(f"  median of {len(runs[key])} runs, {label:<22}: success {100 * _median(runs[key], 'success'):.2f} % "
+                  f"(min {100 * min(r['success'] for r in runs[key]):.2f} %), mean {_median(runs[key], 'mean_ms'):.3f} ms, "
+                  f"median {_median(runs[key], 'median_ms'):.3f} ms")
+    if runs["rtb"]:
+        for path in args.paths:
+            ratios = [a["mean_ms"] / b["mean_ms"] for a, b in zip(runs[path], runs["rtb"])]
+            print(f"  mean-time ratio ik_toolkit {path} / ik_LM: median {np.median(ratios):.2f} "
+                  f"(runs {', '.join(f'{x:.2f}' for x in ratios)})", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=10000)
@@ -196,26 +259,27 @@ def main() -> None:
     parser.add_argument("--throughput", type=int, default=2000, help="targets for the solve_many figure (0: skip)")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--repeats", type=int, default=3, help="protocol runs per robot; medians are quoted")
+    parser.add_argument("--paths", nargs="+", default=["compiled", "python"], choices=["compiled", "python"],
+                        help="the descent's paths to run side by side")
+    parser.add_argument("--load", action="store_true", help="run a second CPU-bound process during the protocol runs")
+    parser.add_argument("--no-curve", action="store_true", help="skip the iterations curve")
     args = parser.parse_args()
-    print(f"TRAC-IK protocol: {args.samples} samples, tol {TOL}, timeout {TIMEOUT * 1e3:.0f} ms, "
-          f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    for name, robot, frame, mid, targets in protocol_robots(args.robots, args.samples, args.seed):
-        print(f"{name} ({frame}, {len(robot.limits.q_index)} bounded joints)")
-        runs = {"ours": [], "rtb": []}
-        for _ in range(args.repeats):  # the two libraries alternate, so both see the same load
-            runs["ours"].append(run_ours(robot, frame, mid, targets))
-            theirs = run_rtb(name, robot, frame, mid, targets)
-            if theirs is not None:
-                runs["rtb"].append(theirs)
-        if args.repeats > 1:
-            for key, label in (("ours", "ik_toolkit"), ("rtb", "roboticstoolbox")):
-                if runs[key]:
-                    print(f"  median of {args.repeats} runs, {label}: success {100 * _median(runs[key], 'success'):.2f} %, "
-                          f"mean {_median(runs[key], 'mean_ms'):.3f} ms, median {_median(runs[key], 'median_ms'):.3f} ms")
-        if runs["rtb"]:
-            ratios = [a["mean_ms"] / b["mean_ms"] for a, b in zip(runs["ours"], runs["rtb"])]
-            print(f"  mean-time ratio ik_toolkit / roboticstoolbox (median over runs): {np.median(ratios):.2f}")
-        iteration_curve(robot, frame, mid, targets)
+    from ik_toolkit.solvers import compiled
+
+    if "compiled" in args.paths and compiled.core() is None:
+        print("  the compiled core is not built: the compiled path is skipped")
+        args.paths = [p for p in args.paths if p != "compiled"]
+    with cpu_load(args.load):
+        print(f"TRAC-IK protocol: {args.samples} samples, tol {TOL}, timeout {TIMEOUT * 1e3:.0f} ms, "
+              f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
+              f"{', a second CPU-bound process running' if args.load else ''}")
+        for name, robot, frame, mid, targets in protocol_robots(args.robots, args.samples, args.seed):
+            protocol_runs(name, robot, frame, mid, targets, args)
+    if not args.no_curve:
+        for name, robot, frame, mid, targets in protocol_robots(args.robots, args.samples, args.seed):
+            print(f"{name}:", end="")
+            with on_path(args.paths[0]):
+                iteration_curve(robot, frame, mid, targets)
     if args.throughput:
         throughput(args.throughput, args.workers)
 

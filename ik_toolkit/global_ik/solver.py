@@ -33,7 +33,7 @@ import numpy as np
 from scipy.linalg.lapack import dposv
 
 from ..errors import InvalidSettingError, check_fraction, check_int, check_positive, check_rng
-from . import analytic
+from . import analytic, compiled
 from .collision_check import configuration_filter
 from .problem import IKProblem
 
@@ -311,6 +311,8 @@ def unfold(problem: IKProblem, q: np.ndarray, J: np.ndarray, budget: Budget, ste
     J has (almost) lost, which a finite move along that direction brings back.
     """
     v = np.linalg.svd(J)[2][min(J.shape) - 1]
+    if v[np.argmax(np.abs(v))] < 0:  # the vector's sign set by itself (LAPACK's is arbitrary; the core's the same)
+        v = -v
     best = None
     for dq in (step * v, -step * v):
         if not budget.spend():
@@ -332,7 +334,15 @@ def descend(problem: IKProblem, q: np.ndarray, budget: Budget, settings: LMSetti
     `avoid`: configurations (rows, size nq) where earlier descents ended without converging.
     Every ``settings.stall_window`` iterations the descent stops if it is within
     ``settings.revisit_radius`` of one of them (max |Δq_i|, rad or m): it would end there again.
+
+    Frame goals run on the compiled core (``compiled.solver_for``), the same iterates.
     """
+    core = compiled.solver_for(problem, settings)
+    if core is not None:
+        q, r, G, converged, budget.iterations = core.descend(
+            q, budget.deadline, float(budget.max_iterations), budget.iterations,
+            settings.damping if damping is None else damping, avoid)[:5]
+        return Descent(q, r, G, converged)
     r, e, J = problem.evaluate(q) if evaluated is None else evaluated
     G = float(e.dot(e))
     mu = settings.damping if damping is None else damping
@@ -505,7 +515,36 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
     # The clock starts after the set-up: a first call also builds the robot's cached joint
     # structure (about a millisecond), which should not eat a 5 ms budget.
     budget = Budget(timeout, max_iterations)
+    best, restarts, rejected, best_rejected = descents(problem, q0, budget, settings, rng, accept)
+    q, r = best.q, best.r
+    if best.converged and problem.preferences:
+        refined = refine(problem, q, budget, settings)
+        if accept is None or accept(refined):
+            q, r = refined, problem.evaluate(refined)[0]
+    success, errors = problem.report(q, r)
+    success = success and not best_rejected
+    reason = f"in collision: {rejected} solution(s) rejected" if rejected and not success else ""
+    return IKResult(q=q, success=success, errors=errors, iterations=budget.iterations, restarts=restarts,
+                    time=time.perf_counter() - t0, reason=reason)
+
+
+def descents(problem: IKProblem, q0: np.ndarray, budget: Budget, settings: LMSettings, rng,
+             accept) -> tuple[Descent, int, int, bool]:
+    """solve_ik's descents: from q0 (μ = ``settings.seed_damping``), then from restarts until one
+    converges (and `accept`, if given, takes it) or the budget is spent. Returns the best descent,
+    the restarts, the solutions `accept` rejected and whether the best is one of them.
+    Frame goals run the whole loop in one call to the compiled core (``compiled.solver_for``)."""
     generator = None
+    core = compiled.solver_for(problem, settings)
+    if core is not None:
+        def candidates() -> np.ndarray:  # a restart's random configurations: the same stream as restart's
+            nonlocal generator
+            generator = generator or as_generator(rng)
+            return problem.joints.sample(generator, q0, settings.restart_spread, settings.restart_candidates)
+
+        q, r, G, converged, budget.iterations, restarts, rejected, best_rejected = core.solve(
+            q0, budget.deadline, float(budget.max_iterations), candidates, accept)
+        return Descent(q, r, G, converged), restarts, rejected, best_rejected
     best, restarts = None, 0
     failed = []  # where the descents so far ended, short of the goals (or in collision)
     rejected, best_rejected = 0, False
@@ -527,13 +566,4 @@ def solve_ik(robot, targets, seed=None, timeout: float | None = 0.005, tol: floa
         restarts += 1
         avoid = np.array(failed) if settings.revisit_radius > 0 else None
         result = descend(problem, start[0], budget, settings, evaluated=start[1], avoid=avoid)
-    q, r = best.q, best.r
-    if best.converged and problem.preferences:
-        refined = refine(problem, q, budget, settings)
-        if accept is None or accept(refined):
-            q, r = refined, problem.evaluate(refined)[0]
-    success, errors = problem.report(q, r)
-    success = success and not best_rejected
-    reason = f"in collision: {rejected} solution(s) rejected" if rejected and not success else ""
-    return IKResult(q=q, success=success, errors=errors, iterations=budget.iterations, restarts=restarts,
-                    time=time.perf_counter() - t0, reason=reason)
+    return best, restarts, rejected, best_rejected
