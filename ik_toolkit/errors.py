@@ -7,6 +7,7 @@ state, so a refused call leaves robots, tasks and solvers exactly as they were.
 from __future__ import annotations
 
 import difflib
+import math
 import numbers
 from typing import Iterable
 
@@ -143,8 +144,8 @@ def _real_0d(value) -> bool:
 
 def check_positive(value: float, what: str, allow_zero: bool = False) -> float:
     """Return `value` as float after checking it is a finite number > 0 (>= 0 with allow_zero)."""
-    x = as_real(value, what)
-    if not np.isfinite(x) or x < 0 or (x == 0 and not allow_zero):
+    x = value if type(value) is float else as_real(value, what)  # (the common case first: solve_ik's hot path)
+    if not math.isfinite(x) or x < 0 or (x == 0 and not allow_zero):
         bound = ">= 0" if allow_zero else "> 0"
         raise InvalidSettingError(f"{what} must be finite and {bound}, got {value!r}")
     return x

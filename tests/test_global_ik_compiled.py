@@ -32,13 +32,9 @@ def protocol(robot, frame: str, n: int, seed: int):
     lim = robot.limits
     mid = robot.neutral()
     mid[lim.q_index] = 0.5 * (lim.lower + lim.upper)
-    rng = np.random.default_rng(seed)
-    targets = []
-    for _ in range(n):
-        q = mid.copy()
-        q[lim.q_index] = rng.uniform(lim.lower, lim.upper)
-        targets.append(robot.frame_pose(q, frame))
-    return mid, targets
+    samples = np.repeat(mid[None], n, axis=0)
+    samples[:, lim.q_index] = np.random.default_rng(seed).uniform(lim.lower, lim.upper, size=(n, len(lim.lower)))
+    return mid, [robot.frame_pose(q, frame) for q in samples]
 
 
 def on_both_paths(monkeypatch, solve):
@@ -207,3 +203,25 @@ def test_collision_filter_runs_through_the_core(monkeypatch, panda):
         panda, {"panda_hand_tcp": target}, timeout=None, max_iterations=300, rng=1, method="numeric", collision=True))
     assert_same(python, core)
     assert core.reason == python.reason
+
+
+def test_goals_with_a_posture_preference_are_the_same(monkeypatch, panda):
+    """A hand goal with a PostureTask at priority 1: the descents on the core (the task's own
+    orientation Jacobian, Jlog3ᵀ J_ω), then the null-space refinement in Python; the same answer."""
+    rng = np.random.default_rng(6)
+    for i in range(6):
+        target = panda.frame_pose(panda.random_configuration(rng), "panda_hand_tcp")
+        tasks = [ikt.FrameTask("panda_hand_tcp", target), ikt.PostureTask(panda.home, priority=1)]
+        problem = IKProblem(panda, tasks)
+        assert problem.frames is None and problem.task_frames is not None
+        solver = global_compiled.solver_for(problem, LMSettings())
+        q = panda.random_configuration(rng)
+        for mine, theirs in zip(solver.evaluate(q), problem.evaluate(q)):
+            np.testing.assert_allclose(mine, theirs, rtol=0, atol=1e-12)
+        Q = problem.joints.sample(rng, q, 0.8, count=4)
+        np.testing.assert_allclose(solver.start_scores(Q), problem.start_scores(Q), rtol=1e-12)
+        python, core = on_both_paths(monkeypatch, lambda: ikt.solve_ik(
+            panda, tasks, timeout=None, max_iterations=300, rng=i))
+        assert_same(python, core)
+        assert core.success
+        assert_meets(panda, core.q, "panda_hand_tcp", target)

@@ -69,6 +69,7 @@ class JointSpace:
         self.lower, self.upper = lim.lower[sel].copy(), lim.upper[sel].copy()
         self.revolute = np.array([model.joints[int(joint_of_v[lim.v_index[i]])].shortname() in _REVOLUTE for i in sel], dtype=bool)
         self.middle = 0.5 * (self.lower + self.upper)
+        self._lower, self._upper = self.lower.tolist(), self.upper.tolist()  # (within_limits on Python floats)
         # Revolute ranges of a full turn or more: every angle is in range (restarts sample them whole).
         self.full_turn = self.revolute & (self.upper - self.lower >= TWO_PI - 1e-9)
         # Per step index of a bounded coordinate: its index in q, limits, middle and whether
@@ -144,12 +145,13 @@ class JointSpace:
 
     def into_limits(self, q: np.ndarray) -> np.ndarray:
         """Turn revolute coordinates by 2π into their range where possible, clamp the rest (in place, returned)."""
-        q[self.bounded_q] = self._within(q[self.bounded_q])[0]
+        if not self.within_limits(q):  # (the common case, a seed within the limits, on Python floats)
+            q[self.bounded_q] = self._within(q[self.bounded_q])[0]
         return q
 
     def within_limits(self, q: np.ndarray) -> bool:
-        x = q[self.bounded_q]
-        return bool((x >= self.lower).all() and (x <= self.upper).all())
+        """Every bounded coordinate within its limits (a NaN is not)."""
+        return all(lo <= x <= hi for lo, x, hi in zip(self._lower, q[self.bounded_q].tolist(), self._upper))
 
     def move(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
         """q ⊕ dq (dq over the active coordinates), within the limits.

@@ -14,6 +14,7 @@ the error rotation ``R R_tᵀ`` (about the world x, y, z axes, rad; KDL's ``diff
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -108,6 +109,16 @@ def pose_matrix(target, frame: str) -> np.ndarray:
     return H
 
 
+@functools.lru_cache(maxsize=64)
+def _frame_weights(sizes: tuple[int, ...], scale: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """W^½ of dict frame goals of `sizes` rows (6 pose, 3 position): `scale` (1/L) on position rows,
+    1 on rotation rows; as a column; and 1 / max(W), with ‖r‖² ≥ G / max(W). One read-only array per
+    layout (built once: numpy calls cost more than a compiled descent's iteration)."""
+    w = np.array([v for size in sizes for v in [scale] * 3 + [1.0] * (size - 3)])
+    w.flags.writeable = False
+    return w, w[:, None], 1.0 / float(w.max()) ** 2
+
+
 def frame_goals(robot, targets: dict) -> list[FrameGoal]:
     """Goals from a dict frame -> pinocchio.SE3 / 4x4 pose or (3,) position (m)."""
     if not targets:
@@ -150,13 +161,17 @@ class IKProblem:
         self.model, self.data = robot.model, self.scratch.data
         self._placements = self.data.oMf  # frame placements, read after each computeFrameJacobian
         self.frames: list[FrameGoal] | None = None
+        # Frame goals of a task list with preferences: Python evaluates them through their tasks,
+        # the compiled descent (global_ik/compiled.py) as frame goals with the tasks' own Jacobian.
+        self.task_frames: list[FrameGoal] | None = None
         if isinstance(targets, dict):
             self.frames = frame_goals(robot, targets)
             self.goals, self.preferences, self.tasks = [], [], []
             self.dim = self.frames[-1].rows.stop
             # Metres compared with radians through a length L: position rows weighted 1/L².
             scale = 1.0 / check_positive(length_scale, "length_scale (m)")
-            self.sqrt_weights = np.array([w for g in self.frames for w in [scale] * 3 + [1.0] * (g.rows.stop - g.rows.start - 3)])
+            self.sqrt_weights, self._weight_column, self._r2_per_G = _frame_weights(
+                tuple(g.rows.stop - g.rows.start for g in self.frames), scale)
             self.checked_rows = None
         else:
             self._compile_tasks(as_tasks(targets))
@@ -171,9 +186,10 @@ class IKProblem:
             self.joints = JointSpace.of(robot, np.arange(self.model.nv))
         self.n = self.joints.n
         self._columns = self.joints.columns
-        self._weight_column = None if self.sqrt_weights is None else self.sqrt_weights[:, None]
-        # ‖r‖² ≥ G / max(W): a lower bound of the residual from the error index G = ‖W^½ r‖².
-        self._r2_per_G = 1.0 if self.sqrt_weights is None else 1.0 / float(self.sqrt_weights.max()) ** 2
+        if self.tasks:
+            self._weight_column = None if self.sqrt_weights is None else self.sqrt_weights[:, None]
+            # ‖r‖² ≥ G / max(W): a lower bound of the residual from the error index G = ‖W^½ r‖².
+            self._r2_per_G = 1.0 if self.sqrt_weights is None else 1.0 / float(self.sqrt_weights.max()) ** 2
         self._tol2 = self.tol * self.tol
 
     def _compile_tasks(self, tasks: list[Task]) -> None:
@@ -192,8 +208,12 @@ class IKProblem:
         weights = np.concatenate([t.weights for t in self.goals])
         self.sqrt_weights = None if np.all(weights == 1.0) else np.sqrt(weights)
         self.checked_rows = None if np.all(weights > 0) else np.nonzero(weights > 0)[0]
-        if not self.preferences and all(FrameGoal.accepts(t) for t in self.goals):
-            self.frames = [FrameGoal.from_task(self.robot, t, rows) for t, rows in zip(self.goals, self.goal_rows)]
+        if all(FrameGoal.accepts(t) for t in self.goals):
+            goals = [FrameGoal.from_task(self.robot, t, rows) for t, rows in zip(self.goals, self.goal_rows)]
+            if self.preferences:  # evaluated through Task.compute here (the exact Jacobian); the compiled path's goals
+                self.task_frames = goals
+            else:
+                self.frames = goals
 
     def restrict(self, active: np.ndarray) -> None:
         """Solve over the joints `active` only (the others keep their seed values)."""
@@ -286,7 +306,8 @@ class IKProblem:
             return float(np.max(np.abs(r[self.checked_rows]))) <= self.tol
         if G is not None and G * self._r2_per_G > self.dim * self._tol2:
             return False  # some |r_i| > tol since ‖r‖² > dim tol²
-        return float(np.max(np.abs(r))) <= self.tol
+        tol = self.tol
+        return all(abs(v) <= tol for v in r.tolist())  # (a NaN fails; numpy reductions cost 5-10 µs here)
 
     def preference_step(self, q: np.ndarray, J: np.ndarray, damping: float = 1e-6) -> tuple[np.ndarray, float]:
         """Null-space step for the preferences at q, and their cost ``‖e2‖²``.

@@ -66,21 +66,21 @@ void bind_lm(nb::module_& m) {
               const std::vector<int>& active_q, const std::vector<int>& bounded, const std::vector<int>& bounded_q,
               const Eigen::VectorXd& lower, const Eigen::VectorXd& upper, const std::vector<int>& revolute,
               const std::vector<int>& frames, const std::vector<bool>& rotation, const std::vector<bool>& offset,
-              const std::vector<double>& settings) {
+              const std::vector<bool>& exact, const std::vector<double>& settings) {
              ikt::LMJoints joints{active, all_of_q, vector_space, active_q, bounded, bounded_q, lower, upper, revolute};
-             if (rotation.size() != frames.size() || offset.size() != frames.size())
-               throw std::invalid_argument("frames, rotation and offset differ in size");
+             if (rotation.size() != frames.size() || offset.size() != frames.size() || exact.size() != frames.size())
+               throw std::invalid_argument("frames, rotation, offset and exact differ in size");
              std::vector<ikt::LMGoal> goals;
-             for (size_t k = 0; k < frames.size(); ++k) goals.push_back({frames[k], rotation[k], offset[k]});
+             for (size_t k = 0; k < frames.size(); ++k) goals.push_back({frames[k], rotation[k], offset[k], exact[k]});
              new (self) ikt::LMSolver(model.ptr(), joints, goals, options_of(settings));
            },
            "model"_a, "active"_a, "all_of_q"_a, "vector_space"_a, "active_q"_a, "bounded"_a, "bounded_q"_a, "lower"_a,
-           "upper"_a, "revolute"_a, "frames"_a, "rotation"_a, "offset"_a, "settings"_a)
+           "upper"_a, "revolute"_a, "frames"_a, "rotation"_a, "offset"_a, "exact"_a, "settings"_a)
       .def("set_target",
            [](ikt::LMSolver& s, int goal, Array p, std::optional<Array> R, std::optional<Array> offset) {
              s.set_target(goal, values(p, 3, "p"), values(R, 9, "R"), values(offset, 3, "offset"));
            },
-           "goal"_a, "p"_a.noconvert(), "R"_a.noconvert().none(), "offset"_a.noconvert().none())
+           "goal"_a, "p"_a, "R"_a.none(), "offset"_a.none())
       .def("set_rows", &ikt::LMSolver::set_rows, "sqrt_weights"_a, "checked"_a, "tol"_a)
       .def(
           "solve",

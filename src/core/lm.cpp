@@ -76,6 +76,7 @@ struct LMSolver::Impl {
   LMVector middle;
   std::vector<int> bound_of_step;  // step index -> its position among the bounded coordinates (−1: unbounded)
   std::vector<LMGoal> goals;
+  bool scores_by_error = false;  // start_scores by G (exact goals) instead of the frame origins
   std::vector<int> goal_row;
   int dim = 0;
   std::vector<Eigen::Vector3d> p_target, offset;
@@ -112,6 +113,7 @@ LMSolver::Impl::Impl(pinocchio::Model model_, const LMJoints& joints_, const std
   middle = 0.5 * (joints.lower + joints.upper);
   if (goals.empty()) throw std::invalid_argument("no goal");
   for (const LMGoal& g : goals) {
+    scores_by_error = scores_by_error || g.exact;
     if (g.frame < 0 || g.frame >= static_cast<int>(model.nframes)) throw std::invalid_argument("goal frame out of range");
     if (g.rotation && g.offset) throw std::invalid_argument("a goal with an offset is a position goal");
     goal_row.push_back(dim);
@@ -149,7 +151,14 @@ void LMSolver::Impl::evaluate(const LMVector& q, State& s) {
     if (g.rotation) {
       const Eigen::Matrix3d R_e = M.rotation() * R_target_T[k];
       s.r.segment<3>(a + 3) = pinocchio::log3(R_e);
-      for (int c = 0; c < n; ++c) s.J.block<3, 1>(a + 3, c) = J6.block<3, 1>(3, joints.active[c]);
+      if (g.exact) {  // FrameTask.compute: ė = Jlog3(R_e)ᵀ ω
+        Eigen::Matrix3d Jlog;
+        pinocchio::Jlog3(R_e, Jlog);
+        const Eigen::Matrix3d JlogT = Jlog.transpose();
+        for (int c = 0; c < n; ++c) s.J.block<3, 1>(a + 3, c) = JlogT * J6.block<3, 1>(3, joints.active[c]);
+      } else {
+        for (int c = 0; c < n; ++c) s.J.block<3, 1>(a + 3, c) = J6.block<3, 1>(3, joints.active[c]);
+      }
     }
   }
   if (sqrt_weights.size()) {
@@ -354,8 +363,14 @@ LMVector LMSolver::Impl::start_scores(const LMRows& Q) {
   // IKProblem.start_scores for frame goals: Σ ‖p − p_t‖² over the frame origins (forward kinematics only)
   LMVector scores(Q.rows());
   LMVector q(model.nq);
+  State s;
   for (long i = 0; i < Q.rows(); ++i) {
     q = Q.row(i).transpose();
+    if (scores_by_error) {  // the Python path's task goals: G = ‖e‖²
+      evaluate(q, s);
+      scores[i] = s.G;
+      continue;
+    }
     pinocchio::forwardKinematics(model, data, q);
     double sum = 0.0;
     for (size_t k = 0; k < goals.size(); ++k) {

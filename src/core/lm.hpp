@@ -42,10 +42,13 @@ struct LMJoints {
 };
 
 /// problem.FrameGoal's shape: the frame, a pose (6 rows) or a position (3 rows) with or without an offset.
+/// exact: the orientation rows' Jacobian is FrameTask.compute's Jlog3(R_e)ᵀ J_ω (goals of a task list
+/// with preferences, which the Python path evaluates through Task.compute) instead of J_ω.
 struct LMGoal {
   int frame = 0;
   bool rotation = false;
   bool offset = false;
+  bool exact = false;
 };
 
 /// The end of a descent (solver.Descent), or of a whole solve (the best descent's).
@@ -88,7 +91,8 @@ class LMSolver {
                     const LMRows& avoid);
   /// IKProblem.evaluate: (r, e = W^½ r, J weighted, dim x n).
   void evaluate(const LMVector& q, LMVector& r, LMVector& e, LMRows& J);
-  /// IKProblem.start_scores for frame goals: Σ ‖p − p_t‖² of the frame origins, per row of Q.
+  /// IKProblem.start_scores: Σ ‖p − p_t‖² of the frame origins per row of Q (frame goals), or G = ‖e‖²
+  /// (goals whose Jacobian is exact: the Python path's task goals).
   LMVector start_scores(const LMRows& Q);
   int dim() const;
   int nq() const;
