@@ -15,7 +15,8 @@
     reach.save("ur5_reach.npz"); reach.plot("ur5_reach.png")
 
 Modules: ``problem`` (targets -> goals, the success test), ``joints`` (limits, 2π wrap,
-restarts), ``solver`` (Levenberg-Marquardt with restarts), ``analytic`` (closed forms from
+restarts), ``solver`` (Levenberg-Marquardt with restarts; ``compiled``: its descents in the
+compiled core for frame goals), ``analytic`` (closed forms from
 EAIK where the chain decomposes), ``branches``, ``parallel``, ``reachability``.
 """
 
