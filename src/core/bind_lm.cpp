@@ -89,7 +89,11 @@ void bind_lm(nb::module_& m) {
             ikt::LMSampler sampler = [&sample]() { return rows_of(nb::cast<Matrix2>(sample())); };
             ikt::LMAccept filter;
             if (!accept.is_none())
-              filter = [&accept](const Eigen::VectorXd& q) { return nb::cast<bool>(accept(ikt::to_numpy(q, false))); };
+              filter = [&accept](const Eigen::VectorXd& q) {  // its truth, as `not accept(q)` on the Python path
+                const int truth = PyObject_IsTrue(accept(ikt::to_numpy(q, false)).ptr());
+                if (truth < 0) throw nb::python_error();
+                return truth == 1;
+              };
             return outcome(s.solve(q0, deadline, max_iterations, sampler, filter));
           },
           "q0"_a, "deadline"_a, "max_iterations"_a, "sample"_a, "accept"_a.none(),
