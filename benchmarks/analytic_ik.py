@@ -60,11 +60,13 @@ def run_analytic(robot, frame, mid, targets) -> dict:
 def eaik_direct(solver, target: np.ndarray, mid: np.ndarray):
     """The branch nearest `mid` within the limits from EAIK's C++ solver, None if there is none."""
     ref = solver.angles_of(mid)
-    values = [None] if solver.swept is None else solver.sweep(float(ref[solver.swept]))
-    for fixed in values:
-        Q, ls = solver._raw(target, fixed)
-        A, inside = solver.into_limits(Q, ref)
-        inside &= ~ls
+    values = [(None, None)] if solver.swept is None else solver.sweep(float(ref[solver.swept]))
+    for fixed, key in values:
+        Q, ls = solver._raw(target, fixed, key)
+        if not len(Q):
+            continue
+        A, inside = solver.into_limits(Q.reshape(-1, solver.n), ref)
+        inside &= ~np.asarray(ls, dtype=bool)
         if inside.any():
             A = A[inside]
             return A[np.argmin(((A - ref) ** 2).sum(axis=1))]

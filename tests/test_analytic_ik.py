@@ -8,6 +8,7 @@ from eaik.IK_URDF import UrdfRobot
 
 import ik_toolkit as ikt
 from ik_toolkit import catalog
+from ik_toolkit.global_ik.analytic import SWEEP_LEVELS
 from test_global_ik import PUMA, components, puma_wrist_analytic, within_urdf_limits
 
 EXACT = 1e-10
@@ -48,7 +49,7 @@ def ur_targets(robot, rng, n_uniform: int, n_wrist: int) -> list[pin.SE3]:
 
 
 @pytest.mark.parametrize("name", ["ur5", "ur10"])
-def test_ur_branches_are_exact_and_as_many_as_eaik_finds(name):
+def test_ur_branches_are_exact_and_as_many_as_eaik_finds(name, both_paths):
     robot = ur(name)
     assert ikt.analytic_ik(robot, "tool0").family == "6R-THREE_INNER_PARALLEL"
     rng = np.random.default_rng(11)
@@ -210,26 +211,110 @@ def test_chains_that_are_not_revolute_or_targets_that_are_not_poses(ur5, talos):
     assert position.success and position.method == "numeric"
 
 
-def test_a_target_eaik_misses_at_the_wrist_singularity_goes_to_the_descents(ur5):
-    """|sin q5| < 1e-7: EAIK returns only least-squares solutions for some reachable targets;
-    all_solutions then runs the descents, solve_ik its descent."""
-    solver = ikt.analytic_ik(ur5, "tool0")
-    rng = np.random.default_rng(2)
-    for _ in range(400):
+def eaik_misses(robot, rng, n: int) -> list[tuple[np.ndarray, pin.SE3]]:
+    """n (configuration, pose) pairs with |sin q5| < 1e-7 whose pose EAIK's 6R call misses (only
+    least-squares solutions), from uniform configurations."""
+    solver = ikt.analytic_ik(robot, "tool0")
+    found = []
+    for _ in range(200 * n):
         q = rng.uniform(-np.pi, np.pi, 6)
-        q[4] = 1e-9
-        T = ur5.frame_pose(q, "tool0")
-        if solver.solve(T, q)[0] == []:
-            break
-    else:
-        pytest.fail("no target that EAIK misses")
-    assert solver.solve(T, q)[0].reason.startswith("out of reach")
+        q[4] = rng.choice([0.0, np.pi]) + rng.uniform(-1e-7, 1e-7)
+        T = robot.frame_pose(q, "tool0")
+        if np.asarray(solver._solver.calculate_IK(T.homogeneous).is_LS, dtype=bool).all():
+            found.append((q, T))
+            if len(found) == n:
+                return found
+    pytest.fail(f"{len(found)} targets that EAIK misses, wanted {n}")
+
+
+def test_a_target_eaik_misses_at_the_wrist_singularity_is_solved_in_closed_form(ur5, both_paths):
+    """|sin q5| < 1e-7: EAIK returns only least-squares solutions for some reachable targets.
+    The nearest branch (solve_ik, the maps) comes from the last joint locked and swept (a 5R
+    closed form), to the target's distance from the singular set; all_solutions, which owes
+    every branch, runs the descents."""
+    solver = ikt.analytic_ik(ur5, "tool0")
+    cases = eaik_misses(ur5, np.random.default_rng(2), 40)
+    for q, T in cases:
+        assert solver.at_wrist_singularity(T.homogeneous)
+        assert solver.solve(T, q)[0] == []  # every branch: not from the locked joint
+        result = ikt.solve_ik(ur5, {"tool0": T}, seed=ur5.home, method="analytic")
+        assert result.success and result.method.startswith("analytic") and result.iterations > 1
+        err = np.max(np.abs(components(ur5, result.q, "tool0", T)))
+        assert err <= 1e-6 and result.errors["tool0"]["max"] == pytest.approx(err, abs=1e-12)
+        assert within_urdf_limits(ur5, result.q)
+    q, T = cases[0]
     found = ikt.all_solutions(ur5, {"tool0": T}, reference=q, attempts=40, timeout=None)
     assert found.method == "numeric" and len(found) >= 1
     for p in found:
         assert np.max(np.abs(components(ur5, p, "tool0", T))) <= 1e-5
-    result = ikt.solve_ik(ur5, {"tool0": T}, seed=q, timeout=None, max_iterations=300)
-    assert result.success and result.method == "numeric"
+    # The maps (closed form only) count them reachable.
+    reach = ikt.reachability_map(ur5, "tool0", np.array([T.translation for _, T in cases[:5]]),
+                                 orientations=np.array([T.rotation for _, T in cases[:5]]), progress=False)
+    assert np.diag(reach.reachable).all()
+    # A target off the singular cone is not swept: out of reach stays a single EAIK call.
+    far = pin.SE3(np.eye(3), np.array([3.0, 0.0, 0.5]))
+    assert not solver.at_wrist_singularity(far.homogeneous) and solver.solve(far, ur5.home, nearest_only=True)[1] == 1
+
+
+def test_the_compiled_selection_is_the_python_one(ur5, panda, monkeypatch):
+    """src/core/analytic.cpp against the Python reference, to 1e-9: every UR5 branch (uniform and
+    wrist-singular targets, out of reach, outside tight limits), Panda sweeps, the singular sweep."""
+    from ik_toolkit.solvers import compiled
+
+    if compiled.pure_python_forced() or getattr(compiled.core(), "BranchSelect", None) is None:
+        pytest.skip("the compiled core (with BranchSelect) is not built, or IKT_PURE_PYTHON is set")
+    rng = np.random.default_rng(21)
+    cases = [(ur5, "tool0", T, rng.uniform(-np.pi, np.pi, 6), False) for T in ur_targets(ur5, rng, 60, 60)]
+    cases += [(ur5, "tool0", T, ur5.home, True) for _, T in eaik_misses(ur5, rng, 5)]
+    cases.append((ur5, "tool0", pin.SE3(np.eye(3), np.array([3.0, 0.0, 0.5])), ur5.home, True))
+    lim = panda.limits
+    for _ in range(60):
+        q = panda.neutral()
+        q[lim.q_index] = rng.uniform(lim.lower, lim.upper)
+        cases.append((panda, "panda_hand_tcp", panda.frame_pose(q, "panda_hand_tcp"), panda.random_configuration(rng), True))
+    compared = 0
+    for robot, frame, T, reference, nearest in cases:
+        solver = ikt.analytic_ik(robot, frame)
+        runs = []
+        for pure in ("1", "0"):
+            monkeypatch.setenv("IKT_PURE_PYTHON", pure)
+            runs.append(solver.solve(T, reference, nearest_only=nearest))
+        (a, tried_a), (b, tried_b) = runs
+        assert tried_a == tried_b and len(a) == len(b) and a.reason == b.reason
+        assert a.residual == pytest.approx(b.residual, rel=1e-9, abs=1e-12)
+        for x, y in zip(a.branches, b.branches):
+            np.testing.assert_allclose(x.q, y.q, atol=1e-9, rtol=0)
+            np.testing.assert_allclose(x.residual, y.residual, atol=1e-9, rtol=0)
+            assert x.label == y.label and x.distance == pytest.approx(y.distance, abs=1e-9)
+            assert x.error == pytest.approx(y.error, abs=1e-12)
+            compared += 1
+    assert compared > 400
+
+
+def test_the_sweep_goes_from_coarse_to_fine_nearest_the_seed_first(panda):
+    solver = ikt.analytic_ik(panda, "panda_hand_tcp")
+    k = solver.swept
+    lo, hi = solver.lower[k], solver.upper[k]
+    seed = 1.234
+    values = list(solver.sweep(seed))
+    assert values[0] == (seed, None)
+    grid = np.array([v for v, _ in values[1:]])
+    keys = [key for _, key in values[1:]]
+    fine = SWEEP_LEVELS[-1]
+    assert np.all((grid >= lo) & (grid <= hi)) and len(set(keys)) == len(keys)  # within the limits, once each
+    np.testing.assert_allclose(grid, lo + fine * np.array([i for _, i in keys]), atol=1e-12)
+    assert len(grid) == int((hi - lo) / fine + 1e-9) + 1  # the whole grid at the finest spacing
+    start = 0
+    for level, spacing in enumerate(SWEEP_LEVELS):
+        # Level ℓ: the values on the ℓ-spacing grid not on a coarser one, nearest the seed first.
+        on = [i for i in range(len(grid) + 1) if lo + i * fine <= hi + 1e-12 and
+              round(i * fine / spacing, 9).is_integer() and
+              (level == 0 or not round(i * fine / SWEEP_LEVELS[level - 1], 9).is_integer())]
+        got = grid[start:start + len(on)]
+        np.testing.assert_allclose(np.sort(got), lo + fine * np.array(on), atol=1e-12)
+        assert np.all(np.diff(np.abs(got - seed)) >= -1e-12)
+        start += len(on)
+    assert start == len(grid)
 
 
 def test_solve_many_and_reachability_take_the_closed_form(ur5):

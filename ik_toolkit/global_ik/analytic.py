@@ -15,8 +15,8 @@ joint with the world's orientation (it drops the tool offset): the chain is buil
 
 A chain of seven joints is solved by locking one of them (the *swept* joint: of those whose
 locking leaves a known decomposition at every probed value, the one whose sweep solves
-sample targets with the least work) and sweeping its value outwards from the seed's within
-its limits.
+sample targets with the least work) and sweeping its value: the seed's first, then a fixed
+grid of its range coarse to fine, nearest the seed first (``AnalyticIK.sweep``).
 
 Every solution is checked by Pinocchio's forward kinematics; one that EAIK returns with
 an error above ``POLISH_ERROR`` (close to a singularity its closed forms lose digits,
@@ -25,7 +25,12 @@ least-squares solution (the target out of reach for that branch) is checked too:
 singular configuration it also flags exact ones. Revolute
 coordinates are brought into their limits by a multiple of 2π (the representative
 nearest the reference); branches are the same when their coordinates agree to
-``SAME_BRANCH`` modulo 2π.
+``SAME_BRANCH`` modulo 2π. This selection runs in the compiled core where it is built
+(``src/core/analytic.cpp``, the same to 1e-9; ``IKT_PURE_PYTHON=1`` keeps it here).
+
+Next to the wrist singularity of a UR-like arm EAIK misses some reachable targets (UR5:
+about 4 % of those at |sin q5| < 1e-7); the nearest branch then comes from the last joint
+locked and swept, a 5R closed form (``AnalyticIK.at_wrist_singularity``).
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import NoAnalyticFamilyError
+from ..solvers import compiled
 from .joints import TWO_PI
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -48,7 +54,15 @@ SAME_BRANCH = 1e-9  # rad: two exact solutions closer than this are one branch (
 # m, rad: no exact branch but a least-squares one this close: solve_ik and all_solutions
 # hand over to the descents (EAIK misses some reachable UR5 targets at |sin q5| < 1e-7).
 NEAR_MISS = 0.1
-SWEEP_STEP = 0.1  # rad: spacing of the swept joint's values (then a fifth of it)
+# rad: spacings of the swept joint's grid, coarse to fine (see AnalyticIK.sweep)
+SWEEP_LEVELS = (0.8, 0.4, 0.2, 0.1, 0.05, 0.025, 0.0125)
+POLISH_WINDOW = 1e-6  # m, rad: a least-squares row of EAIK's this close to the target is refined too
+POLISH_STEPS = 4  # Gauss-Newton steps of a refinement
+# The wrist singularity of a UR-like arm (AnalyticIK.at_wrist_singularity): the cone test's
+# tolerance, and the levels of SWEEP_LEVELS the last joint's sweep goes down to (0.1 rad: at
+# most 4π / 0.1 values on a UR's ±2π joint).
+WRIST_CONE = 1e-5
+WRIST_LEVELS = 4
 _AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
 
 
@@ -77,12 +91,15 @@ class Branch:
         error: largest TRAC-IK error component at q (m or rad): position difference and
             error rotation vector, world axes.
         distance: ‖q ⊖ reference‖ over the chain's joints (rad).
+        residual: the six error components at q (position difference m, error rotation
+            vector rad, world axes), where the path computed them (the closed form), else None.
     """
 
     q: np.ndarray
     label: str | None
     error: float
     distance: float
+    residual: np.ndarray | None = None
 
 
 class Solutions(list):
@@ -113,6 +130,7 @@ class _Candidates:
     q: list[np.ndarray] = field(default_factory=list)  # the configurations
     errors: list[float] = field(default_factory=list)
     distances: list[float] = field(default_factory=list)  # ‖angles − reference angles‖ (rad)
+    residuals: list = field(default_factory=list)  # the six error components of each (see AnalyticIK.residual)
     exact: int = 0  # exact solutions before the limits
     outside: int = 0  # of those, outside the joint limits
     residual: float = math.inf  # no exact solution: the smallest error of EAIK's least-squares ones (m, rad)
@@ -155,6 +173,10 @@ class AnalyticIK:
         self.named = self.n == 6 and _has_named_branches(axes, offsets)
         self._local = threading.local()
         self.work = 0  # EAIK calls and forward kinematics so far (compares swept joints, see _sweep_score)
+        self._locked: dict[tuple, object] = {}  # EAIK solvers at grid values of a locked joint (see sweep)
+        # The wrist singularity of a 6R arm whose axes 2-4 are parallel (UR): see at_wrist_singularity.
+        self._wrist = _wrist_singularity(EAIK, axes, offsets, R_tool) if swept is None and self.n == 6 else None
+        self._select = None  # the compiled core's BranchSelect, made on first use (see _compiled)
 
     def __repr__(self) -> str:
         swept = "" if self.swept is None else f", sweeping joint '{self.model.names[self.joints[self.swept]]}'"
@@ -235,11 +257,10 @@ class AnalyticIK:
         return max(map(abs, self.residual(q, target)))
 
     def errors(self, q: np.ndarray, target: np.ndarray) -> dict[str, float]:
-        """IKResult's error summary of the frame at q: position (m), orientation (rad), max."""
-        r = self.residual(q, target)
-        return {"position": math.hypot(*r[:3]), "orientation": math.hypot(*r[3:]), "max": max(map(abs, r))}
+        """IKResult's error summary of the frame at q (see error_summary)."""
+        return error_summary(self.residual(q, target))
 
-    def polish(self, q: np.ndarray, target: np.ndarray, steps: int = 4) -> tuple[np.ndarray, float]:
+    def polish(self, q: np.ndarray, target: np.ndarray, steps: int = POLISH_STEPS) -> tuple[np.ndarray, float]:
         """Gauss-Newton steps on the chain's joints towards `target`: (q, error)."""
         model, data = self.model, self._data()
         err = self.error(q, target)
@@ -267,21 +288,42 @@ class AnalyticIK:
         return shifted, inside
 
     # ------------------------------------------------------------------ solving
-    def _raw(self, target: np.ndarray, fixed: float | None) -> tuple[np.ndarray, np.ndarray]:
-        """EAIK's solutions (rows of chain angles) and their least-squares flags."""
+    def _raw(self, target: np.ndarray, fixed: float | None, key: tuple | None = None, joint: int | None = None):
+        """EAIK's solutions ((rows, n) chain angles) and their least-squares flags, the chain's
+        joint `joint` (default: the swept one) locked at `fixed` unless None; `key`: its grid
+        index (see sweep), whose locked solver is kept for the next targets."""
         self.work += 1
         solver = self._solver
         try:
             if fixed is not None:
-                solver = self._EAIK.Robot(self._HT, self._PT, self.R_tool, [(self.swept, fixed)], True)
+                solver = self._locked.get(key) if key is not None else None
+                if solver is None:
+                    locked = self.swept if joint is None else joint
+                    solver = self._EAIK.Robot(self._HT, self._PT, self.R_tool, [(locked, fixed)], True)
+                    if key is not None:
+                        self._locked[key] = solver
             solution = solver.calculate_IK(target)
         except RuntimeError:  # EAIK finds no decomposition at this value of the locked joint
-            return np.empty((0, self.n)), np.empty(0, dtype=bool)
-        return solution.Q.reshape(-1, self.n), np.asarray(solution.is_LS, dtype=bool)
+            return _NO_ROWS, _NO_FLAGS
+        return solution.Q, solution.is_LS
+
+    def _compiled(self):
+        """The compiled core's BranchSelect of this chain, or None for the Python path (no core,
+        or IKT_PURE_PYTHON set)."""
+        if compiled.pure_python_forced():
+            return None
+        if self._select is None:
+            kind = getattr(compiled.core(), "BranchSelect", None)  # None: no core, or one built before it
+            if kind is None:
+                return None
+            self._select = kind(self.model, self.fid, self.q_index.tolist(), self.v_index.tolist(),
+                                             self.continuous.tolist(), self.lower, self.upper, POLISH_ERROR,
+                                             POLISH_WINDOW, POLISH_STEPS, SAME_BRANCH)
+        return self._select
 
     def candidates(self, target: np.ndarray, reference: np.ndarray, tol: float, fixed: float | None = None,
                    nearest_only: bool = False, ref_angles: np.ndarray | None = None,
-                   check_flagged: bool = True) -> _Candidates:
+                   check_flagged: bool = True, key: tuple | None = None, joint: int | None = None) -> _Candidates:
         """The distinct exact solutions within the limits of a 4x4 `target` (the swept joint at
         `fixed`), nearest the reference first; with `nearest_only`, the first of them only.
 
@@ -294,20 +336,26 @@ class AnalyticIK:
         |sin q5| < 1e-7), which a small residual tells apart from a target out of reach.
         """
         ref_angles = self.angles_of(reference) if ref_angles is None else ref_angles
-        Q, ls = self._raw(target, fixed)
-        out = _Candidates()
+        Q, ls = self._raw(target, fixed, key, joint)
         if not len(Q):
-            return out
+            return _Candidates()
+        select = self._compiled()
+        if select is not None:  # the same selection in C++ (src/core/analytic.cpp)
+            A, q, R, errors, distances, exact, outside, residual, nearest = select.select(
+                Q, ls, ref_angles, reference, target, tol, nearest_only, check_flagged, fixed is None)
+            return _Candidates(list(A), list(q), errors.tolist(), distances.tolist(), list(R), exact, outside,
+                               residual, nearest)
+        Q = Q.reshape(-1, self.n)
         A, inside = self.into_limits(Q, ref_angles)
-        flagged = ~ls
+        claimed = ~np.asarray(ls, dtype=bool)  # rows EAIK claims exact
         if not check_flagged:
-            inside &= flagged
-        out.exact, out.outside = int(flagged.sum()), int((flagged & ~inside).sum())
+            inside &= claimed
+        out = _Candidates(exact=int(claimed.sum()), outside=int((claimed & ~inside).sum()))
         if not inside.any():
             return out  # the common case of a sweep's value: nothing to check
         distance = ((A - ref_angles) ** 2).sum(axis=1)
         kept: list[list[float]] = []
-        for k in np.argsort(distance).tolist():
+        for k in np.argsort(distance, kind="stable").tolist():
             if not inside[k]:
                 continue
             angles = A[k]
@@ -315,85 +363,126 @@ class AnalyticIK:
             if kept and any(_same_branch(row, other) for other in kept):
                 continue  # a copy of a branch (EAIK at a singularity): the nearest one is kept
             q = self.configuration(angles, reference)
-            err = self.error(q, target)
-            if err > POLISH_ERROR and (flagged[k] or err < 1e-6):
+            r = self.residual(q, target)
+            err = max(map(abs, r))
+            if err > POLISH_ERROR and (claimed[k] or err < POLISH_WINDOW):
                 q, _ = self.polish(q, target)
                 angles = np.clip(self.angles_of(q), self.lower, self.upper)  # a polish may step past a limit
                 q = self.configuration(angles, reference)
-                err = self.error(q, target)
+                r = self.residual(q, target)
+                err = max(map(abs, r))
             if err > tol:
-                out.exact -= bool(flagged[k])
-                if not flagged[k] and fixed is None and err < out.residual:
+                out.exact -= bool(claimed[k])
+                if not claimed[k] and fixed is None and err < out.residual:
                     out.residual, out.nearest = err, q
                 continue
-            out.exact += not flagged[k]
+            out.exact += not claimed[k]
             kept.append(row)
             out.angles.append(angles)
             out.q.append(q)
             out.errors.append(err)
+            out.residuals.append(np.array(r))
             out.distances.append(math.sqrt(float(((angles - ref_angles) ** 2).sum())) if angles is not A[k] else math.sqrt(distance[k]))
             if nearest_only:
                 break
         return out
 
-    def sweep(self, seed_angle: float):
-        """Values of the swept joint: the seed's (brought within the limits), then outwards from
-        it on alternating sides every ``SWEEP_STEP`` (0.1 rad), then the values in between
-        every ``SWEEP_STEP / 5``, within the limits. Panda, TRAC-IK targets from mid-range: 7.4
-        values tried on average at 0.1 rad, 30 at 0.02 rad; 496 / 500 found at 0.1 rad, 500 at 0.02."""
-        k = self.swept
+    def sweep(self, seed_angle: float, joint: int | None = None, levels: int = len(SWEEP_LEVELS)):
+        """(value, grid index or None) of the swept joint to try, in order: the seed's value
+        (brought within the limits), then a grid of its range coarse to fine: every
+        ``SWEEP_LEVELS[0]`` (0.8 rad) from the lower limit, then the midpoints between those
+        (0.4 rad), and so on to ``SWEEP_LEVELS[-1]`` (0.0125 rad), each level's new values
+        nearest the seed first. The grid is fixed (its EAIK solvers are kept, see _raw); a
+        continuous joint's is anchored at the seed's value − π (not kept). Panda, 1000 TRAC-IK
+        targets from mid-range, counted on a 0.005 rad grid: 3.4 values on average, 113 at
+        most, none missed; the outward sweep every 0.1 rad then 0.02 rad took 7.9, 184 at most."""
+        k = self.swept if joint is None else joint
         lo, hi = self.lower[k], self.upper[k]
-        if not math.isfinite(lo):
+        keep = math.isfinite(lo)
+        if not keep:
             lo, hi = seed_angle - math.pi, seed_angle + math.pi - 1e-9
         start = min(max(seed_angle, lo), hi)
-        yield start
-        for step, skip in ((SWEEP_STEP, 0), (SWEEP_STEP / 5, 5)):
-            for i in range(1, int((hi - lo) / step) + 2):
-                if skip and i % skip == 0:
-                    continue  # tried by the coarse pass
-                up, down = start + i * step, start - i * step
-                if up > hi and down < lo:
-                    break
-                if up <= hi:
-                    yield up
-                if down >= lo:
-                    yield down
+        yield start, None
+        fine = SWEEP_LEVELS[-1]
+        last = int((hi - lo) / fine + 1e-9)  # grid values lo + i · fine, i = 0 … last
+        centre = (start - lo) / fine
+        step = 1 << (len(SWEEP_LEVELS) - 1)  # level 0: every `step` grid values
+        grid = [(0, step)] + [(step >> (j + 1), step >> j) for j in range(len(SWEEP_LEVELS) - 1)]
+        for offset, spacing in grid[:levels]:  # level ℓ ≥ 1: the midpoints of level ℓ − 1's values
+            for i in _nearest_first(offset, spacing, last, centre):
+                value = lo + i * fine
+                if abs(value - start) > 1e-12:
+                    yield value, ((k, i) if keep else None)
 
     def solve(self, target, reference: np.ndarray, tol: float = 1e-5, nearest_only: bool = False,
               accept=None) -> tuple[Solutions, int]:
         """The branches of a pose `target` (SE3 or 4x4), nearest `reference` (nq) first; and the
-        number of values of the swept joint tried.
+        number of EAIK calls (values of the swept joint tried; 1 on a 6-joint chain, more at
+        its wrist singularity).
 
         On a 7-joint chain: the branches at the first value of the sweep (see ``sweep``)
         that has any. `accept(q) -> bool` (e.g. collision-free) filters the branches; a
-        rejected branch counts as "rejected" in the reason of an empty result.
+        rejected branch counts as "rejected" in the reason of an empty result. With
+        `nearest_only`, a 6R target that EAIK misses at the wrist singularity (see
+        ``at_wrist_singularity``) is solved with the last joint locked and swept.
         """
         H = target.homogeneous if isinstance(target, pin.SE3) else np.asarray(target, dtype=float)
-        tried, exact, outside, rejected, residual, nearest = 0, 0, 0, 0, math.inf, None
+        tried, exact, outside, rejected = 0, 0, 0, 0
         ref_angles = self.angles_of(reference)
-        values = [None] if self.swept is None else self.sweep(float(ref_angles[self.swept]))
-        for fixed in values:
+        state = {"residual": math.inf, "nearest": None}
+        for fixed, key, joint in self._values(H, ref_angles, nearest_only, state):
             tried += 1
-            found = self.candidates(H, reference, tol, fixed, nearest_only and accept is None, ref_angles, tried == 1)
+            found = self.candidates(H, reference, tol, fixed, nearest_only and accept is None, ref_angles,
+                                    tried == 1 or joint is not None, key, joint)
             exact += found.exact
             outside += found.outside
-            if found.residual < residual:
-                residual, nearest = found.residual, found.nearest
+            if found.residual < state["residual"]:
+                state["residual"], state["nearest"] = found.residual, found.nearest
             branches = []
             named = self.named and found.angles and not nearest_only  # solve_ik reports no label
             labels = self.labels(np.array(found.angles), H) if named else [None] * len(found.q)
-            for q, label, err, distance in zip(found.q, labels, found.errors, found.distances):
+            for q, label, err, distance, r in zip(found.q, labels, found.errors, found.distances, found.residuals):
                 if accept is not None and not accept(q):
                     rejected += 1
                     continue
-                branches.append(Branch(q, label, err, distance))
+                branches.append(Branch(q, label, err, distance, r))
                 if nearest_only:
                     break
             if branches:
                 return Solutions(branches, "", self.method), tried
+        residual = state["residual"]
         empty = Solutions([], _reason(exact, outside, rejected, self.swept is not None, residual), self.method)
-        empty.residual, empty.nearest = residual, nearest
+        empty.residual, empty.nearest = residual, state["nearest"]
         return empty, tried
+
+    def _values(self, H: np.ndarray, ref_angles: np.ndarray, nearest_only: bool, state: dict):
+        """(value, grid key, locked joint) for solve to try: EAIK's call as it is (None, None,
+        None) on a 6-joint chain, else the swept joint's sweep; then, on a 6R arm when nothing
+        was found, the target a near miss (``NEAR_MISS``) at the wrist singularity and
+        `nearest_only`: the last joint's sweep down to ``WRIST_LEVELS``'s spacing."""
+        if self.swept is not None:
+            for fixed, key in self.sweep(float(ref_angles[self.swept])):
+                yield fixed, key, None
+            return
+        yield None, None, None
+        if nearest_only and state["residual"] < NEAR_MISS and self.at_wrist_singularity(H):
+            last = self.n - 1
+            for fixed, key in self.sweep(float(ref_angles[last]), last, WRIST_LEVELS):
+                yield fixed, key, last
+
+    def at_wrist_singularity(self, H: np.ndarray) -> bool:
+        """Whether a 4x4 target may be reached only next to the wrist singularity of a 6R arm
+        whose axes 2, 3, 4 are parallel (UR): there axis 6 is parallel to axis 4, which turns
+        about axis 1 alone, so the target's axis 6 (``R R_tᵀ h6``, fixed by its rotation) lies
+        on axis 4's cone about axis 1: ``| |u · h1| − |h4 · h1| | < WRIST_CONE``. EAIK then
+        loses some reachable targets (UR5 at |sin q5| < 1e-7): the pose fixes only a sum of the
+        parallel angles, and locking joint 6 at a value of that family leaves a 5R chain that
+        EAIK solves in closed form (to the target's distance from the singular set, ~1e-8)."""
+        if self._wrist is None:
+            return False
+        h1, cone, h6_tool = self._wrist
+        u = H[:3, :3].dot(h6_tool)
+        return abs(abs(float(u.dot(h1))) - cone) < WRIST_CONE
 
     # ------------------------------------------------------------------ labels
     def _label_terms(self) -> tuple:
@@ -441,6 +530,39 @@ class AnalyticIK:
         flip = _evaluate(wrist, A[:, 4])
         return [f"shoulder {'right' if s > 0 else 'left'}, elbow {'up' if e > 0 else 'down'}, "
                 f"wrist {'flip' if f < 0 else 'no flip'}" for s, e, f in zip(shoulder, elbow, flip)]
+
+
+def _wrist_singularity(EAIK, H: np.ndarray, P: np.ndarray, R_tool: np.ndarray):
+    """(h1, |h4 · h1|, R_tᵀ h6) of a 6R chain whose axes 2, 3, 4 are parallel and whose last
+    joint, locked, leaves a known 5R decomposition (see AnalyticIK.at_wrist_singularity), else None."""
+    if not all(abs(abs(float(H[1].dot(H[k]))) - 1.0) < 1e-9 for k in (2, 3)):
+        return None
+    for value in np.linspace(-2.5, 2.5, 5):
+        locked = _eaik_robot(EAIK, H, P, R_tool, [(5, float(value))])
+        if isinstance(locked, str) or not locked.has_known_decomposition():
+            return None
+    return H[0].copy(), abs(float(H[3].dot(H[0]))), R_tool.T.dot(H[5])
+
+
+def error_summary(r) -> dict[str, float]:
+    """IKResult's error summary of the six components r (see AnalyticIK.residual): position
+    (m), orientation (rad), max."""
+    x, y, z, a, b, c = r
+    return {"position": math.hypot(x, y, z), "orientation": math.hypot(a, b, c),
+            "max": max(abs(x), abs(y), abs(z), abs(a), abs(b), abs(c))}
+
+
+def _nearest_first(offset: int, spacing: int, last: int, centre: float):
+    """The integers offset + m · spacing within [0, last], nearest `centre` first."""
+    up = offset + spacing * max(0, math.ceil((centre - offset) / spacing))
+    down = up - spacing
+    while up <= last or down >= 0:
+        if down < 0 or (up <= last and up - centre <= centre - down):
+            yield up
+            up += spacing
+        else:
+            yield down
+            down -= spacing
 
 
 def _rotate(axis: np.ndarray, angle: float, v: np.ndarray) -> np.ndarray:
@@ -602,6 +724,7 @@ def _sweep_score(robot, solver: AnalyticIK, samples: int = 64) -> tuple[int, int
     return missed, solver.work
 
 
+_NO_ROWS, _NO_FLAGS = np.empty((0, 0)), np.empty(0, dtype=bool)
 _cache: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _lock = threading.Lock()
 

@@ -448,10 +448,15 @@ def solve_closed_form(robot, closed_form, seed, tol: float, method: str, accept,
     found, tried = solver.solve(target, start, check_positive(tol, "tol (m, rad)"), nearest_only=True, accept=accept)
     if not found and method != "analytic" and (not solver.complete or found.residual < analytic.NEAR_MISS):
         return None
-    q = found[0] if found else start
-    if not found and found.nearest is not None and found.residual < solver.error(start, target):
-        q = found.nearest  # the best effort: EAIK's nearest least-squares solution, if nearer than the seed
-    return IKResult(q=q, success=bool(found), errors={solver.frame: solver.errors(q, target)}, iterations=tried,
+    if found:
+        branch = found.branches[0]
+        q, r = branch.q, branch.residual
+    else:
+        q, r = start, solver.residual(start, target)
+        if found.nearest is not None and found.residual < max(map(abs, r)):
+            q = found.nearest  # the best effort: EAIK's nearest least-squares solution, if nearer than the seed
+            r = solver.residual(q, target)
+    return IKResult(q=q, success=bool(found), errors={solver.frame: analytic.error_summary(r)}, iterations=tried,
                     restarts=0, time=time.perf_counter() - t0, method=solver.method, reason=found.reason)
 
 

@@ -66,12 +66,14 @@ int import_numpy() {
 // The parts of the core bound in their own files (src/core/bind_<part>.cpp): one declaration here
 // and one call in NB_MODULE each.
 void bind_dense_qp(nb::module_& m);
+void bind_analytic(nb::module_& m);
 
 NB_MODULE(_core, m) {
   if (import_numpy() < 0) throw nb::python_error();
   m.doc() = "ik_toolkit's compiled core (Pinocchio C++ from the pin wheel, ProxQP from the proxsuite wheel)";
   m.attr("pinocchio_version") = ikt::pinocchio_version();
   bind_dense_qp(m);
+  bind_analytic(m);
   m.def(
       "solve_box_qp",
       [](const Eigen::MatrixXd& H, const Eigen::VectorXd& c, const Eigen::VectorXd& lower,
