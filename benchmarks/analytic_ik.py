@@ -11,8 +11,10 @@ Protocol (as benchmarks/global_ik.py): joint configurations uniform within the U
 target = FK pose of the end effector, every query from the mid-range configuration; success
 = each Cartesian component within 1e-5 and the joints within the limits (re-checked here with
 Robot.frame_pose), 5 ms timeout for the iterative solvers. Times: time.perf_counter around
-each call, mean over the successful queries. The solvers alternate within each repeat, so
-that they see the same load; quote the ratios.
+each call, mean over the successful queries; for the closed forms also the CPU time of the
+calling thread (time.thread_time), which leaves out the time a shared machine's scheduler
+takes the core away (the wall-time means there carry stalls of milliseconds). The solvers
+alternate within each repeat, so that they see the same load; quote the ratios.
 
 "EAIK direct" is the least a caller of EAIK must do for one answer within the limits: its
 C++ ``calculate_IK`` on the chain built by ik_toolkit (EAIK's URDF reader drops the tool
@@ -43,18 +45,29 @@ BASES = {"ur5": "base_link", "panda": "panda_link0", "xarm7": "link_base"}
 
 
 def run_analytic(robot, frame, mid, targets) -> dict:
-    ok, times, values = [], [], []
+    ok, times, cpu, values = [], [], [], []
     for i, target in enumerate(targets):
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         result = ikt.solve_ik(robot, {frame: target}, seed=mid, tol=TOL)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
         good = result.success and meets_protocol(robot, result.q, frame, target)
         if result.success and not good:
             raise AssertionError(f"solve_ik claimed a success that fails the protocol check (target {i})")
         ok.append(good)
         values.append(result.iterations if result.method != "numeric" else 0)
     extra = f"closed form, {np.mean(values):.1f} values of the swept joint" if ikt.analytic_ik(robot, frame).swept is not None else "closed form"
-    return summary("ik_toolkit solve_ik auto", ok, times, extra)
+    return cpu_time(summary("ik_toolkit solve_ik auto", ok, times, extra + cpu_note(ok, cpu)), ok, cpu)
+
+
+def cpu_note(ok, cpu) -> str:
+    c = np.array(cpu)[np.array(ok)] * 1e3
+    return f"; CPU time (this thread, without the machine's scheduling stalls) mean {c.mean():.3f} ms, median {np.median(c):.3f} ms"
+
+
+def cpu_time(row: dict, ok, cpu) -> dict:
+    row["cpu_mean_ms"] = float(np.mean(np.array(cpu)[np.array(ok)]) * 1e3)
+    return row
 
 
 def eaik_direct(solver, target: np.ndarray, mid: np.ndarray):
@@ -75,14 +88,15 @@ def eaik_direct(solver, target: np.ndarray, mid: np.ndarray):
 
 def run_eaik(robot, frame, mid, targets) -> dict:
     solver = ikt.analytic_ik(robot, frame)
-    ok, times = [], []
+    ok, times, cpu = [], [], []
     for target in targets:
         H = target.homogeneous
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         angles = eaik_direct(solver, H, mid)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
         ok.append(angles is not None and meets_protocol(robot, solver.configuration(angles, mid), frame, target))
-    return summary("EAIK direct (C++)", ok, times)
+    return cpu_time(summary("EAIK direct (C++)", ok, times, cpu_note(ok, cpu).lstrip("; ")), ok, cpu)
 
 
 def run_tracik(name, robot, frame, mid, targets) -> dict | None:
@@ -118,15 +132,18 @@ def branches(n: int, numeric: int, seed: int = 5) -> None:
     targets = [robot.frame_pose(rng.uniform(-np.pi, np.pi, 6), "tool0") for _ in range(n)]
     print(f"\nall_solutions, {n} UR5 targets (uniform joints), reference = home")
     rows = {"analytic": [], "eaik": [], "numeric": []}
+    cpu = {"analytic": [], "eaik": []}
     counts = {}
     for T in targets:
         H = T.homogeneous
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         found = ikt.all_solutions(robot, {"tool0": T})
         rows["analytic"].append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
+        cpu["analytic"].append(time.thread_time() - c0)
+        c0, t0 = time.thread_time(), time.perf_counter()
         raw = solver._solver.calculate_IK(H)
         rows["eaik"].append(time.perf_counter() - t0)
+        cpu["eaik"].append(time.thread_time() - c0)
         assert len(found) == int((~np.asarray(raw.is_LS)).sum())
         counts[len(found)] = counts.get(len(found), 0) + 1
     agree = 0
@@ -140,7 +157,9 @@ def branches(n: int, numeric: int, seed: int = 5) -> None:
                        ("numeric", f"ik_toolkit all_solutions numeric ({numeric} targets)")):
         t = np.array(rows[key]) * 1e3
         if t.size:
-            print(f"  {label:<44} median {np.median(t):8.3f} ms   mean {t.mean():8.3f} ms")
+            c = np.array(cpu.get(key, [])) * 1e3
+            extra = f"   CPU median {np.median(c):.3f} ms, mean {c.mean():.3f} ms" if c.size else ""
+            print(f"  {label:<44} median {np.median(t):8.3f} ms   mean {t.mean():8.3f} ms{extra}")
     print(f"  numeric branch counts equal to the closed form's on {agree}/{numeric} targets")
     ratio = np.median(rows["analytic"]) / np.median(rows["eaik"])
     print(f"  median-time ratio all_solutions / EAIK calculate_IK: {ratio:.1f}")
@@ -288,8 +307,9 @@ def main() -> None:
                            ("tracik", "TRAC-IK"), ("numeric", "ik_toolkit solve_ik numeric")):
             if runs[key]:
                 ratio = np.median([row["mean_ms"] / b for row, b in zip(runs[key], base)])
+                cpu = f"   CPU mean {_median(runs[key], 'cpu_mean_ms'):.3f} ms" if "cpu_mean_ms" in runs[key][0] else ""
                 print(f"    {label:<28} {100 * _median(runs[key], 'success'):7.2f} %   {_median(runs[key], 'mean_ms'):7.3f} ms"
-                      f"   x{ratio:6.2f}")
+                      f"   x{ratio:6.2f}{cpu}")
     if args.branches:
         branches(args.branches, args.numeric_branches)
     if args.throughput:

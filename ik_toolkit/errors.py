@@ -132,6 +132,8 @@ def as_matrix(value, what: str) -> np.ndarray:
 def as_real(value, what: str) -> float:
     """A real number as float: ints, floats, numpy scalars and 0-d arrays; not a bool or a string
     (``float("0.01")`` and ``float(True)`` would otherwise pass)."""
+    if type(value) is float:  # the common case, without the ABC check (hot in solve_ik's closed form)
+        return value
     if isinstance(value, (bool, np.bool_)) or not (isinstance(value, numbers.Real) or _real_0d(value)):
         raise InvalidSettingError(f"{what} must be a number, got {value!r} ({type(value).__name__})")
     return float(value)

@@ -355,7 +355,8 @@ class Robot:
         if not (isinstance(q, np.ndarray) and q.dtype == np.float64 and q.shape == (self.nq,)):
             raise DimensionError(f"clip_to_limits works in place on a float array of shape ({self.nq},), got {_describe(q)}")
         lim = self.limits
-        q[lim.q_index] = np.clip(q[lim.q_index], lim.lower, lim.upper)
+        # np.minimum / np.maximum: np.clip's wrapper costs about 8 µs, a closed-form solve's tenth
+        q[lim.q_index] = np.minimum(np.maximum(q[lim.q_index], lim.lower), lim.upper)
         return q
 
     def within_limits(self, q: np.ndarray, tol: float = 0.0) -> bool:

@@ -165,6 +165,7 @@ class AnalyticIK:
         self.q_index = np.array([model.idx_qs[j] for j in joints], dtype=int)
         self.v_index = np.array([model.idx_vs[j] for j in joints], dtype=int)
         self.continuous = continuous
+        self._any_continuous = bool(continuous.any())
         self.lower = np.where(continuous, -np.inf, model.lowerPositionLimit[self.q_index])
         self.upper = np.where(continuous, np.inf, model.upperPositionLimit[self.q_index])
         self._HT, self._PT = np.asfortranarray(axes.T), np.asfortranarray(offsets.T)  # as Eigen takes them, no copy
@@ -205,7 +206,7 @@ class AnalyticIK:
     def configuration(self, angles: np.ndarray, reference: np.ndarray) -> np.ndarray:
         """`reference` (nq) with the chain's joints at `angles` (cos, sin for continuous joints)."""
         q = reference.copy()
-        if self.continuous.any():
+        if self._any_continuous:
             c = self.continuous
             q[self.q_index[~c]] = angles[~c]
             q[self.q_index[c]] = np.cos(angles[c])
@@ -216,8 +217,10 @@ class AnalyticIK:
 
     def angles_of(self, q: np.ndarray) -> np.ndarray:
         """The chain's joint angles (rad) in q."""
-        a = q[self.q_index].astype(float)
-        if self.continuous.any():
+        a = q[self.q_index]  # (a copy: fancy indexing)
+        if a.dtype != np.float64:
+            a = a.astype(float)
+        if self._any_continuous:
             c = self.continuous
             a[c] = np.arctan2(q[self.q_index[c] + 1], q[self.q_index[c]])
         return a
@@ -323,23 +326,28 @@ class AnalyticIK:
 
     def candidates(self, target: np.ndarray, reference: np.ndarray, tol: float, fixed: float | None = None,
                    nearest_only: bool = False, ref_angles: np.ndarray | None = None,
-                   check_flagged: bool = True, key: tuple | None = None, joint: int | None = None) -> _Candidates:
-        """The distinct exact solutions within the limits of a 4x4 `target` (the swept joint at
-        `fixed`), nearest the reference first; with `nearest_only`, the first of them only.
+                   check_flagged: bool = True, key: tuple | None = None, joint: int | None = None,
+                   select=False) -> _Candidates:
+        """The distinct exact solutions within the limits of a 4x4 `target` (joint `joint`, default
+        the swept one, locked at `fixed` unless None), nearest the reference first; with
+        `nearest_only`, the first of them only. `key`: `fixed`'s grid key (see sweep);
+        `select`: the compiled BranchSelect or None (default: ``_compiled()``).
 
         EAIK's least-squares solutions (the target out of reach for that branch) are checked
         too when `check_flagged`: at a singular configuration EAIK flags exact ones so (the
         Panda at its home with joint 6 locked at its value there); those within `tol` (after a
-        polish if within 1e-6) are kept. The sweep checks them at its first value only (each
-        check is a forward kinematics: the Panda's solves took twice as long checking them all). On a 6-joint chain with none exact, the smallest error of the rest is kept
-        (``residual``): next to a singularity EAIK can miss a reachable target (UR5 at
+        polish if within ``POLISH_WINDOW``) are kept. The sweep checks them at its first value
+        only (each check is a forward kinematics: the Panda's solves took twice as long
+        checking them all). On a 6-joint chain with none exact, the smallest error of the rest
+        is kept (``residual``): next to a singularity EAIK can miss a reachable target (UR5 at
         |sin q5| < 1e-7), which a small residual tells apart from a target out of reach.
         """
         ref_angles = self.angles_of(reference) if ref_angles is None else ref_angles
         Q, ls = self._raw(target, fixed, key, joint)
         if not len(Q):
             return _Candidates()
-        select = self._compiled()
+        if select is False:  # not given by the caller (solve resolves it once per target)
+            select = self._compiled()
         if select is not None:  # the same selection in C++ (src/core/analytic.cpp)
             A, q, R, errors, distances, exact, outside, residual, nearest = select.select(
                 Q, ls, ref_angles, reference, target, tol, nearest_only, check_flagged, fixed is None)
@@ -430,10 +438,11 @@ class AnalyticIK:
         tried, exact, outside, rejected = 0, 0, 0, 0
         ref_angles = self.angles_of(reference)
         state = {"residual": math.inf, "nearest": None}
+        select = self._compiled()
         for fixed, key, joint in self._values(H, ref_angles, nearest_only, state):
             tried += 1
             found = self.candidates(H, reference, tol, fixed, nearest_only and accept is None, ref_angles,
-                                    tried == 1 or joint is not None, key, joint)
+                                    tried == 1 or joint is not None, key, joint, select)
             exact += found.exact
             outside += found.outside
             if found.residual < state["residual"]:
@@ -507,7 +516,8 @@ class AnalyticIK:
         w_bent = o[2] + _rotate(H[2], 0.5, w0 - o[2])
         shoulder0 = float(H[1].dot(_cross(H[0], w_bent - o[0])))
         up = math.copysign(1.0, height * _evaluate(bend, np.array([0.5]))[0] * shoulder0)
-        terms = self._terms = (w_tool, bend, wrist, up)
+        axes = (tuple(H[0].tolist()), tuple(H[1].tolist()), tuple(_cross(H[0], H[1]).tolist()), tuple(self.P[0].tolist()))
+        terms = self._terms = (tuple(w_tool.tolist()), bend, wrist, up, axes)
         return terms
 
     def labels(self, A: np.ndarray, target: np.ndarray) -> list[str]:
@@ -523,13 +533,25 @@ class AnalyticIK:
         Each sign is a sinusoid of one joint angle (q1, q3, q5) with constants from the zero
         configuration: the axes of the later joints turn rigidly with the earlier ones.
         """
-        w_tool, bend, wrist, up = self._label_terms()
-        w = target[:3, 3] + target[:3, :3].dot(w_tool)
-        shoulder = _evaluate(_sinusoid(self.H[0], self.H[1], _cross(self.H[0], w - self.P[0])), A[:, 0])
-        elbow = up * _evaluate(bend, A[:, 2]) * shoulder
-        flip = _evaluate(wrist, A[:, 4])
-        return [f"shoulder {'right' if s > 0 else 'left'}, elbow {'up' if e > 0 else 'down'}, "
-                f"wrist {'flip' if f < 0 else 'no flip'}" for s, e, f in zip(shoulder, elbow, flip)]
+        w_tool, bend, wrist, up, (h1, h2, h1h2, o1) = self._label_terms()
+        # On Python floats (a few rows): w = p + R w_tool; n = h1 × (w − o1); the shoulder's
+        # sinusoid h2 · rotate(h1, q1, ·) · n is a cos q1 + b sin q1 (h1 · n = 0: no constant).
+        (r00, r01, r02, px), (r10, r11, r12, py), (r20, r21, r22, pz) = target[:3].tolist()
+        x, y, z = w_tool
+        d = (px + r00 * x + r01 * y + r02 * z - o1[0], py + r10 * x + r11 * y + r12 * z - o1[1],
+             pz + r20 * x + r21 * y + r22 * z - o1[2])
+        n = (h1[1] * d[2] - h1[2] * d[1], h1[2] * d[0] - h1[0] * d[2], h1[0] * d[1] - h1[1] * d[0])
+        a = h2[0] * n[0] + h2[1] * n[1] + h2[2] * n[2]
+        b = h1h2[0] * n[0] + h1h2[1] * n[1] + h1h2[2] * n[2]
+        (ba, bb, bc), (wa, wb, wc) = bend, wrist
+        cos, sin = math.cos, math.sin
+        out = []
+        for q1, _, q3, _, q5, *_ in A.tolist():  # on Python floats: a few rows
+            shoulder = a * cos(q1) + b * sin(q1)
+            elbow = up * (ba * cos(q3) + bb * sin(q3) + bc) * shoulder
+            flip = wa * cos(q5) + wb * sin(q5) + wc
+            out.append(_LABELS[shoulder > 0, elbow > 0, flip < 0])
+        return out
 
 
 def _wrist_singularity(EAIK, H: np.ndarray, P: np.ndarray, R_tool: np.ndarray):
@@ -550,6 +572,10 @@ def error_summary(r) -> dict[str, float]:
     x, y, z, a, b, c = r
     return {"position": math.hypot(x, y, z), "orientation": math.hypot(a, b, c),
             "max": max(abs(x), abs(y), abs(z), abs(a), abs(b), abs(c))}
+
+
+_LABELS = {(s, e, f): f"shoulder {'right' if s else 'left'}, elbow {'up' if e else 'down'}, wrist {'flip' if f else 'no flip'}"
+           for s in (False, True) for e in (False, True) for f in (False, True)}
 
 
 def _nearest_first(offset: int, spacing: int, last: int, centre: float):
