@@ -281,6 +281,13 @@ def test_the_compiled_selection_is_the_python_one(ur5, panda, monkeypatch):
             runs.append(solver.solve(T, reference, nearest_only=nearest))
         (a, tried_a), (b, tried_b) = runs
         assert tried_a == tried_b and len(a) == len(b) and a.reason == b.reason
+        fast = solver.nearest(T.homogeneous, reference, 1e-5)  # solve_ik's hot path: solve's nearest branch
+        if nearest and fast is not None:
+            np.testing.assert_array_equal(fast[0], b[0])
+            np.testing.assert_array_equal(fast[1], b.branches[0].residual)
+            assert fast[2] == tried_b
+        elif nearest:
+            assert not b or solver.at_wrist_singularity(T.homogeneous)  # solve's own singular sweep found it
         assert a.residual == pytest.approx(b.residual, rel=1e-9, abs=1e-12)
         for x, y in zip(a.branches, b.branches):
             np.testing.assert_allclose(x.q, y.q, atol=1e-9, rtol=0)

@@ -464,6 +464,24 @@ class AnalyticIK:
         empty.residual, empty.nearest = residual, state["nearest"]
         return empty, tried
 
+    def nearest(self, H: np.ndarray, reference: np.ndarray, tol: float):
+        """``solve(H, reference, tol, nearest_only=True)``'s branch on the compiled path without
+        its bookkeeping (solve_ik's hot path): (q, its six error components, EAIK calls), or
+        None when there is no compiled core or no branch at the sweep's values (then ``solve``
+        tells why, and tries the wrist singularity's sweep)."""
+        select = self._compiled()
+        if select is None:
+            return None
+        ref_angles = self.angles_of(reference)
+        values = [(None, None)] if self.swept is None else self.sweep(float(ref_angles[self.swept]))
+        for tried, (fixed, key) in enumerate(values, 1):
+            Q, ls = self._raw(H, fixed, key)
+            if len(Q):
+                _, q, R, *_ = select.select(Q, ls, ref_angles, reference, H, tol, True, tried == 1, fixed is None)
+                if len(q):
+                    return q[0], R[0], tried
+        return None
+
     def _values(self, H: np.ndarray, ref_angles: np.ndarray, nearest_only: bool, state: dict):
         """(value, grid key, locked joint) for solve to try: EAIK's call as it is (None, None,
         None) on a 6-joint chain, else the swept joint's sweep; then, on a 6R arm when nothing
@@ -735,10 +753,12 @@ def _eaik_robot(EAIK, H: np.ndarray, P: np.ndarray, R: np.ndarray, fixed: list):
 def _sweep_score(robot, solver: AnalyticIK, samples: int = 64) -> tuple[int, int]:
     """(targets missed, EAIK calls + forward kinematics) of the sweep from mid-range on
     `samples` targets: configurations uniform within the limits (fixed seed). Panda, 1000
-    TRAC-IK targets: joint 6 locked, 7.9 values tried per target, 0.39 ms; joint 5, 5.7
-    values but 0.94 ms (EAIK flags most of its exact solutions as least-squares ones, each
-    checked); joint 7, 15 values. 64 samples: with 16 or 32 joint 5 scored best. About 0.1 s
-    per lockable joint, once per robot and frame."""
+    TRAC-IK targets, with the earlier outward sweep (every 0.1 rad, then 0.02 rad): joint 6
+    locked, 7.9 values tried per target, 0.39 ms; joint 5, 5.7 values but 0.94 ms (EAIK
+    flags most of its exact solutions as least-squares ones, each checked); joint 7, 15
+    values. 64 samples: with 16 or 32 joint 5 scored best. Joint 6 still scores best with
+    the coarse-to-fine sweep (3.6 values per target). About 0.1 s per lockable joint, once
+    per robot and frame."""
     rng = np.random.default_rng(0)
     lo = np.where(np.isfinite(solver.lower), solver.lower, -np.pi)
     hi = np.where(np.isfinite(solver.upper), solver.upper, np.pi)

@@ -445,7 +445,13 @@ def solve_closed_form(robot, closed_form, seed, tol: float, method: str, accept,
     within the limits (6 joints) if better than the seed, else the seed."""
     solver, target = closed_form
     start = robot.clip_to_limits(robot.check_q(robot.home if seed is None else seed, "seed"))
-    found, tried = solver.solve(target, start, check_positive(tol, "tol (m, rad)"), nearest_only=True, accept=accept)
+    tol = check_positive(tol, "tol (m, rad)")
+    fast = solver.nearest(target, start, tol) if accept is None else None
+    if fast is not None:  # the common case, without solve's bookkeeping (the same branch)
+        q, r, tried = fast
+        return IKResult(q=q, success=True, errors={solver.frame: analytic.error_summary(r.tolist())}, iterations=tried,
+                        restarts=0, time=time.perf_counter() - t0, method=solver.method, reason="")
+    found, tried = solver.solve(target, start, tol, nearest_only=True, accept=accept)
     if not found and method != "analytic" and (not solver.complete or found.residual < analytic.NEAR_MISS):
         return None
     if found:
