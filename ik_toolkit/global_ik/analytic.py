@@ -476,7 +476,7 @@ class AnalyticIK:
         values = [(None, None)] if self.swept is None else self.sweep(float(ref_angles[self.swept]))
         for tried, (fixed, key) in enumerate(values, 1):
             Q, ls = self._raw(H, fixed, key)
-            if len(Q):
+            if len(Q) and (tried == 1 or not ls.all()):  # past the first value only rows EAIK claims exact count
                 _, q, R, *_ = select.select(Q, ls, ref_angles, reference, H, tol, True, tried == 1, fixed is None)
                 if len(q):
                     return q[0], R[0], tried
