@@ -69,6 +69,7 @@ void bind_collision(nb::module_& m);
 void bind_dense_qp(nb::module_& m);
 void bind_cascade(nb::module_& m);
 void bind_lm(nb::module_& m);
+void bind_analytic(nb::module_& m);
 
 NB_MODULE(_core, m) {
   if (import_numpy() < 0) throw nb::python_error();
@@ -76,6 +77,7 @@ NB_MODULE(_core, m) {
   m.attr("pinocchio_version") = ikt::pinocchio_version();
   bind_dense_qp(m);
   bind_lm(m);
+  bind_analytic(m);
   m.def(
       "solve_box_qp",
       [](const Eigen::MatrixXd& H, const Eigen::VectorXd& c, const Eigen::VectorXd& lower,
