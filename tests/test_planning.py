@@ -270,3 +270,107 @@ def test_the_plan_its_goal_and_tree_in_a_recording(pillar):
     assert any(c.get("path") == "/meshcat/targets/goal_0" for c in commands if c.get("type") == "set_transform")
     with pytest.raises(ikt.NonFiniteError):
         viewer.show_path("bad", [[0.0, np.nan, 0.0]])
+
+
+@pytest.fixture(scope="module")
+def talos_wall():
+    """Talos's base (free flyer) from one side of a wall to the other, turning 90°, within a box."""
+    import coal
+
+    robot = ikt.load_robot("talos")  # own robot: the session's stays without obstacles
+    robot.add_obstacle("wall", coal.Box(0.06, 0.8, 3.0), pin.SE3(np.eye(3), np.array([0.0, 0.0, 1.0])))
+    start, goal = robot.home.copy(), robot.home.copy()
+    start[0], goal[0] = -0.7, 0.7
+    goal[3:7] = pin.Quaternion(pin.rpy.rpyToMatrix(0.0, 0.0, np.pi / 2)).coeffs()
+    z = robot.home[2]
+    bounds = np.array([[-0.9, -1.2, z - 0.1], [0.9, 1.2, z + 0.1]])
+    return robot, ValidityChecker(robot, base_bounds=bounds), start, goal, bounds
+
+
+def inside(bounds, q, tol=0.0):
+    return bool(np.all(q[:3] >= bounds[0] - tol) and np.all(q[:3] <= bounds[1] + tol))
+
+
+def test_talos_base_planned_around_a_wall_within_bounds(talos_wall):
+    robot, checker, start, goal, bounds = talos_wall
+    # the straight base motion goes through the wall: planning is needed
+    assert "wall" in checker.check_path([start, goal], 0.01, 0.05).reason
+    result = plan(robot, start, goal, joints=[], checker=checker, seed=0, time_limit=10.0, verify=None)
+    assert result, result.reason
+    path = result.path
+    np.testing.assert_array_equal(path[0], start)
+    np.testing.assert_array_equal(path[-1], goal)
+    assert np.all(path[:, 7:] == start[7:])  # only the base was planned
+    np.testing.assert_allclose(np.linalg.norm(path[:, 3:7], axis=1), 1.0, atol=1e-12)
+    assert np.max(np.abs(path[:, 1])) > 0.4  # around the wall (0.8 m wide), not through it
+    # free on the original meshes at 1 mm / 0.01 rad (a checker without the box: collisions only),
+    # and the base inside the box at every sample of those segments (SE(3) geodesics)
+    exact = ValidityChecker(robot, margin=0.0)
+    assert exact.check_path(path, 1e-3, 0.01)
+    for a, b in zip(path[:-1], path[1:]):
+        n = exact.sample_count(a, b, 1e-3, 0.01)
+        assert all(inside(bounds, pin.interpolate(robot.model, a, b, k / n)) for k in range(n + 1))
+    # same seed, same path
+    again = plan(robot, start, goal, joints=[], checker=checker, seed=0, time_limit=10.0, verify=None)
+    np.testing.assert_array_equal(again.path, path)
+    # timed in the tangent space (nq = 39, nv = 38): within the limits, the box kept, v = dq/dt
+    vmax = np.where(np.isfinite(robot.velocity_limit), robot.velocity_limit, 0.5)  # base: 0.5 m/s, 0.5 rad/s
+    for method in ("toppra", "ruckig"):
+        timed = time_parameterize(robot, path, method=method, velocity_limit=vmax,
+                                  checker=checker if method == "toppra" else None)
+        assert timed.info["method"] == method
+        assert_within_limits(timed)
+        np.testing.assert_array_equal(timed.q[0], start)
+        np.testing.assert_array_equal(timed.q[-1], goal)
+        assert all(inside(bounds, q) for q in timed.q)
+        np.testing.assert_allclose(np.linalg.norm(timed.q[:, 3:7], axis=1), 1.0, atol=1e-12)
+        steps = np.array([pin.difference(robot.model, a, b) for a, b in zip(timed.q[:-1], timed.q[1:])])
+        mean_v = 0.5 * (timed.v[:-1] + timed.v[1:])  # the midpoint rule: O(dt²) from dq/dt
+        assert np.max(np.abs(steps / np.diff(timed.times)[:, None] - mean_v)) < 0.02 * np.max(np.abs(timed.v))
+    # ruckig's samples lie on the path's segments: each one is its segment's geodesic at some phase
+    for q in timed.q[:: max(1, len(timed.q) // 50)]:
+        gaps = []
+        for a, b in zip(path[:-1], path[1:]):
+            d = pin.difference(robot.model, a, b)
+            t = np.clip(np.dot(pin.difference(robot.model, a, q), d) / np.dot(d, d), 0.0, 1.0)
+            gaps.append(np.linalg.norm(pin.difference(robot.model, pin.interpolate(robot.model, a, b, t), q)))
+        assert min(gaps) < 1e-9
+
+
+def test_talos_base_bounds_bad_input_and_invalid_ends(talos_wall):
+    from ik_toolkit.planning.space import PlanningSpace
+
+    robot, checker, start, goal, bounds = talos_wall
+    robot.update(start)
+    q_before, obstacles = robot.q.copy(), robot.obstacles.names
+    for bad, error in (([[0.0, 0.0, np.nan], [1.0, 1.0, 1.0]], ikt.NonFiniteError),
+                       ([[0.0, 0.0, 2.0], [1.0, 1.0, 1.0]], ikt.InvalidSettingError),  # lower z > upper z
+                       ([[0.0, 0.0], [1.0, 1.0]], ikt.DimensionError),
+                       ([0.0, 0.0, 0.0, 1.0, 1.0, 1.0], ikt.DimensionError)):
+        with pytest.raises(error):
+            plan(robot, start, goal, joints=[], base_bounds=bad)
+        with pytest.raises(error):
+            ValidityChecker(robot, base_bounds=bad)
+    with pytest.raises(ikt.InvalidSettingError, match="lower 2 > upper 1 on axis z"):
+        ValidityChecker(robot, base_bounds=[[0.0, 0.0, 2.0], [1.0, 1.0, 1.0]])
+    with pytest.raises(ikt.InvalidSettingError, match="checker"):  # two boxes for one query
+        plan(robot, start, goal, joints=[], checker=checker, base_bounds=bounds + 0.1)
+    with pytest.raises(ikt.InvalidSettingError, match="base_bounds"):  # the base planned without bounds
+        plan(robot, start, goal, joints=["root_joint"])
+    with pytest.raises(ikt.InvalidSettingError, match="floating base"):
+        ValidityChecker(ikt.load_robot("ur5"), base_bounds=bounds)
+    # start or goal outside the box: a failed result naming the axis
+    outside = start.copy()
+    outside[1] = bounds[1, 1] + 0.05
+    result = plan(robot, outside, goal, joints=[], checker=checker)
+    assert result.status == "start_invalid" and "base position y" in result.reason
+    result = plan(robot, start, outside, joints=[], checker=checker)
+    assert result.status == "goal_invalid" and "outside the base bounds" in result.reason
+    np.testing.assert_array_equal(robot.q, q_before)
+    assert robot.obstacles.names == obstacles
+    # by default, the base and every joint: x = the joints' coordinates then the base's q block
+    space = PlanningSpace(robot, start, base_bounds=checker.base_bounds)
+    assert space.dim == robot.nq and space.base_kind == "SE3" and not space.frozen.any()
+    np.testing.assert_array_equal(space.to_q(space.to_x(goal)), goal)
+    state = space.state(space.to_x(goal))
+    np.testing.assert_allclose(space.read(state), space.to_x(goal))

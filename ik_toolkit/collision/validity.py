@@ -18,6 +18,12 @@ point is then within resolution / 2 of its place at one of them, so a pair drops
 ``resolution`` (two moving bodies) or resolution / 2 (a body and an obstacle): with the
 default ``resolution = margin`` a motion whose samples are valid is free of collision all
 along, on the hulls and therefore on the meshes.
+
+A floating base may be kept within a box (``base_bounds``): its position coordinates in q
+(the base origin in the world for the catalog's root joints) between a lower and an upper
+corner (m). The box is part of validity like the joint limits: checked at every sample of a
+motion and of a path, since a free flyer's segment (Pinocchio's SE(3) geodesic, a screw)
+does not move its position along a straight line.
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ from functools import lru_cache
 import numpy as np
 import pinocchio as pin
 
-from ..errors import InvalidSettingError, check_positive
+from ..errors import DimensionError, InvalidSettingError, NonFiniteError, as_array, check_positive
 from .distance import CollisionModel, _without_adjacent_pairs
 
 
@@ -71,6 +77,66 @@ class PathCheck:
         return self.valid
 
 
+@dataclass(frozen=True)
+class BaseBounds:
+    """A box (m) for the position of a robot's floating base: lower ≤ q[q_index] ≤ upper.
+
+    ``joint`` is the floating base's joint id (found by type: free flyer, planar, translation);
+    ``q_index`` its position coordinates in q (3, or 2 for a planar base).
+    """
+
+    joint: int
+    q_index: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @classmethod
+    def of(cls, robot, bounds) -> "BaseBounds":
+        """The box of `bounds` = (lower, upper) for `robot`'s floating base, validated.
+
+        Raises: InvalidSettingError (no or several floating bases, lower > upper),
+        DimensionError (not two corners of the base's position size), NonFiniteError.
+        """
+        if isinstance(bounds, BaseBounds):
+            bounds = (bounds.lower, bounds.upper)
+        if len(robot.floating_base_joints) != 1:
+            raise InvalidSettingError(f"base_bounds need one floating base; robot '{robot.name}' has "
+                                      f"{len(robot.floating_base_joints)}")
+        joint = robot.floating_base_joints[0]
+        size = 2 if robot.model.joints[joint].shortname() == "JointModelPlanar" else 3
+        box = as_array(bounds, "base_bounds")
+        if box.shape != (2, size):
+            raise DimensionError(f"base_bounds has shape {box.shape}, expected (2, {size}): (lower, upper) corners "
+                                 f"of the position of '{robot.model.names[joint]}' (m)")
+        if not np.all(np.isfinite(box)):
+            raise NonFiniteError(f"base_bounds contains NaN or inf: {box.tolist()}")
+        if np.any(box[0] > box[1]):
+            k = int(np.flatnonzero(box[0] > box[1])[0])
+            raise InvalidSettingError(f"base_bounds: lower {box[0, k]:g} > upper {box[1, k]:g} on axis {'xyz'[k]}")
+        start = robot.model.idx_qs[joint]
+        return cls(joint, np.arange(start, start + size), box[0].copy(), box[1].copy())
+
+    def inside(self, q: np.ndarray) -> bool:
+        p = q[self.q_index]
+        return bool(np.all(p >= self.lower) and np.all(p <= self.upper))
+
+    def reason(self, q: np.ndarray) -> str:
+        """"" when the base of q is inside the box, else which axis is out."""
+        p = q[self.q_index]
+        out = np.flatnonzero((p < self.lower) | (p > self.upper))
+        if not len(out):
+            return ""
+        k = out[0]
+        return (f"base position {'xyz'[k]} = {p[k]:.6g} is outside the base bounds "
+                f"[{self.lower[k]:.6g}, {self.upper[k]:.6g}]")
+
+    def __eq__(self, other) -> bool:
+        return (isinstance(other, BaseBounds) and self.joint == other.joint
+                and np.array_equal(self.lower, other.lower) and np.array_equal(self.upper, other.upper))
+
+    __hash__ = None
+
+
 class ValidityChecker:
     """Configuration, motion and path validity of a robot among its obstacles.
 
@@ -84,13 +150,16 @@ class ValidityChecker:
             motion; default `margin` (motions then certified, see the module docstring),
             or 5 mm when the margin is 0.
         angular_resolution: largest change of one coordinate (rad or m) between samples.
+        base_bounds: (lower, upper) corners (m) of a box the floating base's position stays
+            in (see :class:`BaseBounds`); None: the base is not bounded.
     """
 
     def __init__(self, robot, margin: float = 0.005, resolution: float | None = None,
-                 angular_resolution: float = 0.1) -> None:
+                 angular_resolution: float = 0.1, base_bounds=None) -> None:
         from ..robot import as_robot
 
         as_robot(robot)
+        self.base_bounds = None if base_bounds is None else BaseBounds.of(robot, base_bounds)
         self.margin = check_positive(margin, "margin (m)", allow_zero=True)
         if resolution is None:
             resolution = self.margin if self.margin > 0 else 0.005
@@ -149,12 +218,16 @@ class ValidityChecker:
         raise AssertionError("no colliding pair after a reported collision")
 
     # ---------------------------------------------------------------- configurations
+    def _within(self, q: np.ndarray) -> bool:
+        """q within the joint limits and the base bounds."""
+        return self.robot.within_limits(q) and (self.base_bounds is None or self.base_bounds.inside(q))
+
     def _limits_reason(self, q: np.ndarray) -> str:
         lim = self.robot.limits
         x = q[lim.q_index]
         outside = np.flatnonzero((x < lim.lower) | (x > lim.upper))
         if not len(outside):
-            return ""
+            return "" if self.base_bounds is None else self.base_bounds.reason(q)
         k = outside[0]
         return (f"coordinate {lim.q_index[k]} = {x[k]:.6g} is outside its limits "
                 f"[{lim.lower[k]:.6g}, {lim.upper[k]:.6g}]")
@@ -165,9 +238,9 @@ class ValidityChecker:
         return not pin.computeCollisions(self.model, self.robot.data, self._hulls()[2], q, True)
 
     def is_valid(self, q) -> bool:
-        """q within the limits and every pair ≥ margin apart on the real-time geometry."""
+        """q within the limits (and base bounds) and every pair ≥ margin apart on the real-time geometry."""
         q = self.robot.check_q(q)
-        return self.robot.within_limits(q) and self.collision_free(q)
+        return self._within(q) and self.collision_free(q)
 
     def check(self, q) -> Verdict:
         """Like :meth:`is_valid`, with the reason: the first coordinate outside its limits or a colliding pair."""
@@ -231,18 +304,22 @@ class ValidityChecker:
 
     def segment_free(self, q0: np.ndarray, q1: np.ndarray, resolution: float | None = None) -> bool:
         """:meth:`motion_valid` without validating q0 and q1 (a planner's hot path), optionally at another resolution (m)."""
-        if not (self.robot.within_limits(q1) and self.collision_free(q1)):
+        if not (self._within(q1) and self.collision_free(q1)):
             return False
         n = self.sample_count(q0, q1, resolution)
         if n == 1:
             return True
         order = _bisection_order(n)
         broad_phase, model, data = self._hulls()[2], self.model, self.robot.data
+        # the base's box is convex: only a non-linear segment (a screw) can leave it between its ends
+        box = None if self._linear else self.base_bounds
         if self._linear:  # all samples in one product
             samples = q0 + np.asarray(order, dtype=float)[:, None] / n * (q1 - q0)
         else:
             samples = (pin.interpolate(model, q0, q1, k / n) for k in order)
         for q in samples:
+            if box is not None and not box.inside(q):
+                return False
             self.checks += 1
             if pin.computeCollisions(model, data, broad_phase, q, True):
                 return False
@@ -253,7 +330,7 @@ class ValidityChecker:
 
         Each segment is cut so that no point of the collision geometry moves more than
         `resolution` (m) and no coordinate more than `angular_resolution` (rad or m) between
-        samples; the first sample out of the limits or in contact is reported.
+        samples; the first sample out of the limits (or the base bounds) or in contact is reported.
         """
         res = check_positive(resolution, "resolution (m)")
         ang = check_positive(angular_resolution, "angular_resolution (rad)")

@@ -9,6 +9,11 @@ reduction: fixed work, so that a seed fixes the result), its ends set to the exa
 re-checked densely on the original meshes (1 mm / 0.01 rad by default). Failures are a
 :class:`PlanResult` with a status and a reason, never an exception for a valid query.
 
+A floating base is planned when the checker has ``base_bounds`` (``plan(..., base_bounds=(lower,
+upper))`` builds such a checker): its position within the box, a free flyer's orientation
+anywhere on SO(3), every segment Pinocchio's geodesic (:mod:`.space`); the box is checked at
+every sample like the joint limits. Without bounds the base stays at the start's pose.
+
 Reproducibility: OMPL draws every random number from one process-wide generator, which
 ``seed`` resets before the planner is made; the same query with the same seed gives the
 same path as long as the planner stops on success (not on the time budget).
@@ -25,7 +30,7 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
-from ..collision.validity import ValidityChecker
+from ..collision.validity import BaseBounds, ValidityChecker
 from ..errors import InvalidSettingError, check_positive, unknown_name
 from .constraints import AxisConstraint, OmplAxisConstraint, check_constraint_method
 from .goals import goal_configurations
@@ -132,7 +137,7 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
          checker: ValidityChecker | None = None, verify: tuple[float, float] | None = (1e-3, 0.01),
          ik_timeout: float = 0.5, max_goals: int = 1, tree: bool = False, planner_settings: dict | None = None,
          constraint: AxisConstraint | None = None, constraint_method: str = "projection", cone: float = 0.5,
-         search_resolution: float | None = 0.02) -> PlanResult:
+         search_resolution: float | None = 0.02, base_bounds=None) -> PlanResult:
     """A collision-free joint path from `start` to `goal`.
 
     Args:
@@ -146,10 +151,14 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
         seed: resets OMPL's random generator (and seeds the IK of pose goals).
         simplify: ``"shortcut"`` (OMPL's rope shortcut, then vertex reduction), ``"max"``
             (PathSimplifier.simplifyMax: every method until no change) or None.
-        joints: names of the joints to plan; default all but a floating base. The others
-            keep the start's values; a goal configuration must agree with them.
+        joints: names of the joints to plan; default all but a floating base (and the
+            floating base too with base bounds). The others keep the start's values; a goal
+            configuration must agree with them.
         margin, resolution: of the ValidityChecker built when `checker` is None (m).
-        checker: a ValidityChecker to use instead (its margin and resolutions).
+        checker: a ValidityChecker to use instead (its margin, resolutions and base bounds).
+        base_bounds: (lower, upper) corners (m) of the box the floating base's position stays
+            in: the base is then planned too (a free flyer's orientation over all of SO(3)).
+            Given with a `checker`, it must be the checker's own.
         verify: (m, rad) sampling of the final check on the original meshes; None skips it.
         ik_timeout: budget (s) of the IK of each pose goal.
         max_goals: how many valid goal configurations are kept (IK branches nearest the
@@ -179,7 +188,7 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
         unknown planner or joint name, settings out of range. Nothing is changed.
     """
     began = time.perf_counter()
-    settings = dict(planner=planner, simplify=simplify, joints=joints, checker=checker, margin=margin,
+    settings = dict(planner=planner, simplify=simplify, joints=joints, checker=checker, margin=margin, base_bounds=base_bounds,
                     resolution=resolution, verify=verify, max_goals=max_goals, tree=tree,
                     planner_settings=planner_settings, constraint=constraint,
                     constraint_method=constraint_method, cone=cone, search_resolution=search_resolution)
@@ -203,10 +212,14 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
         robot.frame_id(constraint.frame)
     start = robot.check_q(start, "start")
     if checker is None:
-        checker = settings["checker"] = ValidityChecker(robot, margin=margin, resolution=resolution)
-    space = PlanningSpace(robot, start, joints)
+        checker = settings["checker"] = ValidityChecker(robot, margin=margin, resolution=resolution,
+                                                        base_bounds=base_bounds)
+    elif base_bounds is not None and BaseBounds.of(robot, base_bounds) != checker.base_bounds:
+        raise InvalidSettingError("base_bounds differ from the checker's: build the ValidityChecker with them")
+    space = PlanningSpace(robot, start, joints, checker.base_bounds)
     if constraint is not None and space.dim != space.n_real:
-        raise InvalidSettingError("constrained planning covers vector-space joints only: leave continuous joints out")
+        raise InvalidSettingError("constrained planning covers vector-space joints only: leave continuous joints "
+                                  "and a free-flying or planar base out")
     seed_ompl(seed)
     name = planner
     scratch = robot.copy()  # the constraint's kinematics: the caller's robot is never updated
@@ -276,7 +289,13 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
     clock = time.perf_counter()
     simplifier = setup.getPathSimplifier()
     with ompl_log(ou.LOG_WARN):
-        if simplify == "shortcut":
+        if space.base_kind is not None and simplify is not None:
+            # OMPL's shortcuts put new vertices on its own interpolation of a segment (R3 x SO(3):
+            # a line and a slerp), not on Pinocchio's SE(3) geodesic the segment was checked on:
+            # only vertices are removed, each shortcut checked as one of our segments
+            while simplifier.reduceVertices(path) and simplify == "max":
+                pass
+        elif simplify == "shortcut":
             simplifier.ropeShortcutPath(path)  # 8x faster than simplifyMax on the shelf, and shorter paths
             simplifier.reduceVertices(path)
         elif simplify == "max":
@@ -300,13 +319,22 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
     waypoints[0], waypoints[-1] = start, q_goal  # exact ends (frozen coordinates and all)
     common.update(path=waypoints, goal=q_goal, simplify_time=simplify_time, checks=checker.checks - checks_before)
     coarse = search_resolution is not None and not on_manifold and search_resolution > checker.resolution
-    if coarse and not all(checker.segment_free(a, b) for a, b in zip(waypoints[:-1], waypoints[1:])):
+    failing = [k for k in range(len(waypoints) - 1) if coarse and not checker.segment_free(waypoints[k], waypoints[k + 1])]
+    if failing and constraint is not None:  # projected waypoints: search the whole path again at the checker's resolution
         remaining = time_limit - (time.perf_counter() - began)
-        if remaining > 0:  # found between coarse samples: search again at the checker's resolution
+        if remaining > 0:
             return plan(robot, start, goals.configurations, **{**settings, "search_resolution": None,
                                                                 "time_limit": remaining})
         return PlanResult(False, "path_invalid", f"the path fails at the checker's resolution ({checker.resolution:g} m)",
                           **common)
+    if failing:  # found between coarse samples: each failing segment searched again at the checker's resolution
+        waypoints = _repair(waypoints, failing, lambda a, b, budget: plan(
+            robot, a, b, **{**settings, "search_resolution": None, "time_limit": budget, "verify": None,
+                            "max_goals": 1, "tree": False}), time_limit - (time.perf_counter() - began))
+        if waypoints is None:
+            return PlanResult(False, "path_invalid", "a segment fails at the checker's resolution "
+                              f"({checker.resolution:g} m) and no detour was found in the time left", **common)
+        common.update(path=waypoints, checks=checker.checks - checks_before)
     if constraint is not None:
         common["constraint_error"] = max(constraint.angle(scratch, q) for q in waypoints)
         if common["constraint_error"] > constraint.tolerance:
@@ -321,6 +349,25 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
         return PlanResult(False, "path_invalid", f"dense check on the meshes, segment {dense.segment}: {dense.reason}",
                           dense_samples=dense.samples, **common)
     return PlanResult(True, "success", dense_samples=dense.samples, **common)
+
+
+def _repair(waypoints: np.ndarray, failing: list[int], detour, budget: float) -> np.ndarray | None:
+    """`waypoints` with each segment k in `failing` replaced by ``detour(a, b, budget).path``, or None.
+
+    A segment found valid at the coarse search resolution but not at the checker's is
+    short next to the whole path: planning it alone again costs far less than the whole
+    query (a floating base crossing a room: 1-2 s against 5-10 s)."""
+    clock, pieces, last = time.perf_counter(), [], 0
+    for k in failing:
+        remaining = budget - (time.perf_counter() - clock)
+        if remaining <= 0:
+            return None
+        result = detour(waypoints[k], waypoints[k + 1], remaining)
+        if not result:
+            return None
+        pieces += [waypoints[last:k], result.path[:-1]]
+        last = k + 1
+    return np.vstack(pieces + [waypoints[last:]])
 
 
 def _project_path(constraint: AxisConstraint, robot, space: PlanningSpace, xs: np.ndarray, spacing: float = 0.02):
