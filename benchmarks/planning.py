@@ -5,16 +5,19 @@
 Both planners get the same robot (the example-robot-data URDF, its SRDF-disabled pairs), the
 same obstacles, the same start and goal configurations and the same budget, and are seeded
 per run. ik_toolkit: ``ikt.plan`` (OMPL RRT-Connect on the convex hulls with a 5 mm margin,
-certified motions, rope shortcut). pyroboplan: ``RRTPlanner`` (rrt_connect, bidirectional,
-0.05 rad collision steps on the original meshes), measured as it returns (one row) and after
-its ``shortcut_path`` (100 iterations, another row).
+motions searched at 2 cm of point motion, the path found checked at 5 mm = the margin, a
+certificate, and searched again at 5 mm if it fails there; rope shortcut). pyroboplan:
+``RRTPlanner`` (rrt_connect, bidirectional, 0.05 rad collision steps on the original meshes),
+measured as it returns (one row) and after its ``shortcut_path`` (100 iterations, another row).
 
 pyroboplan pins another Pinocchio (pin 4.0 at the time of writing) than this package: it gets
-its own virtual environment, ``benchmarks/.venv-pyroboplan``, created on first run with
-``python -m venv`` and ``pip install pyroboplan==1.3.1``; it then runs as a child process and
-sends its paths back as JSON. Every path of either planner is then measured here the same way:
-length (Σ‖Δq‖, rad), whether it is free on the original meshes at 1 mm / 0.01 rad, and its
-clearance on the meshes (the smallest distance over samples ≤ 1 cm of point motion apart).
+its own virtual environment, ``benchmarks/.venv-pyroboplan``, created on first run (and again
+when it cannot import pyroboplan) with ``python -m venv`` and ``pip install pyroboplan==1.3.1``;
+it then runs as a child process and sends its paths back as JSON. Every path of either planner
+is then measured here the same way: whether the whole query (planning and simplification) took
+at most the budget in wall time, length (Σ‖Δq‖, rad), whether it is free on the original
+meshes at 1 mm / 0.01 rad, and its clearance on the meshes (the smallest distance over samples
+≤ 1 cm of point motion apart).
 """
 
 from __future__ import annotations
@@ -86,11 +89,12 @@ json.dump(out, open(sys.argv[2], "w"))
 
 
 def pyroboplan_python() -> Path:
-    """The pyroboplan environment's interpreter, created on first use."""
+    """The pyroboplan environment's interpreter, (re)created when missing or when it cannot import pyroboplan."""
     python = VENV / "bin" / "python"
-    if not python.exists():
+    probe = [str(python), "-c", "import pyroboplan.planning.rrt, pinocchio, coal"]
+    if not python.exists() or subprocess.run(probe, capture_output=True).returncode != 0:
         print(f"creating {VENV} with {PYROBOPLAN} (its own Pinocchio) ...", flush=True)
-        subprocess.run([sys.executable, "-m", "venv", str(VENV)], check=True)
+        subprocess.run([sys.executable, "-m", "venv", "--clear", str(VENV)], check=True)
         subprocess.run([str(python), "-m", "pip", "install", "-q", PYROBOPLAN], check=True)
     return python
 
@@ -157,11 +161,11 @@ def run_pyroboplan(name: str, robot, sc, jobs, time_limit: float) -> list[dict]:
         return json.loads((tmp / "out.json").read_text())
 
 
-def summary(label: str, robot, exact, results) -> str:
+def summary(label: str, robot, exact, results, time_limit: float) -> str:
     solved = [r for r in results if r["path"] is not None]
     measured = [measure(robot, exact, r["path"]) for r in solved]
     rate = np.median([r["checks"] / r["planning_time"] for r in results if r["planning_time"] > 0])
-    row = [label, f"{len(solved)}/{len(results)}",
+    row = [label, f"{len(solved)}/{len(results)}", f"{sum(r['time'] <= time_limit for r in solved)}/{len(results)}",
            f"{np.median([r['time'] for r in solved]):.3f}" if solved else "-",
            f"{np.median([m['length'] for m in measured]):.2f}" if measured else "-",
            f"{sum(m['free'] for m in measured)}/{len(measured)}",
@@ -179,9 +183,9 @@ def main() -> None:
     parser.add_argument("--time-limit", type=float, default=2.0, help="planning budget per query (s)")
     parser.add_argument("--skip-pyroboplan", action="store_true")
     args = parser.parse_args()
-    print("| scene, planner | solved | median time (s) | median length (rad) | free at 1 mm / 0.01 rad "
+    print(f"| scene, planner | solved | solved within {args.time_limit:g} s (wall) | median time (s) | median length (rad) | free at 1 mm / 0.01 rad "
           "| median clearance (mm) | min clearance (mm) | collision checks / s |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for scene_name in ("shelf", "pillar"):
         sc = scene(scene_name)
         robot = ikt.load_robot(sc.robot)
@@ -190,12 +194,13 @@ def main() -> None:
         exact = ValidityChecker(robot, margin=0.0)
         jobs = queries(sc, robot, checker, args.runs)
         ours = run_ours(robot, checker, jobs, args.time_limit)
-        print(summary(f"{scene_name} ({sc.robot}), ik_toolkit", robot, exact, ours), flush=True)
+        print(summary(f"{scene_name} ({sc.robot}), ik_toolkit", robot, exact, ours, args.time_limit), flush=True)
         if not args.skip_pyroboplan:
             theirs = run_pyroboplan(sc.robot, robot, sc, jobs, args.time_limit)
             raw = [{**r, "path": r["raw"], "time": r["planning_time"]} for r in theirs]
-            print(summary(f"{scene_name} ({sc.robot}), pyroboplan RRT-Connect", robot, exact, raw), flush=True)
-            print(summary(f"{scene_name} ({sc.robot}), pyroboplan + shortcut_path", robot, exact, theirs), flush=True)
+            print(summary(f"{scene_name} ({sc.robot}), pyroboplan RRT-Connect", robot, exact, raw, args.time_limit), flush=True)
+            print(summary(f"{scene_name} ({sc.robot}), pyroboplan + shortcut_path", robot, exact, theirs,
+                          args.time_limit), flush=True)
     if NOTES:
         print("\nPaths in contact on the meshes (first contact at 1 mm / 0.01 rad):")
         print("\n".join(f"- {note}" for note in NOTES))

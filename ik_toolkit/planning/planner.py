@@ -188,8 +188,8 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
         unknown planner or joint name, settings out of range. Nothing is changed.
     """
     began = time.perf_counter()
-    settings = dict(planner=planner, simplify=simplify, joints=joints, checker=checker, margin=margin, base_bounds=base_bounds,
-                    resolution=resolution, verify=verify, max_goals=max_goals, tree=tree,
+    settings = dict(planner=planner, simplify=simplify, joints=joints, checker=checker, margin=margin,
+                    resolution=resolution, verify=verify, max_goals=max_goals, tree=tree, base_bounds=base_bounds,
                     planner_settings=planner_settings, constraint=constraint,
                     constraint_method=constraint_method, cone=cone, search_resolution=search_resolution)
     planner_class = check_planner(planner)
@@ -319,22 +319,13 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
     waypoints[0], waypoints[-1] = start, q_goal  # exact ends (frozen coordinates and all)
     common.update(path=waypoints, goal=q_goal, simplify_time=simplify_time, checks=checker.checks - checks_before)
     coarse = search_resolution is not None and not on_manifold and search_resolution > checker.resolution
-    failing = [k for k in range(len(waypoints) - 1) if coarse and not checker.segment_free(waypoints[k], waypoints[k + 1])]
-    if failing and constraint is not None:  # projected waypoints: search the whole path again at the checker's resolution
+    if coarse and not all(checker.segment_free(a, b) for a, b in zip(waypoints[:-1], waypoints[1:])):
         remaining = time_limit - (time.perf_counter() - began)
-        if remaining > 0:
+        if remaining > 0:  # found between coarse samples: search again at the checker's resolution
             return plan(robot, start, goals.configurations, **{**settings, "search_resolution": None,
                                                                 "time_limit": remaining})
         return PlanResult(False, "path_invalid", f"the path fails at the checker's resolution ({checker.resolution:g} m)",
                           **common)
-    if failing:  # found between coarse samples: each failing segment searched again at the checker's resolution
-        waypoints = _repair(waypoints, failing, lambda a, b, budget: plan(
-            robot, a, b, **{**settings, "search_resolution": None, "time_limit": budget, "verify": None,
-                            "max_goals": 1, "tree": False}), time_limit - (time.perf_counter() - began))
-        if waypoints is None:
-            return PlanResult(False, "path_invalid", "a segment fails at the checker's resolution "
-                              f"({checker.resolution:g} m) and no detour was found in the time left", **common)
-        common.update(path=waypoints, checks=checker.checks - checks_before)
     if constraint is not None:
         common["constraint_error"] = max(constraint.angle(scratch, q) for q in waypoints)
         if common["constraint_error"] > constraint.tolerance:
@@ -349,25 +340,6 @@ def plan(robot, start, goal, *, planner: str = "RRTConnect", time_limit: float =
         return PlanResult(False, "path_invalid", f"dense check on the meshes, segment {dense.segment}: {dense.reason}",
                           dense_samples=dense.samples, **common)
     return PlanResult(True, "success", dense_samples=dense.samples, **common)
-
-
-def _repair(waypoints: np.ndarray, failing: list[int], detour, budget: float) -> np.ndarray | None:
-    """`waypoints` with each segment k in `failing` replaced by ``detour(a, b, budget).path``, or None.
-
-    A segment found valid at the coarse search resolution but not at the checker's is
-    short next to the whole path: planning it alone again costs far less than the whole
-    query (a floating base crossing a room: 1-2 s against 5-10 s)."""
-    clock, pieces, last = time.perf_counter(), [], 0
-    for k in failing:
-        remaining = budget - (time.perf_counter() - clock)
-        if remaining <= 0:
-            return None
-        result = detour(waypoints[k], waypoints[k + 1], remaining)
-        if not result:
-            return None
-        pieces += [waypoints[last:k], result.path[:-1]]
-        last = k + 1
-    return np.vstack(pieces + [waypoints[last:]])
 
 
 def _project_path(constraint: AxisConstraint, robot, space: PlanningSpace, xs: np.ndarray, spacing: float = 0.02):
