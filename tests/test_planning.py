@@ -374,3 +374,36 @@ def test_talos_base_bounds_bad_input_and_invalid_ends(talos_wall):
     np.testing.assert_array_equal(space.to_q(space.to_x(goal)), goal)
     state = space.state(space.to_x(goal))
     np.testing.assert_allclose(space.read(state), space.to_x(goal))
+
+
+def test_planar_base_planned_within_bounds():
+    """A planar base (x, y, cos θ, sin θ: SE(2)) with an arm joint, around a post, kept in y ≥ −0.05."""
+    import coal
+
+    model, geometry = pin.Model(), pin.GeometryModel()
+    base = model.addJoint(0, pin.JointModelPlanar(), pin.SE3.Identity(), "base")
+    arm = model.addJoint(base, pin.JointModelRZ(), pin.SE3(np.eye(3), np.array([0.2, 0.0, 0.0])), "arm",
+                         max_effort=np.ones(1), max_velocity=np.ones(1), min_config=-2 * np.ones(1),
+                         max_config=2 * np.ones(1))
+    for name, joint, shape, offset in (("body", base, coal.Box(0.3, 0.2, 0.1), 0.0),
+                                       ("link", arm, coal.Box(0.5, 0.05, 0.05), 0.25)):
+        frame = model.addFrame(pin.Frame(name, joint, 0, pin.SE3.Identity(), pin.FrameType.BODY))
+        geometry.addGeometryObject(pin.GeometryObject(name, joint, frame,
+                                                      pin.SE3(np.eye(3), np.array([offset, 0.0, 0.0])), shape))
+    robot = ikt.Robot(model, name="planar", geometry=lambda: (geometry, pin.GeometryModel()))
+    robot.add_obstacle("post", coal.Cylinder(0.1, 1.0), pin.SE3.Identity())
+    start, goal = np.array([-1.0, 0.0, 1.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0, 1.0, 0.5])
+    bounds = np.array([[-1.5, -0.05], [1.5, 1.0]])
+    checker, exact = ValidityChecker(robot, base_bounds=bounds), ValidityChecker(robot, margin=0.0)
+    # the direct segment, an SE(2) screw, hits the post and first swings out of the box
+    assert "post" in exact.check_path([start, goal]).reason
+    assert "base position y" in checker.check_path([start, goal]).reason
+    result = plan(robot, start, goal, checker=checker, seed=0)
+    assert result, result.reason
+    np.testing.assert_array_equal(result.path[[0, -1]], [start, goal])
+    np.testing.assert_allclose(np.linalg.norm(result.path[:, 2:4], axis=1), 1.0, atol=1e-12)
+    assert exact.check_path(result.path, 1e-3, 0.01) and checker.check_path(result.path, 1e-3, 0.01)
+    assert np.max(result.path[:, 1]) > 0.2  # around the post on the side the box leaves open
+    timed = time_parameterize(robot, result.path, velocity_limit=1.0, checker=checker)
+    assert_within_limits(timed)
+    assert all(np.all(q[:2] >= bounds[0]) and np.all(q[:2] <= bounds[1]) for q in timed.q)
