@@ -54,13 +54,15 @@ def assert_same_rows_and_step(a, b, avoid_a, avoid_b):
     """The compiled step b and its rows equal the Python step a and its rows.
 
     v to 1e-9, or, where the QP leaves a coordinate next to free, to 1e-9 in the QP's own metric
-    (‖Δv‖_H relative to 1 + ‖v‖_H): the Panda's fingers weigh 2e-6 in H (posture 1e-6 + damping 1e-6), and an active
+    (‖Δv‖_H relative to 1 + ‖v‖_H), and q_next to 1e-9 plus v's gap: the Panda's fingers weigh 2e-6 in H (posture 1e-6 + damping 1e-6), and an active
     collision row whose Jacobian holds 1e-15 of round-off in their columns moves them by 1e-8
     between two exact solvers (DAQP, the core's), at 1e-22 of cost."""
     assert b.status == a.status
     dv = b.v - a.v
     in_metric = float(np.sqrt(max(dv @ a.qp.H @ dv, 0.0) / (1.0 + max(a.v @ a.qp.H @ a.v, 0.0))))
-    assert (gap(b.v, a.v) <= TOL or in_metric <= TOL) and gap(b.q, a.q) <= TOL, (gap(b.v, a.v), in_metric, gap(b.q, a.q))
+    # q_next = q ⊕ v·dt (dt ≤ 1 s): q follows v's gap, no further (Talos: 1.4e-7 rad/s on a coordinate
+    # next to free moved q by 1.4e-9 over dt = 0.01 s)
+    assert (gap(b.v, a.v) <= TOL or in_metric <= TOL) and gap(b.q, a.q) <= TOL + gap(b.v, a.v), (gap(b.v, a.v), in_metric, gap(b.q, a.q))
     near_a, near_b = avoid_a.last, avoid_b.last
     assert near_b.pair_index.tolist() == near_a.pair_index.tolist()
     assert list(near_b.name_a) == list(near_a.name_a) and list(near_b.name_b) == list(near_a.name_b)
