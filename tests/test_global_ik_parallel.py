@@ -162,13 +162,14 @@ def test_a_dead_worker_costs_only_its_own_target(ur5, serial):
 
 
 CTRL_C_CHILD = """
-import os, numpy as np, pinocchio as pin
+import os, time, numpy as np, pinocchio as pin
 import ik_toolkit as ikt
 
 class Marked(ikt.FrameTask):  # one line in the marks file per solve that starts (in a worker)
     def _bind(self, robot):
         with open(os.environ["MARKS"], "a") as f:
             f.write("x\\n")
+        time.sleep(0.02)  # (a solve that fails fast must not let the 400 all start before the interrupt)
         super()._bind(robot)
 
 panda = ikt.load_robot("panda")
